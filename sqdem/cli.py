@@ -1,0 +1,99 @@
+"""Command line: ``sqdem shape ...`` (more sub-commands as the engine grows).
+
+Errors in the user's input print one line on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse prints usage + message; we print one line
+        self.exit(2, f"sqdem: error: {message}\n")
+
+
+def _shape_report(args: argparse.Namespace) -> dict:
+    from .shape import Superquadric
+
+    shape = Superquadric(semi_axes=tuple(args.semi_axes), blockiness=tuple(args.blockiness))
+    inertia = shape.inertia(args.density)
+    return {
+        "semi_axes_m": list(shape.semi_axes),
+        "blockiness": list(shape.blockiness),
+        "density_kg_m3": args.density,
+        "volume_m3": shape.volume,
+        "mass_kg": shape.mass(args.density),
+        "inertia_kg_m2": inertia.tolist(),
+        "bounding_radius_m": shape.bounding_radius,
+        "bounding_radius_seed_eq5_m": max(shape.semi_axes),
+        "surface_area_m2": {
+            "default": shape.surface_area(),
+            "exact": shape.surface_area("exact"),
+            "seed": shape.surface_area("seed"),
+        },
+    }
+
+
+def _print_shape(rep: dict) -> None:
+    area = rep["surface_area_m2"]
+    rows = [
+        ("semi-axes a b c", " ".join(f"{v:.6g}" for v in rep["semi_axes_m"]), "m"),
+        ("blockiness e1 e2", " ".join(f"{v:.6g}" for v in rep["blockiness"]), ""),
+        ("density", f"{rep['density_kg_m3']:.6g}", "kg/m^3"),
+        ("volume", f"{rep['volume_m3']:.10g}", "m^3"),
+        ("mass", f"{rep['mass_kg']:.10g}", "kg"),
+        ("inertia Ixx Iyy Izz", " ".join(f"{v:.10g}" for v in rep["inertia_kg_m2"]), "kg m^2 (body)"),
+        (
+            "bounding radius",
+            f"{rep['bounding_radius_m']:.10g}",
+            f"m (seed eq. 5 gives {rep['bounding_radius_seed_eq5_m']:.6g})",
+        ),
+        ("surface area", f"{area['default']:.10g}", "m^2 (default, <= 0.3%)"),
+        ("surface area exact", f"{area['exact']:.12g}", "m^2 (quadrature of eq. 16)"),
+        (
+            "surface area seed",
+            f"{area['seed']:.10g}",
+            f"m^2 (eq. 17, {100 * (area['seed'] / area['exact'] - 1):+.2f}% vs exact)",
+        ),
+    ]
+    width = max(len(r[0]) for r in rows)
+    for name, value, unit in rows:
+        print(f"{name:<{width}}  {value}  {unit}".rstrip())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _OneLineParser(prog="sqdem", description="Superquadric DEM.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
+    p_shape = sub.add_parser("shape", help="volume, mass, inertia, bounding radius and area of a superquadric")
+    p_shape.add_argument("--semi-axes", type=float, nargs=3, required=True, metavar=("A", "B", "C"), help="m")
+    p_shape.add_argument(
+        "--blockiness",
+        type=float,
+        nargs=2,
+        default=(2.0, 2.0),
+        metavar=("E1", "E2"),
+        help="each in [2, 100]; default 2 2 (ellipsoid)",
+    )
+    p_shape.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
+    p_shape.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = parser.parse_args(argv)
+
+    try:
+        if args.command == "shape":
+            rep = _shape_report(args)
+            if args.json:
+                print(json.dumps(rep, indent=2))
+            else:
+                _print_shape(rep)
+    except ValueError as exc:
+        print(f"sqdem: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
