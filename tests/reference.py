@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import pathlib
 
 import numpy as np
@@ -66,4 +65,41 @@ def quat_to_matrix_via_products(q):
     return np.stack(cols, axis=1)
 
 
-__all__ = ["area_reference", "moments_by_quadrature", "parametric_point", "quat_to_matrix_via_products", "math"]
+__all__ = [
+    "area_reference",
+    "free_rigid_body_reference",
+    "moments_by_quadrature",
+    "parametric_point",
+    "quat_to_matrix_via_products",
+    "rotation_angle_between",
+]
+
+
+def _qmul(p, r):
+    p0, pv = p[0], p[1:]
+    r0, rv = r[0], r[1:]
+    return np.concatenate([[p0 * r0 - pv @ rv], p0 * rv + r0 * pv + np.cross(pv, rv)])
+
+
+def free_rigid_body_reference(inertia, q_initial, omega_body_initial, times, rtol=1e-13, atol=1e-14):
+    """Torque-free rigid body solved tightly: Euler's equations I w' = (I w) x w in the
+    body frame with the kinematics q' = 1/2 q (0, w), by scipy's DOP853. Returns the
+    orientations (len(times), 4) and body angular velocities (len(times), 3)."""
+    inertia = np.asarray(inertia, dtype=float)
+
+    def rhs(_t, y):
+        q, w = y[:4], y[4:]
+        dw = np.cross(inertia * w, w) / inertia
+        dq = 0.5 * _qmul(q, np.concatenate([[0.0], w]))
+        return np.concatenate([dq, dw])
+
+    y0 = np.concatenate([q_initial, omega_body_initial])
+    sol = integrate.solve_ivp(rhs, (0.0, float(times[-1])), y0, method="DOP853", t_eval=times, rtol=rtol, atol=atol)
+    q = sol.y[:4].T
+    return q / np.linalg.norm(q, axis=1, keepdims=True), sol.y[4:].T
+
+
+def rotation_angle_between(q_a, q_b):
+    """Angle (rad) of the rotation taking orientation q_a to q_b, for (n, 4) arrays."""
+    dots = np.abs(np.sum(np.asarray(q_a) * np.asarray(q_b), axis=-1))
+    return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
