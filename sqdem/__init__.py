@@ -3,11 +3,21 @@
 Conventions (SI units, frames, quaternions): docs/conventions.md and DESIGN.md §3.
 """
 
+from .contact import Contact, detect_contact, detect_wall_contact
 from .material import Material
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
 from .simulation import Simulation
 
-__all__ = ["Material", "ParticleStore", "Simulation", "Superquadric", "rotation_matrix"]
+__all__ = [
+    "Contact",
+    "detect_contact",
+    "detect_wall_contact",
+    "Material",
+    "ParticleStore",
+    "Simulation",
+    "Superquadric",
+    "rotation_matrix",
+]
 __version__ = "0.1.0"

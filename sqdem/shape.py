@@ -374,3 +374,77 @@ def _superquadric_mesh(shape: Superquadric, res: int) -> tuple[np.ndarray, np.nd
     f = shape.inside_outside(p)
     verts = p / f[:, None] ** (1.0 / shape.blockiness[0])  # F is homogeneous of degree e1
     return verts, tris
+
+
+# ---------------------------------------------------------------------------------------
+# Support function with gradient and Hessian (for the narrow phase's Newton iteration).
+# ---------------------------------------------------------------------------------------
+_RATIO_FLOOR = 1e-12  # |v_k|/f below this is clamped in the Hessian's |v_k/f|^(q-2) factor
+
+
+@njit(cache=True, inline="always")
+def _qnorm_parts(v0, v1, q, kink_scaled):
+    """f = ||(v0, v1)||_q, its gradient (u0, u1) and Hessian terms (d0, d1): the Hessian is
+    (q-1)/f (diag(d0, d1) - u u^T), d_k = (|v_k|/f)^(q-2) (clamped near 0).
+
+    With ``KINK_SCALED`` the diagonal terms of small components are scaled towards
+    d_k/(q-1): near a face normal of a blocky shape h behaves like |t|^q, where the true
+    Hessian makes Newton overshoot by 1/(q-1); the scaled one makes the step exact."""
+    a0, a1 = abs(v0), abs(v1)
+    m = max(a0, a1)
+    if m == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    r0, r1 = a0 / m, a1 / m
+    f = m * (r0**q + r1**q) ** (1.0 / q)
+    t0, t1 = max(a0 / f, _RATIO_FLOOR), max(a1 / f, _RATIO_FLOOR)
+    p0 = t0 ** (q - 2.0)
+    p1 = t1 ** (q - 2.0)
+    u0 = math.copysign(p0 * t0 if a0 > 0.0 else 0.0, v0)  # (|v|/f)^(q-1)
+    u1 = math.copysign(p1 * t1 if a1 > 0.0 else 0.0, v1)
+    if kink_scaled and q < 2.0:
+        boost = 1.0 / (q - 1.0) - 1.0
+        p0 *= 1.0 + boost * (1.0 - t0) ** 8
+        p1 *= 1.0 + boost * (1.0 - t1) ** 8
+    return f, u0, u1, p0, p1
+
+
+@njit(cache=True)
+def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
+    """Support value h(n) (m), support point grad h (m) and Hessian of h (m, symmetric,
+    as hxx, hyy, hzz, hxy, hxz, hyz), all in the body frame, for any non-zero n.
+
+    h = f1(w, c nz), w = f2(a nx, b ny), f_k the q_k-norm, q = e/(e-1). The Hessian's
+    eigenvalues are the principal radii of curvature of the surface at the support point
+    (times 1/|n|); it is singular along n (h is 1-homogeneous). ``kink_scaled`` returns
+    the preconditioned Hessian of :func:`_qnorm_parts` instead (for Newton steps)."""
+    q1 = e1 / (e1 - 1.0)
+    q2 = e2 / (e2 - 1.0)
+    w, ux, uy, px, py = _qnorm_parts(a * nx, b * ny, q2, kink_scaled)
+    h, uw, uz, pw, pz = _qnorm_parts(w, c * nz, q1, kink_scaled)
+    # gradient
+    gx = uw * a * ux
+    gy = uw * b * uy
+    gz = uz * c
+    # Hessian of h: f1_ww dw dw^T + f1_w d2w + f1_wz (dw ez^T + ez dw^T) c + f1_zz c^2 ez ez^T
+    k1 = (q1 - 1.0) / h
+    f1_ww = k1 * (pw - uw * uw)
+    f1_wz = -k1 * uw * uz
+    f1_zz = k1 * (pz - uz * uz)
+    dwx, dwy = a * ux, b * uy
+    if w > 0.0:
+        k2 = (q2 - 1.0) / w
+        w_xx = k2 * (px - ux * ux) * a * a
+        w_yy = k2 * (py - uy * uy) * b * b
+        w_xy = -k2 * ux * uy * a * b
+    else:  # n along the body z axis: the xy part is a kink; use its largest finite value
+        big = (1.0 if kink_scaled else q2 - 1.0) * _RATIO_FLOOR ** (q2 - 2.0) / max(h, 1e-300)
+        w_xx = big * a * a
+        w_yy = big * b * b
+        w_xy = 0.0
+    hxx = f1_ww * dwx * dwx + uw * w_xx
+    hyy = f1_ww * dwy * dwy + uw * w_yy
+    hxy = f1_ww * dwx * dwy + uw * w_xy
+    hxz = f1_wz * dwx * c
+    hyz = f1_wz * dwy * c
+    hzz = f1_zz * c * c
+    return h, gx, gy, gz, hxx, hyy, hzz, hxy, hxz, hyz

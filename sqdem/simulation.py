@@ -20,13 +20,37 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import forces, integrate
+from .comm import SerialComm
+from .contact.detect import (
+    FLAG_FALLBACK,
+    FLAG_REJECTED_OBB,
+    FLAG_REJECTED_SPHERE,
+    FLAG_UNCONVERGED,
+    detect_pairs,
+)
+from .contact.history import PairHistory
 from .domain import Domain
 from .material import Material
+from .neighbor import NeighborList
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
 
-__all__ = ["Simulation"]
+__all__ = ["Simulation", "STAT_NAMES"]
+
+#: Cumulative run statistics in ``Simulation.stats`` (counts summed over steps).
+STAT_NAMES = (
+    "steps",
+    "neighbor_builds",
+    "pairs_listed",
+    "rejected_bounding_sphere",
+    "rejected_obb",
+    "narrow_phase_calls",
+    "contacts",
+    "newton_iterations",
+    "fallbacks",
+    "unconverged",
+)
 
 log = logging.getLogger("sqdem")
 
@@ -42,6 +66,8 @@ class Simulation:
     gravity : m/s^2, world frame
     rotation_integrator : "no_squish" (default, second order), "richardson" or "seed"
         (the note's eqs. 11-14, first order); see sqdem.integrate.
+    neighbor_skin : m, > 0; default 0.3 x the largest bounding radius (set when the run
+        starts). The pair list is rebuilt when a particle has moved skin/2.
     """
 
     def __init__(
@@ -51,6 +77,7 @@ class Simulation:
         dt: float = 1e-5,
         gravity: Sequence[float] = (0.0, 0.0, -9.81),
         rotation_integrator: str = integrate.DEFAULT_ROTATION,
+        neighbor_skin: float | None = None,
     ) -> None:
         if len(box) != 2:
             raise ValueError(f"box = {box!r} must be ((x0, y0, z0), (x1, y1, z1))")
@@ -79,6 +106,15 @@ class Simulation:
         self.lost_particles = 0
         self.lost_ids: list[int] = []
         self._forces_current = False
+        self._ready = False  # ghosts and neighbour list built for the current particles
+        if neighbor_skin is not None:
+            NeighborList(neighbor_skin)  # validates
+        self._skin = neighbor_skin
+        self.neighbor: NeighborList | None = None
+        self.comm = SerialComm(self.domain)
+        self.history = PairHistory(3)  # warm-start normal of each listed pair
+        self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
+        self.contacts: dict[str, np.ndarray] = {}
 
     # -- set-up ------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -114,6 +150,7 @@ class Simulation:
                              type_id=self.shapes.index(shape), material=mat)  # fmt: skip
         self._remove_lost()
         self._forces_current = False
+        self._ready = False
         return ids
 
     def add_force(self, hook: forces.ForceHook) -> None:
@@ -130,25 +167,92 @@ class Simulation:
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps = {steps!r} is out of range: it must be >= 0")
+        if not self._ready:
+            self._reneighbor()
+            self._forces_current = False
         if not self._forces_current:
             self._compute_forces()
         for _ in range(steps):
             integrate.first_half(self.store, self.dt, self._scheme)
-            self._exchange()
+            if self.neighbor.needs_rebuild(self.store):
+                self._reneighbor()
+            else:
+                self.comm.forward(self.store)
             self.time = (self.step + 1) * self.dt  # forces at the new time level
             self._compute_forces()
             integrate.second_half(self.store, self.dt)
             self.step += 1
+            self.stats["steps"] += 1
 
-    def _exchange(self) -> None:
-        """Periodic wrap, removal of particles that left the box (ghosts: MPI issue)."""
+    def _reneighbor(self) -> None:
+        """Exchange (periodic wrap, lost particles), borders (ghosts), pair list."""
+        self.store.clear_ghosts()
         self._remove_lost()
+        radius = self.store.array("bounding_radius")
+        r_max = float(radius.max()) if len(radius) else 0.0
+        if self.neighbor is None and r_max > 0.0:
+            self.neighbor = NeighborList(self._skin if self._skin is not None else 0.3 * r_max)
+        skin = self.neighbor.skin if self.neighbor is not None else 0.0
+        self.comm.borders(self.store, 2.0 * r_max + skin)
+        if self.neighbor is None:
+            self.neighbor = NeighborList(1.0)  # no particles yet: an empty list
+        self.neighbor.build(self.store)
+        ids = self.store.array("id", ghosts=True)
+        self.history.rebuild(ids[self.neighbor.pairs_i], ids[self.neighbor.pairs_j])
+        self.stats["neighbor_builds"] += 1
+        self._ready = True
 
     def _compute_forces(self) -> None:
         forces.reset_with_gravity(self.store, self.gravity)
         for ext in self._external:
             ext.apply(self.store, self.time)
+        self._detect_contacts()
+        self.comm.reverse(self.store)
         self._forces_current = True
+
+    def _detect_contacts(self) -> None:
+        """Mid and narrow phase over the pair list; statistics; warm starts for next step."""
+        nb, s = self.neighbor, self.store
+        n_pairs = len(nb.pairs_i)
+        out = np.empty((n_pairs, 13))
+        touching = np.empty(n_pairs, dtype=np.bool_)
+        iterations = np.empty(n_pairs, dtype=np.int32)
+        flags = np.empty(n_pairs, dtype=np.int8)
+        detect_pairs(
+            n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
+            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, iterations, flags,
+        )  # fmt: skip
+        self.history.data[touching] = out[touching, 1:4]
+        self.history.valid = touching.copy()
+        st = self.stats
+        rej_sphere = int(np.count_nonzero(flags & FLAG_REJECTED_SPHERE))
+        rej_obb = int(np.count_nonzero(flags & FLAG_REJECTED_OBB))
+        fallbacks = int(np.count_nonzero(flags & FLAG_FALLBACK))
+        st["pairs_listed"] += n_pairs
+        st["rejected_bounding_sphere"] += rej_sphere
+        st["rejected_obb"] += rej_obb
+        st["narrow_phase_calls"] += n_pairs - rej_sphere - rej_obb
+        st["contacts"] += int(np.count_nonzero(touching))
+        st["newton_iterations"] += int(iterations.sum())
+        unconverged = int(np.count_nonzero(flags & FLAG_UNCONVERGED))
+        if unconverged:
+            st["unconverged"] += unconverged
+            log.warning("step %d: %d contact(s) did not converge even in the fallback search", self.step, unconverged)
+        if fallbacks:
+            st["fallbacks"] += fallbacks
+            log.info("step %d: %d contact(s) needed the fallback search (%d so far)", self.step, fallbacks,
+                     st["fallbacks"])  # fmt: skip
+        ids = s.array("id", ghosts=True)
+        k = np.flatnonzero(touching)
+        self.contacts = {
+            "rows_i": nb.pairs_i[k],
+            "rows_j": nb.pairs_j[k],
+            "ids_i": ids[nb.pairs_i[k]],
+            "ids_j": ids[nb.pairs_j[k]],
+            "overlap": out[k, 0],
+            "normal": out[k, 1:4],
+            "point": out[k, 4:7],
+        }
 
     def _remove_lost(self) -> None:
         lost = self.domain.enforce(self.store)
@@ -170,9 +274,13 @@ class Simulation:
         (kg m^2/s, world). Copies, all at the same whole step."""
         s = self.store
         order = np.argsort(s.array("id"), kind="stable")
+        x = s.array("x")[order].copy()
+        dom = self.domain
+        for d in np.flatnonzero(dom.periodic):  # between re-neighbourings x may be past a face
+            x[:, d] = dom.lo[d] + np.mod(x[:, d] - dom.lo[d], dom.length[d])
         return {
             "ids": s.array("id")[order].copy(),
-            "positions": s.array("x")[order].copy(),
+            "positions": x,
             "orientations": s.array("q")[order].copy(),
             "velocities": s.array("v")[order].copy(),
             "angular_velocities": s.array("omega")[order].copy(),

@@ -103,3 +103,81 @@ def rotation_angle_between(q_a, q_b):
     """Angle (rad) of the rotation taking orientation q_a to q_b, for (n, 4) arrays."""
     dots = np.abs(np.sum(np.asarray(q_a) * np.asarray(q_b), axis=-1))
     return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
+
+
+# --- contact: penetration depth by support-function duality, generic optimiser ----------------
+def support_value(semi_axes, blockiness, n_body):
+    """h(n) = || (|| (a n_x, b n_y) ||_q2, c n_z) ||_q1, q = e/(e-1), for (k, 3) body-frame
+    directions (DESIGN.md §6), written here with NumPy."""
+    a, b, c = semi_axes
+    e1, e2 = blockiness
+    q1, q2 = e1 / (e1 - 1.0), e2 / (e2 - 1.0)
+    n = np.atleast_2d(n_body)
+    w = (np.abs(a * n[:, 0]) ** q2 + np.abs(b * n[:, 1]) ** q2) ** (1.0 / q2)
+    return (w**q1 + np.abs(c * n[:, 2]) ** q1) ** (1.0 / q1)
+
+
+def _fibonacci_sphere(k):
+    i = np.arange(k) + 0.5
+    z = 1 - 2 * i / k
+    r = np.sqrt(1 - z * z)
+    phi = np.pi * (1 + 5**0.5) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def penetration_depth_reference(shape_i, x_i, q_i, shape_j, x_j, q_j, grid=6000, refine=3):
+    """min over unit n of h_i(n) + h_j(-n) - n.(x_j - x_i): a dense Fibonacci grid, then
+    Nelder-Mead (scipy) in tangent coordinates from the best grid points, restarted until
+    it stops improving. Returns (depth (m), unit normal i -> j)."""
+    from scipy import optimize
+
+    ri, rj = quat_to_matrix_via_products(q_i), quat_to_matrix_via_products(q_j)
+    d = np.asarray(x_j, float) - np.asarray(x_i, float)
+
+    def g_many(n):
+        return (support_value(shape_i.semi_axes, shape_i.blockiness, n @ ri)
+                + support_value(shape_j.semi_axes, shape_j.blockiness, -n @ rj) - n @ d)  # fmt: skip
+
+    dirs = _fibonacci_sphere(grid)
+    values = g_many(dirs)
+    best = None
+    for k in np.argsort(values)[:refine]:
+        n0 = dirs[k]
+        for _ in range(6):
+            t1 = np.cross(n0, [1.0, 0, 0] if abs(n0[0]) < 0.6 else [0, 1.0, 0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n0, t1)
+
+            def f(t, n0=n0, t1=t1, t2=t2):
+                n = n0 + t[0] * t1 + t[1] * t2
+                return g_many((n / np.linalg.norm(n))[None])[0]
+
+            res = optimize.minimize(f, [0.0, 0.0], method="Nelder-Mead",
+                                    options={"xatol": 1e-13, "fatol": 1e-17, "maxiter": 4000,
+                                             "initial_simplex": [[0, 0], [0.02, 0], [0, 0.02]]})  # fmt: skip
+            n1 = n0 + res.x[0] * t1 + res.x[1] * t2
+            n1 /= np.linalg.norm(n1)
+            moved = np.linalg.norm(n1 - n0)
+            n0 = n1
+            if moved < 1e-12:
+                break
+        val = g_many(n0[None])[0]
+        if best is None or val < best[0]:
+            best = (val, n0)
+    return best
+
+
+def brute_force_pairs(x, radius, ids, n_local, skin):
+    """O(N^2) neighbour search with sqdem's listing rules (no ghost-ghost pairs; a
+    local-ghost pair only when the local id is smaller): the set of (id, id) pairs whose
+    grown bounding spheres overlap."""
+    n = len(x)
+    i, j = np.triu_indices(n, k=1)
+    li, lj = i < n_local, j < n_local
+    local_id = np.where(li, ids[i], ids[j])
+    other_id = np.where(li, ids[j], ids[i])
+    keep = (li | lj) & ((li & lj) | (local_id < other_id))
+    i, j = i[keep], j[keep]
+    keep = np.linalg.norm(x[i] - x[j], axis=1) < radius[i] + radius[j] + skin
+    pairs = zip(ids[i[keep]], ids[j[keep]], strict=True)
+    return {(int(min(a, b)), int(max(a, b))) for a, b in pairs}

@@ -1,0 +1,477 @@
+"""Narrow and mid phase: superquadric-superquadric and superquadric-plane contacts.
+
+Contact definition (DESIGN.md §3, §6). The overlap is the penetration depth, the
+smallest translation that separates the two bodies. With support functions h_i, h_j
+(world frame, about each centre) and d = x_j - x_i,
+
+    g(n) = h_i(n) + h_j(-n) - n . d        (the overlap of the two bodies along n)
+
+and the penetration depth is min over unit n of g(n): positive when the bodies overlap,
+minus the distance when they are apart. The minimiser is the contact normal (unit,
+i -> j); the support points P_i = x_i + grad h_i(n), P_j = x_j + grad h_j(-n) are the
+deepest points of each body in the other, P_i - P_j = overlap * normal, and the contact
+point is their midpoint.
+
+Solver, per pair: Newton's method on the unit sphere with the analytic Hessian of the
+support functions, a backtracking (Armijo) line search and a step limit, warm-started
+from the previous step's normal of the same pair, or, on a cold start, from the best of
+the centre line and the 15 separating axes of the two oriented bounding boxes. Any
+direction with g < 0 is a certificate of separation and ends the search. Where Newton
+does not converge within its budget, a fallback pattern search in the tangent plane
+(8 directions, halving step; it needs no derivatives and so copes with the near-kinks
+of g at the face normals of blocky shapes) finishes the job from the best point found;
+both outcomes are counted (``STAT_*``).
+
+Spheres take an exact path: overlap = r_i + r_j - |d|.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .._jit import kernel
+from ..rotation import rotate_inverse_scalar, rotate_scalar
+from ..shape import support_hessian_scalar, support_point_scalar
+
+# status codes
+APART = 0
+TOUCHING = 1
+
+NEWTON_MAX_ITER = 50
+FALLBACK_MIN_STEP = 1e-13  # rad
+STEP_TOL = 1e-12  # rad: converged when a Newton step is this small
+GRAD_TOL = 1e-13  # relative to the pair's size: tangential gradient |(P_i - P_j)_t|
+MAX_STEP = 0.5  # rad, Newton step limit
+VALUE_TOL = 1e-14  # relative to the pair's size: a predicted decrease of g this small is round-off
+ANGLE_TOL = 1e-8  # rad: ... together with a Newton step this small means converged
+
+
+@njit(cache=True, inline="always")
+def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
+    """g(n) and the world support points relative to x_i (m): P_i - x_i, P_j - x_i."""
+    bx, by, bz = rotate_inverse_scalar(qi[0], qi[1], qi[2], qi[3], nx, ny, nz)
+    sx, sy, sz, hi = support_point_scalar(bx, by, bz, si[0], si[1], si[2], si[3], si[4])
+    pix, piy, piz = rotate_scalar(qi[0], qi[1], qi[2], qi[3], sx, sy, sz)
+    bx, by, bz = rotate_inverse_scalar(qj[0], qj[1], qj[2], qj[3], -nx, -ny, -nz)
+    sx, sy, sz, hj = support_point_scalar(bx, by, bz, sj[0], sj[1], sj[2], sj[3], sj[4])
+    pjx, pjy, pjz = rotate_scalar(qj[0], qj[1], qj[2], qj[3], sx, sy, sz)
+    g = hi + hj - (nx * dx + ny * dy + nz * dz)
+    return g, pix, piy, piz, pjx + dx, pjy + dy, pjz + dz
+
+
+@njit(cache=True, inline="always")
+def _tangent_basis(nx, ny, nz):
+    """Two unit vectors orthogonal to the unit n and to each other."""
+    if abs(nx) < 0.57:
+        ax, ay, az = 1.0, 0.0, 0.0
+    elif abs(ny) < 0.57:
+        ax, ay, az = 0.0, 1.0, 0.0
+    else:
+        ax, ay, az = 0.0, 0.0, 1.0
+    # e1 = normalize(a - (a.n) n)
+    an = ax * nx + ay * ny + az * nz
+    e1x, e1y, e1z = ax - an * nx, ay - an * ny, az - an * nz
+    s = 1.0 / math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    e1x, e1y, e1z = e1x * s, e1y * s, e1z * s
+    e2x = ny * e1z - nz * e1y
+    e2y = nz * e1x - nx * e1z
+    e2z = nx * e1y - ny * e1x
+    return e1x, e1y, e1z, e2x, e2y, e2z
+
+
+@njit(cache=True, inline="always")
+def _normalized(x, y, z):
+    s = 1.0 / math.sqrt(x * x + y * y + z * z)
+    return x * s, y * s, z * s
+
+
+@njit(cache=True)
+def _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
+    """(e1.H e1, e1.H e2, e2.H e2) of the world-frame Hessian of h at world direction n."""
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
+    u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e1x, e1y, e1z)
+    u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e2x, e2y, e2z)
+    r = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4], kink_scaled)
+    hxx, hyy, hzz, hxy, hxz, hyz = r[4], r[5], r[6], r[7], r[8], r[9]
+    # H u for u1, then dot products
+    h1x = hxx * u1x + hxy * u1y + hxz * u1z
+    h1y = hxy * u1x + hyy * u1y + hyz * u1z
+    h1z = hxz * u1x + hyz * u1y + hzz * u1z
+    h2x = hxx * u2x + hxy * u2y + hxz * u2z
+    h2y = hxy * u2x + hyy * u2y + hyz * u2z
+    h2z = hxz * u2x + hyz * u2y + hzz * u2z
+    return u1x * h1x + u1y * h1y + u1z * h1z, u1x * h2x + u1y * h2y + u1z * h2z, u2x * h2x + u2y * h2y + u2z * h2z
+
+
+@njit(cache=True)
+def _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
+    """Separating-axis test of the two oriented bounding boxes (half extents a, b, c).
+
+    Fills axes_out[k] = (ax, ay, az, overlap along the axis) for the 15 SAT axes
+    (degenerate cross products get overlap +inf) and returns True when some axis
+    separates the boxes (then the superquadrics are apart too)."""
+    # box axes in world: columns of R
+    ri = (rotate_scalar(qi[0], qi[1], qi[2], qi[3], 1.0, 0.0, 0.0),
+          rotate_scalar(qi[0], qi[1], qi[2], qi[3], 0.0, 1.0, 0.0),
+          rotate_scalar(qi[0], qi[1], qi[2], qi[3], 0.0, 0.0, 1.0))  # fmt: skip
+    rj = (rotate_scalar(qj[0], qj[1], qj[2], qj[3], 1.0, 0.0, 0.0),
+          rotate_scalar(qj[0], qj[1], qj[2], qj[3], 0.0, 1.0, 0.0),
+          rotate_scalar(qj[0], qj[1], qj[2], qj[3], 0.0, 0.0, 1.0))  # fmt: skip
+    scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
+    separated = False
+    k = 0
+    for kind in range(3):
+        for m in range(3 if kind < 2 else 9):
+            if kind == 0:
+                ax, ay, az = ri[m]
+            elif kind == 1:
+                ax, ay, az = rj[m]
+            else:
+                u = ri[m // 3]
+                v = rj[m % 3]
+                ax = u[1] * v[2] - u[2] * v[1]
+                ay = u[2] * v[0] - u[0] * v[2]
+                az = u[0] * v[1] - u[1] * v[0]
+                length = math.sqrt(ax * ax + ay * ay + az * az)
+                if length < 1e-9:
+                    axes_out[k, 0] = 0.0
+                    axes_out[k, 1] = 0.0
+                    axes_out[k, 2] = 0.0
+                    axes_out[k, 3] = math.inf
+                    k += 1
+                    continue
+                ax, ay, az = ax / length, ay / length, az / length
+            dist = ax * dx + ay * dy + az * dz
+            if dist < 0.0:
+                ax, ay, az, dist = -ax, -ay, -az, -dist
+            rad_i = 0.0
+            rad_j = 0.0
+            for t in range(3):
+                rad_i += si[t] * abs(ri[t][0] * ax + ri[t][1] * ay + ri[t][2] * az)
+                rad_j += sj[t] * abs(rj[t][0] * ax + rj[t][1] * ay + rj[t][2] * az)
+            overlap = rad_i + rad_j - dist
+            axes_out[k, 0] = ax
+            axes_out[k, 1] = ay
+            axes_out[k, 2] = az
+            axes_out[k, 3] = overlap
+            if overlap < -1e-12 * scale:
+                separated = True
+            k += 1
+    return separated
+
+
+@njit(cache=True)
+def _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
+    """Probe g at +-e1, +-e2 at 1e-3 and 1e-6 rad. A tiny Newton step is a minimum only if
+    no probe is lower: at the exact kinks of blocky shapes (a face normal) the Hessian is
+    huge and the step tiny even where g still falls steeply."""
+    e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+    eps = 1e-3
+    for _ in range(2):
+        for k in range(4):
+            u = eps if k % 2 == 0 else -eps
+            w1, w2 = (u, 0.0) if k < 2 else (0.0, u)
+            tx, ty, tz = _normalized(nx + w1 * e1x + w2 * e2x, ny + w1 * e1y + w2 * e2y, nz + w1 * e1z + w2 * e2z)
+            if _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)[0] < g - 1e-14 * scale:
+                return False
+        eps = 1e-6
+    return True
+
+
+@njit(cache=True)
+def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, kink_scaled):
+    """Newton step (tangent coordinates) for g on the sphere: the tangent Hessian is
+    T (H_i + H_j) T - g I (the sphere's curvature, since n . grad g = g)."""
+    a11, a12, a22 = _body_hessian_forms(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    b11, b12, b22 = _body_hessian_forms(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    H11 = a11 + b11 - g
+    H12 = a12 + b12
+    H22 = a22 + b22 - g
+    det = H11 * H22 - H12 * H12
+    if H11 > 0.0 and det > 1e-300:
+        return -(H22 * G1 - H12 * G2) / det, -(-H12 * G1 + H11 * G2) / det
+    # not positive definite: steepest descent scaled by the size
+    return -G1 / scale, -G2 / scale
+
+
+@njit(cache=True)
+def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
+    """Newton on the sphere from n. Returns (converged, iterations, g, n, P_i, P_j),
+    with converged = 2 when a separating direction was found (g < 0)."""
+    g, pix, piy, piz, pjx, pjy, pjz = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    it = 0
+    while it < max_iter:
+        if g < 0.0:
+            return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        it += 1
+        gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
+        e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+        G1 = e1x * gx + e1y * gy + e1z * gz
+        G2 = e2x * gx + e2y * gy + e2z * gz
+        if math.sqrt(G1 * G1 + G2 * G2) <= GRAD_TOL * scale:
+            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        # two candidate steps at full length: the true Newton step and the
+        # kink-preconditioned one (exact at the face-normal kinks of blocky shapes); take
+        # the lower if it decreases g enough, else backtrack along the true Newton step
+        s1, s2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, False)
+        if -(G1 * s1 + G2 * s2) <= VALUE_TOL * scale and math.sqrt(s1 * s1 + s2 * s2) <= ANGLE_TOL:
+            # the predicted decrease is at round-off level of g and the step below the
+            # angle tolerance: converged (g itself can no longer confirm a decrease)
+            tx, ty, tz = _normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+            r = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] <= g + VALUE_TOL * scale:
+                nx, ny, nz = tx, ty, tz
+                g, pix, piy, piz, pjx, pjy, pjz = r
+            return (2 if g < 0.0 else 1), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
+        best_g = math.inf
+        for cand in range(2):
+            c1, c2 = (s1, s2) if cand == 0 else (k1, k2)
+            clen = math.sqrt(c1 * c1 + c2 * c2)
+            if clen > MAX_STEP:
+                continue
+            tx, ty, tz = _normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+            rc = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if (rc[0] <= g + 1e-4 * (G1 * c1 + G2 * c2) or rc[0] < 0.0) and rc[0] < best_g:
+                best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
+        if best_g < math.inf:
+            nx, ny, nz = bx, by, bz
+            g, pix, piy, piz, pjx, pjy, pjz = r
+            if best_len < STEP_TOL:
+                if g < 0.0:
+                    return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                ok = _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+                return (1 if ok else 0), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            continue
+        slen = math.sqrt(s1 * s1 + s2 * s2)
+        if slen > MAX_STEP:
+            s1 *= MAX_STEP / slen
+            s2 *= MAX_STEP / slen
+            slen = MAX_STEP
+        slope = G1 * s1 + G2 * s2  # directional derivative along the step (< 0)
+        alpha = 1.0
+        accepted = False
+        for _ in range(60):
+            tx = nx + alpha * (s1 * e1x + s2 * e2x)
+            ty = ny + alpha * (s1 * e1y + s2 * e2y)
+            tz = nz + alpha * (s1 * e1z + s2 * e2z)
+            tx, ty, tz = _normalized(tx, ty, tz)
+            r = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] <= g + 1e-4 * alpha * slope or r[0] < 0.0:
+                accepted = True
+                break
+            alpha *= 0.5
+            if alpha * slen < 1e-16:
+                break
+        if not accepted:
+            # no decrease along the Newton direction: either a minimum at round-off level
+            # or a near-kink of g (blocky faces) that Newton cannot resolve
+            if math.sqrt(G1 * G1 + G2 * G2) <= 1e-9 * scale:
+                return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        nx, ny, nz = tx, ty, tz
+        g, pix, piy, piz, pjx, pjy, pjz = r
+        if alpha * slen < STEP_TOL:
+            if g < 0.0:
+                return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            ok = _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+            return (1 if ok else 0), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+    if g < 0.0:
+        return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+    return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+
+
+@njit(cache=True)
+def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
+    """Derivative-free fallback: compass search with 8 tangent directions, a sufficient
+    decrease of 1e-4 step^2 size per move, and halving steps down to FALLBACK_MIN_STEP
+    rad (Kolda, Lewis & Torczon, SIAM Review 45, 385, 2003). Terminates at a local
+    minimum of g to that step (and after at most 20 000 evaluations)."""
+    g, pix, piy, piz, pjx, pjy, pjz = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    evals = 1
+    c = math.sqrt(0.5)
+    while step > FALLBACK_MIN_STEP and g >= 0.0 and evals < 20000:
+        e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+        improved = False
+        for k in range(8):
+            if k < 4:
+                u = 1.0 if k % 2 == 0 else -1.0
+                w1, w2 = (u, 0.0) if k < 2 else (0.0, u)
+            else:
+                w1 = c if k % 2 == 0 else -c
+                w2 = c if k < 6 else -c
+            tx, ty, tz = _normalized(nx + step * (w1 * e1x + w2 * e2x), ny + step * (w1 * e1y + w2 * e2y),
+                                     nz + step * (w1 * e1z + w2 * e2z))  # fmt: skip
+            r = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            evals += 1
+            if r[0] < g - 1e-4 * step * step * scale:  # sufficient decrease
+                nx, ny, nz = tx, ty, tz
+                g, pix, piy, piz, pjx, pjy, pjz = r
+                improved = True
+                break
+        if not improved:
+            step *= 0.5
+    return evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+
+
+@njit(cache=True)
+def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, out):
+    """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
+    e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is a previous normal (used if use_warm).
+    ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz, px, py, pz,
+    Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points and returns (status, newton
+    iterations, fallback used, fallback still unconverged, rejected by bounding sphere,
+    rejected by OBB)."""
+    dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if dist >= ri + rj:
+        return APART, 0, False, False, True, False
+    sphere_i = si[0] == si[1] == si[2] and si[3] == 2.0 and si[4] == 2.0
+    sphere_j = sj[0] == sj[1] == sj[2] and sj[3] == 2.0 and sj[4] == 2.0
+    if sphere_i and sphere_j:
+        overlap = si[0] + sj[0] - dist
+        if overlap <= 0.0:
+            return APART, 0, False, False, False, False
+        nx, ny, nz = (dx / dist, dy / dist, dz / dist) if dist > 0.0 else (0.0, 0.0, 1.0)
+        _fill(out, overlap, nx, ny, nz, xi, si[0] * nx, si[0] * ny, si[0] * nz,
+              dx - sj[0] * nx, dy - sj[0] * ny, dz - sj[0] * nz)  # fmt: skip
+        return TOUCHING, 0, False, False, False, False
+    if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
+        return APART, 0, False, False, False, True
+    scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
+    # starting direction
+    if use_warm:
+        nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
+        g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
+    else:
+        if dist > 0.0:
+            nx, ny, nz = dx / dist, dy / dist, dz / dist
+        else:
+            nx, ny, nz = 0.0, 0.0, 1.0
+        g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
+    # alternative starts from the boxes' separating axes: all 15 on a cold start; when
+    # warm, only the axis of least box overlap (catches a switch of the deepest face)
+    best_axis = 0
+    for k in range(15):
+        if obb_axes[k, 3] < obb_axes[best_axis, 3]:
+            best_axis = k
+    for k in range(15):
+        if obb_axes[k, 3] == math.inf or (use_warm and k != best_axis):
+            continue
+        g = _g_eval(obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2], qi, si, qj, sj, dx, dy, dz)[0]
+        if g < g0:
+            g0 = g
+            nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
+    if g0 < 0.0:
+        return APART, 0, False, False, False, False
+    conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton(
+        nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
+    )
+    fallback = False
+    unconverged = False
+    if conv == 0:
+        fallback = True
+        evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _pattern_search(
+            nx, ny, nz, qi, si, qj, sj, dx, dy, dz, 0.05, scale
+        )
+        unconverged = evals >= 20000
+        # polish with Newton from the pattern-search point
+        conv, it2, g2, mx, my, mz, a0, a1, a2, b0, b1, b2 = _newton(
+            nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
+        )
+        iters += it2
+        if g2 <= g:
+            g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
+    if g <= 0.0:
+        return APART, iters, fallback, unconverged, False, False
+    _fill(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
+    return TOUCHING, iters, fallback, unconverged, False, False
+
+
+@njit(cache=True, inline="always")
+def _fill(out, overlap, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz):
+    out[0] = overlap
+    out[1] = nx
+    out[2] = ny
+    out[3] = nz
+    out[4] = xi[0] + 0.5 * (pix + pjx)
+    out[5] = xi[1] + 0.5 * (piy + pjy)
+    out[6] = xi[2] + 0.5 * (piz + pjz)
+    out[7] = xi[0] + pix
+    out[8] = xi[1] + piy
+    out[9] = xi[2] + piz
+    out[10] = xi[0] + pjx
+    out[11] = xi[1] + pjy
+    out[12] = xi[2] + pjz
+
+
+@njit(cache=True)
+def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
+    """Contact of a superquadric (centre x (m), orientation q, shape s) with the plane
+    through p with unit normal n pointing to the side where particles live.
+
+    Exact: the deepest point is the support point along -n. Fills out = (overlap,
+    normal (particle -> wall, = -n), contact point, deepest point P_i, its projection on
+    the plane) and returns TOUCHING or APART."""
+    dist = (x[0] - px) * nx + (x[1] - py) * ny + (x[2] - pz) * nz
+    if s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0:
+        overlap = s[0] - dist
+        dix, diy, diz = -s[0] * nx, -s[0] * ny, -s[0] * nz
+    else:
+        bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], -nx, -ny, -nz)
+        sx, sy, sz, h = support_point_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
+        dix, diy, diz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
+        overlap = h - dist
+    if overlap <= 0.0:
+        return APART
+    # deepest point P_i = x + di; its projection on the plane is P_i + overlap n
+    _fill(out, overlap, -nx, -ny, -nz, x, dix, diy, diz, dix + overlap * nx, diy + overlap * ny,
+          diz + overlap * nz)  # fmt: skip
+    return TOUCHING
+
+
+# --- the per-step pair loop ---------------------------------------------------------------
+# per-pair flag bits
+FLAG_FALLBACK = 1
+FLAG_REJECTED_SPHERE = 2
+FLAG_REJECTED_OBB = 4
+FLAG_UNCONVERGED = 8  # even the fallback hit its evaluation cap (never seen in tests)
+
+
+def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, warm, warm_valid, out, touching, iterations,
+                  flags):  # fmt: skip
+    """Narrow phase over a pair list (rows into the store). Per pair: touching (bool),
+    out (13 doubles, see superquadric_pair), Newton iterations and FLAG_* bits."""
+    for k in prange(pairs_i.shape[0]):
+        i = pairs_i[k]
+        j = pairs_j[k]
+        si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
+        scratch = np.empty((15, 4))
+        status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
+            x[i], q[i], si, radius[i], x[j], q[j], sj, radius[j], warm[k], warm_valid[k], scratch, out[k]
+        )
+        touching[k] = status == TOUCHING
+        iterations[k] = it
+        flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
+            FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
+
+
+detect_pairs = kernel(_detect_pairs)
+
+
+def _detect_planes(n, x, q, semi_axes, blockiness, planes, out, touching):
+    """Every particle row against every plane (planes: (m, 6) point, unit normal)."""
+    m = planes.shape[0]
+    for k in prange(n * m):
+        i = k // m
+        w = k % m
+        s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        touching[k] = plane_contact(x[i], q[i], s, planes[w, 0], planes[w, 1], planes[w, 2], planes[w, 3],
+                                    planes[w, 4], planes[w, 5], out[k]) == TOUCHING  # fmt: skip
+
+
+detect_planes = kernel(_detect_planes)

@@ -1,0 +1,193 @@
+"""Contact detection against the independent support-function-duality reference."""
+
+import pathlib
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.rotation import axis_angle_to_quat, random_quaternions, rotation_matrix
+
+from .reference import penetration_depth_reference, support_value
+
+DATA = pathlib.Path(__file__).parent / "data" / "contact_reference.npz"
+BAND = 1e-9  # relative to the pair's largest semi-axis: "touching" tolerance band
+
+
+def _shape(row):
+    return sqdem.Superquadric(tuple(row[:3]), tuple(row[3:]))
+
+
+def _check(si, qi, sj, xj, qj, depth, normal, failures, label):
+    size = max(si.semi_axes + sj.semi_axes)
+    c = sqdem.detect_contact(si, np.zeros(3), qi, sj, xj, qj)
+    if depth > BAND * size:
+        if c is None:
+            failures.append(f"{label}: missed contact, depth {depth:.3e}")
+            return None
+        rel = abs(c.overlap - depth) / depth
+        angle = np.degrees(np.arccos(np.clip(c.normal @ normal, -1, 1)))
+        if rel > 0.02 or angle > 1.0:
+            failures.append(f"{label}: overlap {c.overlap:.6e} vs {depth:.6e} ({rel:.1e}), normal off {angle:.3f} deg")
+        return rel, angle, c.iterations, c.fallback
+    if depth < -BAND * size and c is not None:
+        failures.append(f"{label}: contact {c.overlap:.3e} reported for a pair {-depth:.3e} apart")
+    return None
+
+
+@pytest.mark.skipif(not DATA.exists(), reason="run tests/data/make_contact_reference.py")
+def test_against_stored_reference(record_property):
+    d = np.load(DATA)
+    failures, results = [], []
+    families = {}
+    for k in range(len(d["depth"])):
+        si, sj = _shape(d["shape_i"][k]), _shape(d["shape_j"][k])
+        r = _check(si, d["q_i"][k], sj, d["x_j"][k], d["q_j"][k], d["depth"][k], d["normal"][k], failures,
+                   f"case {k} ({d['family'][k]})")  # fmt: skip
+        families[str(d["family"][k])] = families.get(str(d["family"][k]), 0) + 1
+        if r is not None:
+            results.append(r)
+    res = np.array(results)
+    summary = dict(cases=len(d["depth"]), touching=len(res), max_overlap_rel_err=float(res[:, 0].max()),
+                   max_normal_err_deg=float(res[:, 1].max()), mean_iterations=float(res[:, 2].mean()),
+                   fallback_fraction=float(res[:, 3].mean()), families=families)  # fmt: skip
+    record_property("summary", summary)
+    print(summary)
+    assert not failures, "\n".join(failures[:20])
+    assert len(d["depth"]) >= 1400 and (d["depth"] < 0).sum() >= 150 and len(res) >= 1000
+    assert res[:, 3].any()  # some cases go through the fallback, and are right too
+
+
+def test_live_reference_random_pairs(rng):
+    """A fresh batch solved by the reference here, so the stored data cannot go stale."""
+    failures = []
+    for k in range(12):
+        si = sqdem.Superquadric(tuple(rng.uniform(0.4, 1.5, 3)), tuple(rng.uniform(2, 20, 2)))
+        sj = sqdem.Superquadric(tuple(rng.uniform(0.4, 1.5, 3)), tuple(rng.uniform(2, 20, 2)))
+        qi, qj = random_quaternions(2, rng)
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        # place j a little inside the touching distance along u
+        lo, hi = 0.0, si.bounding_radius + sj.bounding_radius
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+        xj = u * (hi - rng.choice([-1, 1]) * 10 ** rng.uniform(-6, -2))
+        depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
+        _check(si, qi, sj, xj, qj, depth, normal, failures, f"live {k}")
+    assert not failures, "\n".join(failures)
+
+
+def test_spheres_exact(rng):
+    for _ in range(200):
+        ri, rj = rng.uniform(0.1, 2.0, 2)
+        xi = rng.uniform(-1, 1, 3)
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        xj = xi + u * (ri + rj) * rng.uniform(0.9, 1.1)
+        c = sqdem.detect_contact(sqdem.Superquadric.sphere(ri), xi, random_quaternions(1, rng)[0],
+                                 sqdem.Superquadric.sphere(rj), xj, random_quaternions(1, rng)[0])  # fmt: skip
+        dx, dy, dz = xj - xi
+        dist = float(np.sqrt(dx * dx + dy * dy + dz * dz))  # d = |x_j - x_i|, correctly rounded terms
+        if ri + rj - dist > 0:
+            assert c.overlap == ri + rj - dist  # exactly
+            np.testing.assert_allclose(c.normal, (xj - xi) / dist, rtol=1e-15)
+            np.testing.assert_allclose(c.point_i, xi + ri * c.normal, atol=1e-15)
+            np.testing.assert_allclose(c.point_j, xj - rj * c.normal, atol=1e-15)
+        else:
+            assert c is None
+
+
+def test_swap_gives_same_overlap_opposite_normal(rng):
+    for _ in range(100):
+        si = sqdem.Superquadric(tuple(rng.uniform(0.5, 1.5, 3)), tuple(rng.uniform(2, 12, 2)))
+        sj = sqdem.Superquadric(tuple(rng.uniform(0.5, 1.5, 3)), tuple(rng.uniform(2, 12, 2)))
+        qi, qj = random_quaternions(2, rng)
+        xi, xj = rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.5, 0.5, 3) + [1.2, 0, 0]
+        a = sqdem.detect_contact(si, xi, qi, sj, xj, qj)
+        b = sqdem.detect_contact(sj, xj, qj, si, xi, qi)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a.overlap == b.overlap
+            np.testing.assert_array_equal(a.normal, -b.normal)
+            np.testing.assert_array_equal(a.point, b.point)
+
+
+def test_blocky_face_to_face_and_edge():
+    cube = sqdem.Superquadric((1.0, 1.0, 1.0), (20.0, 20.0))
+    q = axis_angle_to_quat([1, 2, 3], 0.4)
+    r = rotation_matrix(q)
+    for depth in (1e-7, 1e-4, 0.05):
+        # centred: by symmetry the overlap is the depth along the face normal
+        c = sqdem.detect_contact(cube, np.zeros(3), q, cube, r @ np.array([2.0 - depth, 0.0, 0.0]), q)
+        assert c.overlap == pytest.approx(depth, abs=1e-14) and c.normal @ r[:, 0] > 1 - 1e-12
+        # offset along the face: the rounded rims make the true depth smaller; the reference says how much
+        for offset in (0.3, 0.9):
+            xj = r @ np.array([2.0 - depth, offset, -offset / 2])
+            c = sqdem.detect_contact(cube, np.zeros(3), q, cube, xj, q)
+            ref, normal = penetration_depth_reference(cube, np.zeros(3), q, cube, xj, q)
+            assert c.overlap == pytest.approx(ref, rel=1e-3) and c.normal @ normal > np.cos(np.radians(0.01))
+    # edge (cube turned 45 degrees about z) onto a face: overlap along x
+    qj = axis_angle_to_quat([0, 0, 1], np.pi / 4)
+    reach = support_value((1, 1, 1), (20, 20), np.array([[-np.sqrt(0.5), np.sqrt(0.5), 0.0]]))[0]
+    for depth in (1e-6, 1e-3, 0.03):
+        c = sqdem.detect_contact(cube, np.zeros(3), [1, 0, 0, 0], cube, [1.0 + reach - depth, 0.0, 0.0], qj)
+        assert c.overlap == pytest.approx(depth, abs=1e-14)
+        np.testing.assert_allclose(c.normal, [1, 0, 0], atol=1e-9)
+
+
+def test_needles_stacked_and_side_by_side():
+    needle = sqdem.Superquadric((0.2, 0.2, 1.0), (2.0, 2.0))
+    qx = axis_angle_to_quat([0, 1, 0], np.pi / 2)  # long axis along world x
+    # parallel, stacked in z: overlap 0.4 - 0.399 along z
+    c = sqdem.detect_contact(needle, [0, 0, 0], qx, needle, [0.0, 0.0, 0.399], qx)
+    assert c.overlap == pytest.approx(0.001, rel=1e-9) and abs(c.normal[2]) == pytest.approx(1.0, abs=1e-9)
+    # blocky 5:1 rods side by side, offset by half their length: the end-to-end local
+    # minimum of g (overlap ~1 along x) must not be taken for the contact (~0.002 along y)
+    rod = sqdem.Superquadric((0.2, 0.2, 1.0), (10.0, 2.0))
+    xj = np.array([1.0, 0.398, 0.0])
+    c = sqdem.detect_contact(rod, [0, 0, 0], qx, rod, xj, qx)
+    depth, normal = penetration_depth_reference(rod, np.zeros(3), qx, rod, xj, qx)
+    assert depth < 0.003 and c.overlap == pytest.approx(depth, rel=1e-6)
+    assert np.degrees(np.arccos(min(1.0, c.normal @ normal))) < 1e-3
+
+
+def test_warm_start_converges_faster(rng):
+    si = sqdem.Superquadric((1.0, 0.7, 0.5), (6.0, 4.0))
+    qi, qj = random_quaternions(2, rng)
+    xj = np.array([1.2, 0.3, 0.2])
+    cold = sqdem.detect_contact(si, np.zeros(3), qi, si, xj, qj)
+    warm = sqdem.detect_contact(si, np.zeros(3), qi, si, xj + 1e-5, qj, warm_normal=cold.normal)
+    assert warm.iterations <= 3 < cold.iterations or warm.iterations < cold.iterations
+    assert warm.overlap == pytest.approx(cold.overlap, abs=2e-5)
+
+
+def test_wall_contact_against_support_reference(rng):
+    for _ in range(200):
+        shape = sqdem.Superquadric(tuple(rng.uniform(0.5, 2.0, 3)), tuple(rng.uniform(2, 20, 2)))
+        q = random_quaternions(1, rng)[0]
+        n = rng.standard_normal(3)
+        n /= np.linalg.norm(n)
+        p = rng.uniform(-1, 1, 3)
+        x = p + n * rng.uniform(0.2, 2.5)
+        reach = support_value(shape.semi_axes, shape.blockiness, (rotation_matrix(q).T @ -n)[None])[0]
+        depth = reach - (x - p) @ n
+        c = sqdem.detect_wall_contact(shape, x, q, p, n)
+        if depth > 0:
+            assert c.overlap == pytest.approx(depth, rel=1e-12, abs=1e-14)
+            np.testing.assert_allclose(c.normal, -n, atol=1e-15)
+            assert (c.point_i - p) @ n == pytest.approx(-depth, abs=1e-12)  # deepest point, below the plane
+            assert shape.inside_outside((rotation_matrix(q).T @ (c.point_i - x))[None])[0] == pytest.approx(1, 1e-9)
+        else:
+            assert c is None
+    ball = sqdem.Superquadric.sphere(0.5)
+    c = sqdem.detect_wall_contact(ball, [0, 0, 0.4], [1, 0, 0, 0], [0, 0, 0], [0, 0, 1])
+    assert c.overlap == 0.5 - 0.4
+
+
+def test_bad_input():
+    s = sqdem.Superquadric((1, 1, 1))
+    with pytest.raises(ValueError, match="x_j"):
+        sqdem.detect_contact(s, [0, 0, 0], [1, 0, 0, 0], s, [0, 0], [1, 0, 0, 0])
+    with pytest.raises(ValueError, match="shape"):
+        sqdem.detect_contact("ball", [0, 0, 0], [1, 0, 0, 0], s, [0, 0, 1], [1, 0, 0, 0])

@@ -1,0 +1,133 @@
+"""Broad phase and the contact loop against brute-force references."""
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.comm import SerialComm
+from sqdem.domain import Domain
+from sqdem.neighbor import NeighborList
+from sqdem.particles import ParticleStore
+from sqdem.rotation import random_quaternions
+
+from .reference import brute_force_pairs
+
+MAT = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.5)
+
+
+def _polydisperse_store(rng, n, box, ratio):
+    store = ParticleStore()
+    radii = np.exp(rng.uniform(0, np.log(ratio), n)) * (1e-3 if ratio < 2 else 0.3e-3)
+    for r in np.unique(np.round(radii, 5)):  # a handful of shapes
+        k = int(np.sum(np.round(radii, 5) == r))
+        shape = sqdem.Superquadric((r, 0.8 * r, 1.2 * r), (rng.uniform(2, 8), rng.uniform(2, 8)))
+        store.add(shape, 2500.0, rng.uniform(0, 1, (k, 3)) * box, random_quaternions(k, rng))
+    return store
+
+
+def _minimum_image_pairs(store, domain, skin):
+    """Independent O(N^2) search over locals with minimum-image distances."""
+    x, r, ids = store.array("x"), store.array("bounding_radius"), store.array("id")
+    i, j = np.triu_indices(len(x), k=1)
+    d = domain.minimum_image(x[j] - x[i])
+    keep = np.linalg.norm(d, axis=1) < r[i] + r[j] + skin
+    return {(int(min(a, b)), int(max(a, b))) for a, b in zip(ids[i[keep]], ids[j[keep]], strict=True)}
+
+
+@pytest.mark.parametrize("periodic", [(False, False, False), (True, True, False), (True, True, True)])
+@pytest.mark.parametrize("ratio", [1.0, 8.0])
+def test_pairs_equal_brute_force(periodic, ratio, rng):
+    box = np.array([0.03, 0.025, 0.02])
+    store = _polydisperse_store(rng, 1500, box, ratio)
+    domain = Domain((0, 0, 0), box, periodic)
+    skin = 3e-4
+    nl = NeighborList(skin)
+    cutoff = 2 * store.array("bounding_radius").max() + skin
+    SerialComm(domain).borders(store, cutoff)
+    nl.build(store)
+    ids = store.array("id", ghosts=True)
+    got = {(int(min(a, b)), int(max(a, b))) for a, b in zip(ids[nl.pairs_i], ids[nl.pairs_j], strict=True)}
+    assert len(got) == len(nl.pairs_i)  # no duplicates
+    x, radius = store.array("x", ghosts=True), store.array("bounding_radius", ghosts=True)
+    assert got == brute_force_pairs(x, radius, ids, store.n_local, skin)
+    assert got == _minimum_image_pairs(store, domain, skin)
+    assert len(got) > 1000
+
+
+def test_rebuild_trigger(rng):
+    store = _polydisperse_store(rng, 100, np.array([0.01] * 3), 1.0)
+    nl = NeighborList(1e-3)
+    assert nl.needs_rebuild(store)
+    nl.build(store)
+    assert not nl.needs_rebuild(store)
+    store.array("x")[7, 2] += 0.49e-3
+    assert not nl.needs_rebuild(store)
+    store.array("x")[7, 2] += 0.02e-3
+    assert nl.needs_rebuild(store)
+
+
+def test_periodic_ghost_forward_and_reverse(rng):
+    store = _polydisperse_store(rng, 300, np.array([0.02] * 3), 2.0)
+    domain = Domain((0, 0, 0), (0.02,) * 3, (True, True, True))
+    comm = SerialComm(domain)
+    comm.borders(store, 0.004)
+    assert store.n_ghost > 0
+    # every ghost sits at its owner's position plus a multiple of the box length
+    ids = store.array("id", ghosts=True)
+    x = store.array("x", ghosts=True)
+    owner = {int(i): k for k, i in enumerate(store.array("id"))}
+    rows = np.arange(store.n_local, store.n_total)
+    shift = x[rows] - x[[owner[int(i)] for i in ids[rows]]]
+    np.testing.assert_allclose(shift / 0.02, np.round(shift / 0.02), atol=1e-12)
+    # forward: move the owners, ghosts follow
+    store.array("x")[:] += 1e-5
+    comm.forward(store)
+    shift2 = x[rows] - store.array("x")[[owner[int(i)] for i in ids[rows]]]
+    np.testing.assert_allclose(shift2, shift, atol=1e-15)
+    # reverse: a unit force on every ghost lands on its owner, summed over its images
+    store.full("f")[: store.n_total] = 0.0
+    store.full("f")[store.n_local : store.n_total, 0] = 1.0
+    comm.reverse(store)
+    images = np.bincount([owner[int(i)] for i in ids[rows]], minlength=store.n_local)
+    np.testing.assert_array_equal(store.array("f")[:, 0], images)
+    assert np.all(store.full("f")[store.n_local : store.n_total] == 0)
+    with pytest.raises(ValueError, match="too short for a periodic axis"):
+        comm.borders(store, 0.011)
+
+
+def test_simulation_contacts_equal_all_pairs_reference(rng):
+    """The whole contact loop (ghosts, list, mid and narrow phase) finds exactly the
+    contacts an O(N^2) loop of detect_contact over minimum images finds."""
+    box = np.array([0.012, 0.012, 0.012])
+    sim = sqdem.Simulation(box=((0, 0, 0), box), periodic=(True, True, False), dt=1e-6, gravity=(0, 0, 0))
+    shapes = [sqdem.Superquadric((1e-3, 1e-3, 1e-3), (4, 4)), sqdem.Superquadric((1.5e-3, 0.6e-3, 0.8e-3), (10, 3)),
+              sqdem.Superquadric.sphere(0.9e-3)]  # fmt: skip
+    for shape in shapes:
+        sim.add_particles(shape, MAT, rng.uniform(0, 1, (60, 3)) * box, random_quaternions(60, rng))
+    sim.run(0)
+    st = sim.state()
+    by_id = {int(i): k for k, i in enumerate(st["ids"])}
+    shape_of = {}
+    for k, i in enumerate(sim.store.array("id")):
+        shape_of[int(i)] = shapes[int(sim.store.array("type")[k])]
+    dom = sim.domain
+    expected = {}
+    ids = st["ids"]
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            d = dom.minimum_image(st["positions"][b] - st["positions"][a])
+            c = sqdem.detect_contact(shape_of[int(ids[a])], st["positions"][a], st["orientations"][a],
+                                     shape_of[int(ids[b])], st["positions"][a] + d, st["orientations"][b])  # fmt: skip
+            if c is not None:
+                expected[(int(ids[a]), int(ids[b]))] = c.overlap
+    got = {}
+    for ia, ib, ov in zip(sim.contacts["ids_i"], sim.contacts["ids_j"], sim.contacts["overlap"], strict=True):
+        got[(int(min(ia, ib)), int(max(ia, ib)))] = ov
+    assert set(got) == set(expected) and len(got) > 20
+    for key, ov in got.items():
+        assert ov == pytest.approx(expected[key], rel=1e-6)
+    stats = sim.stats
+    assert stats["pairs_listed"] == stats["rejected_bounding_sphere"] + stats["rejected_obb"] + stats[
+        "narrow_phase_calls"]  # fmt: skip
+    assert stats["contacts"] == len(got)
+    _ = by_id
