@@ -172,6 +172,23 @@ def inside_outside_scalar(x: float, y: float, z: float, a: float, b: float, c: f
     return xy ** (e1 / e2) + (abs(z) / c) ** e1
 
 
+@njit(cache=True, inline="always")
+def _qnorm(x, y, q):
+    """||(x, y)||_q for x, y >= 0, overflow-safe; exact sqrt path for q = 2 (no pow)."""
+    if q == 2.0:
+        return math.sqrt(x * x + y * y)
+    m = max(x, y)
+    if m == 0.0:
+        return 0.0
+    return m * ((x / m) ** q + (y / m) ** q) ** (1.0 / q)
+
+
+@njit(cache=True, inline="always")
+def _pow_or_identity(t, p):
+    """t^p, without pow when p = 1 (ellipsoidal exponents)."""
+    return t if p == 1.0 else t**p
+
+
 @njit(cache=True)
 def support_point_scalar(nx: float, ny: float, nz: float, a: float, b: float, c: float, e1: float, e2: float):
     """Support point (m, body frame) of the superquadric in body direction n, and h(n).
@@ -183,21 +200,15 @@ def support_point_scalar(nx: float, ny: float, nz: float, a: float, b: float, c:
     q1 = e1 / (e1 - 1.0)
     q2 = e2 / (e2 - 1.0)
     ax, by, cz = abs(a * nx), abs(b * ny), abs(c * nz)
-    # inner norm w = ||(ax, by)||_q2, scaled to avoid under/overflow
-    m_xy = max(ax, by)
-    if m_xy > 0.0:
-        w = m_xy * ((ax / m_xy) ** q2 + (by / m_xy) ** q2) ** (1.0 / q2)
-    else:
-        w = 0.0
-    m = max(w, cz)
-    if m == 0.0:
+    w = _qnorm(ax, by, q2)  # inner norm ||(a nx, b ny)||_q2
+    h = _qnorm(w, cz, q1)
+    if h == 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    h = m * ((w / m) ** q1 + (cz / m) ** q1) ** (1.0 / q1)
-    dh_dw = (w / h) ** (q1 - 1.0)
-    pz = c * math.copysign((cz / h) ** (q1 - 1.0), nz)
+    dh_dw = _pow_or_identity(w / h, q1 - 1.0)
+    pz = c * math.copysign(_pow_or_identity(cz / h, q1 - 1.0), nz)
     if w > 0.0:
-        px = a * math.copysign(dh_dw * (ax / w) ** (q2 - 1.0), nx)
-        py = b * math.copysign(dh_dw * (by / w) ** (q2 - 1.0), ny)
+        px = a * math.copysign(dh_dw * _pow_or_identity(ax / w, q2 - 1.0), nx)
+        py = b * math.copysign(dh_dw * _pow_or_identity(by / w, q2 - 1.0), ny)
     else:
         px = 0.0
         py = 0.0
@@ -391,14 +402,16 @@ def _qnorm_parts(v0, v1, q, kink_scaled):
     d_k/(q-1): near a face normal of a blocky shape h behaves like |t|^q, where the true
     Hessian makes Newton overshoot by 1/(q-1); the scaled one makes the step exact."""
     a0, a1 = abs(v0), abs(v1)
-    m = max(a0, a1)
-    if m == 0.0:
+    f = _qnorm(a0, a1, q)
+    if f == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0
-    r0, r1 = a0 / m, a1 / m
-    f = m * (r0**q + r1**q) ** (1.0 / q)
     t0, t1 = max(a0 / f, _RATIO_FLOOR), max(a1 / f, _RATIO_FLOOR)
-    p0 = t0 ** (q - 2.0)
-    p1 = t1 ** (q - 2.0)
+    if q == 2.0:
+        p0 = 1.0
+        p1 = 1.0
+    else:
+        p0 = t0 ** (q - 2.0)
+        p1 = t1 ** (q - 2.0)
     u0 = math.copysign(p0 * t0 if a0 > 0.0 else 0.0, v0)  # (|v|/f)^(q-1)
     u1 = math.copysign(p1 * t1 if a1 > 0.0 else 0.0, v1)
     if kink_scaled and q < 2.0:

@@ -165,20 +165,31 @@ def _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
 
 @njit(cache=True)
 def _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
-    """Probe g at +-e1, +-e2 at 1e-3 and 1e-6 rad. A tiny Newton step is a minimum only if
-    no probe is lower: at the exact kinks of blocky shapes (a face normal) the Hessian is
-    huge and the step tiny even where g still falls steeply."""
+    """Probe g in 8 tangent directions at 1e-3, 1e-5 and 1e-7 rad. A tiny Newton step is a
+    minimum only if no probe is lower: at the exact kinks of blocky shapes (face normals)
+    the Hessian is huge and the step tiny even where g still falls, possibly only along
+    a diagonal of the tangent plane."""
     e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+    c = math.sqrt(0.5)
     eps = 1e-3
-    for _ in range(2):
-        for k in range(4):
-            u = eps if k % 2 == 0 else -eps
-            w1, w2 = (u, 0.0) if k < 2 else (0.0, u)
-            tx, ty, tz = _normalized(nx + w1 * e1x + w2 * e2x, ny + w1 * e1y + w2 * e2y, nz + w1 * e1z + w2 * e2z)
+    for _ in range(3):
+        for k in range(8):
+            w1, w2 = _compass(k, c)
+            tx, ty, tz = _normalized(nx + eps * (w1 * e1x + w2 * e2x), ny + eps * (w1 * e1y + w2 * e2y),
+                                     nz + eps * (w1 * e1z + w2 * e2z))  # fmt: skip
             if _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)[0] < g - 1e-14 * scale:
                 return False
-        eps = 1e-6
+        eps *= 1e-2
     return True
+
+
+@njit(cache=True, inline="always")
+def _compass(k, c):
+    """The k-th of 8 unit directions in the tangent plane (axes, then diagonals)."""
+    if k < 4:
+        u = 1.0 if k % 2 == 0 else -1.0
+        return (u, 0.0) if k < 2 else (0.0, u)
+    return (c if k % 2 == 0 else -c), (c if k < 6 else -c)
 
 
 @njit(cache=True)
@@ -226,9 +237,13 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
                 nx, ny, nz = tx, ty, tz
                 g, pix, piy, piz, pjx, pjy, pjz = r
             return (2 if g < 0.0 else 1), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-        k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
+        blocky = max(si[3], si[4], sj[3], sj[4]) > 2.0
+        if blocky:
+            k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
+        else:  # ellipsoids: no kinks, the preconditioned step is the Newton step
+            k1, k2 = s1, s2
         best_g = math.inf
-        for cand in range(2):
+        for cand in range(2 if blocky else 1):
             c1, c2 = (s1, s2) if cand == 0 else (k1, k2)
             clen = math.sqrt(c1 * c1 + c2 * c2)
             if clen > MAX_STEP:
@@ -297,12 +312,7 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
         e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
         improved = False
         for k in range(8):
-            if k < 4:
-                u = 1.0 if k % 2 == 0 else -1.0
-                w1, w2 = (u, 0.0) if k < 2 else (0.0, u)
-            else:
-                w1 = c if k % 2 == 0 else -c
-                w2 = c if k < 6 else -c
+            w1, w2 = _compass(k, c)
             tx, ty, tz = _normalized(nx + step * (w1 * e1x + w2 * e2x), ny + step * (w1 * e1y + w2 * e2y),
                                      nz + step * (w1 * e1z + w2 * e2z))  # fmt: skip
             r = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
