@@ -51,13 +51,16 @@ def make_pairs(shape, m, rng):
     return store, np.arange(m), np.arange(m, 2 * m)
 
 
-def run_pairs(store, pi, pj, warm, valid, threads):
+def run_pairs(store, pi, pj, warm, valid):
     m = len(pi)
     out = np.empty((m, 13))
     touching = np.empty(m, dtype=np.bool_)
     iters = np.empty(m, dtype=np.int32)
     flags = np.empty(m, dtype=np.int8)
-    kernel = detect_pairs.parallel if threads > 1 else detect_pairs.serial
+
+    def kernel(*a):  # the same dispatch as the step loop (threaded variant from 256 pairs)
+        detect_pairs(m, *a)
+
     args = (pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
             store.full("bounding_radius"), warm, valid, out, touching, iters, flags)  # fmt: skip
     kernel(*args)  # compile / warm caches
@@ -75,7 +78,7 @@ def narrow_phase(threads, m, rng):
     for name, shape in SHAPES.items():
         store, pi, pj = make_pairs(shape, m, rng)
         cold = np.zeros((m, 3))
-        dt, out, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.bool_), threads)
+        dt, out, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.bool_))
         print(f"| {name} | cold | {dt * 1e9:.0f} | {iters[touching].mean():.2f} | "
               f"{np.mean(flags[touching] & FLAG_FALLBACK > 0):.4f} | {touching.sum()} |")  # fmt: skip
         # next step: small rotation and motion, warm start from the solution
@@ -84,7 +87,7 @@ def narrow_phase(threads, m, rng):
         q[:] = quat_multiply(q, turn)
         store.array("x")[:] += rng.uniform(-1e-6, 1e-6, (2 * m, 3))
         warm = out[:, 1:4].copy()
-        dt, out, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.copy(), threads)
+        dt, out, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.copy())
         both = touching & touching2
         print(f"| {name} | warm | {dt * 1e9:.0f} | {iters[both].mean():.2f} | "
               f"{np.mean(flags[both] & FLAG_FALLBACK > 0):.4f} | {touching2.sum()} |")  # fmt: skip

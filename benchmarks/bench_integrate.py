@@ -1,8 +1,10 @@
 """Per-step cost of the step loop without contacts (gravity, rotation), for 1, 10^3 and
 10^5 particles, on 1 and 2 threads.
 
-Case: rounded boxes a, b, c = 1, 1.5, 2 mm, e1 = e2 = 4, random orientations, positions
-in a 1 m box, velocities and angular velocities random (|v| < 1 m/s, |w| < 50 rad/s),
+Case: rounded boxes a, b, c = 1, 1.5, 2 mm, e1 = e2 = 4, random orientations, on a cubic
+lattice of spacing 10 mm (no pairs within reach: the step loop runs its neighbour and
+contact machinery on an empty list), periodic in x and y, velocities and angular
+velocities random (|v| < 0.02 m/s so that no two meet during the run, |w| < 50 rad/s),
 dt = 1e-5 s, gravity -9.81 z, default rotation integrator. Time = wall time of
 sim.run(steps) after a warm-up run (JIT compilation excluded; reported separately).
 
@@ -26,8 +28,12 @@ SHAPE = sqdem.Superquadric((1e-3, 1.5e-3, 2e-3), (4.0, 4.0))
 
 
 def build(n, rng):
-    sim = sqdem.Simulation(box=((0, 0, -1e3), (1, 1, 1e3)), periodic=(True, True, False), dt=1e-5)
-    sim.add_particles(SHAPE, MAT, rng.uniform(0, 1, (n, 3)), random_quaternions(n, rng), rng.uniform(-0.5, 0.5, (n, 3)),
+    side = max(int(np.ceil(n ** (1 / 3))), 3)
+    spacing = 0.01
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)[:n]
+    length = side * spacing
+    sim = sqdem.Simulation(box=((0, 0, -1e3), (length, length, 1e3)), periodic=(True, True, False), dt=1e-5)
+    sim.add_particles(SHAPE, MAT, (grid + 0.5) * spacing, random_quaternions(n, rng), rng.uniform(-0.01, 0.01, (n, 3)),
                       rng.uniform(-30, 30, (n, 3)))  # fmt: skip
     return sim
 

@@ -1,6 +1,6 @@
 """Numba helpers: one kernel source, a serial and a threaded compiled variant.
 
-Threads only pay above a few thousand particles (a parallel launch costs microseconds),
+Threads pay from a few hundred rows (a parallel launch costs 1-2 µs, measured),
 so each per-particle kernel is compiled twice from the same Python source and the
 variant is picked by the particle count. ``prange`` is a plain ``range`` in the serial
 variant.
@@ -13,7 +13,7 @@ import types
 from numba import njit
 
 #: Below this many rows a kernel runs single-threaded.
-PARALLEL_THRESHOLD = 4096
+PARALLEL_THRESHOLD = 256
 
 
 class Kernel:

@@ -22,8 +22,9 @@ import numpy as np
 @dataclass
 class _Swap:
     rows: np.ndarray  # source rows (locals or earlier ghosts)
-    shift: np.ndarray  # (3,) m
+    shift: np.ndarray  # (len(rows), 3) m
     first: int  # first ghost row filled by this swap
+    ghost_rows: np.ndarray  # first, first + 1, ...
 
 
 class SerialComm:
@@ -52,11 +53,13 @@ class SerialComm:
             x = store.array("x", ghosts=True)[:, axis]
             for rows, sign in ((np.flatnonzero(x < dom.lo[axis] + cutoff), 1.0),
                                (np.flatnonzero(x >= dom.hi[axis] - cutoff), -1.0)):  # fmt: skip
-                shift = np.zeros(3)
-                shift[axis] = sign * length
+                if len(rows) == 0:
+                    continue
+                shift = np.zeros((len(rows), 3))
+                shift[:, axis] = sign * length
                 first = store.n_total
                 store.unpack_border(store.pack_border(rows, shift))
-                self.swaps.append(_Swap(rows, shift, first))
+                self.swaps.append(_Swap(rows, shift, first, np.arange(first, first + len(rows))))
 
     def forward(self, store) -> None:
         """Refresh ghost positions and orientations (and velocities) from their sources."""
@@ -67,7 +70,6 @@ class SerialComm:
         """Add ghost forces and torques into their sources (then zero them)."""
         f, torque = store.full("f"), store.full("torque")
         for sw in reversed(self.swaps):
-            ghost_rows = np.arange(sw.first, sw.first + len(sw.rows))
-            store.unpack_reverse(sw.rows, store.pack_reverse(ghost_rows))
-            f[ghost_rows] = 0.0
-            torque[ghost_rows] = 0.0
+            store.unpack_reverse(sw.rows, store.pack_reverse(sw.ghost_rows))
+            f[sw.ghost_rows] = 0.0
+            torque[sw.ghost_rows] = 0.0

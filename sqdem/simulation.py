@@ -54,6 +54,12 @@ STAT_NAMES = (
 
 log = logging.getLogger("sqdem")
 
+_NO_CONTACTS: dict[str, np.ndarray] = {
+    name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
+                   else np.int64)
+    for name in ("rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point")
+}  # fmt: skip
+
 
 class Simulation:
     """A DEM simulation of superquadric particles (SI units).
@@ -214,6 +220,9 @@ class Simulation:
         """Mid and narrow phase over the pair list; statistics; warm starts for next step."""
         nb, s = self.neighbor, self.store
         n_pairs = len(nb.pairs_i)
+        if n_pairs == 0:
+            self.contacts = _NO_CONTACTS
+            return
         out = np.empty((n_pairs, 13))
         touching = np.empty(n_pairs, dtype=np.bool_)
         iterations = np.empty(n_pairs, dtype=np.int32)

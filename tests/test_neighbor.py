@@ -131,3 +131,17 @@ def test_simulation_contacts_equal_all_pairs_reference(rng):
         "narrow_phase_calls"]  # fmt: skip
     assert stats["contacts"] == len(got)
     _ = by_id
+
+
+def test_contact_across_a_periodic_corner():
+    """Two cubes overlapping only through the periodic x-y corner of the box."""
+    box = 0.02
+    cube = sqdem.Superquadric((1e-3, 1e-3, 1e-3), (6, 6))
+    sim = sqdem.Simulation(box=((0, 0, 0), (box, box, box)), periodic=(True, True, True), dt=1e-6, gravity=(0, 0, 0))
+    sim.add_particles(cube, MAT, [[0.5e-3, 0.5e-3, 0.01], [box - 1.4e-3, box - 0.5e-3, 0.01]])
+    sim.run(0)
+    assert len(sim.contacts["overlap"]) == 1
+    image = np.array([-1.4e-3, -0.5e-3, 0.01])  # particle 1 seen from particle 0 across the faces
+    ref = sqdem.detect_contact(cube, [0.5e-3, 0.5e-3, 0.01], [1, 0, 0, 0], cube, image, [1, 0, 0, 0])
+    assert sim.contacts["overlap"][0] == pytest.approx(ref.overlap, rel=1e-12)
+    assert 0.0 < ref.overlap < 1e-4  # offset by half a face in y: less than the 1e-4 x-overlap

@@ -460,7 +460,9 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, warm, w
         j = pairs_j[k]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-        scratch = np.empty((15, 4))
+        # spheres never touch the scratch array: skip its allocation
+        both_spheres = si[0] == si[1] == si[2] and sj[0] == sj[1] == sj[2] and max(si[3], si[4], sj[3], sj[4]) == 2.0
+        scratch = np.empty((0 if both_spheres else 15, 4))
         status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
             x[i], q[i], si, radius[i], x[j], q[j], sj, radius[j], warm[k], warm_valid[k], scratch, out[k]
         )
