@@ -164,11 +164,13 @@ def _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
 
 
 @njit(cache=True)
-def _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
-    """Probe g in 8 tangent directions at 1e-3, 1e-5 and 1e-7 rad. A tiny Newton step is a
-    minimum only if no probe is lower: at the exact kinks of blocky shapes (face normals)
-    the Hessian is huge and the step tiny even where g still falls, possibly only along
-    a diagonal of the tangent plane."""
+def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
+    """Look for a lower g in 8 tangent directions at 1e-3, 1e-5 and 1e-7 rad around n.
+
+    This certifies the minima where Newton stops on a tiny step: at the exact kinks of
+    blocky shapes (face normals) the Hessian is huge and the step tiny even where g still
+    falls, possibly only along a diagonal of the tangent plane. Returns (found, n', g',
+    P_i', P_j') with the first lower point found (Newton resumes from it)."""
     e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
     c = math.sqrt(0.5)
     eps = 1e-3
@@ -177,10 +179,11 @@ def _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
             w1, w2 = _compass(k, c)
             tx, ty, tz = _normalized(nx + eps * (w1 * e1x + w2 * e2x), ny + eps * (w1 * e1y + w2 * e2y),
                                      nz + eps * (w1 * e1z + w2 * e2z))  # fmt: skip
-            if _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)[0] < g - 1e-14 * scale:
-                return False
+            r = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] < g - 1e-14 * scale:
+                return True, tx, ty, tz, r[0], r[1], r[2], r[3], r[4], r[5], r[6]
         eps *= 1e-2
-    return True
+    return False, nx, ny, nz, g, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True, inline="always")
@@ -243,6 +246,7 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
         else:  # ellipsoids: no kinks, the preconditioned step is the Newton step
             k1, k2 = s1, s2
         best_g = math.inf
+        best_cand = -1
         for cand in range(2 if blocky else 1):
             c1, c2 = (s1, s2) if cand == 0 else (k1, k2)
             clen = math.sqrt(c1 * c1 + c2 * c2)
@@ -252,14 +256,32 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
             rc = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if (rc[0] <= g + 1e-4 * (G1 * c1 + G2 * c2) or rc[0] < 0.0) and rc[0] < best_g:
                 best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
+                best_cand = cand
+        if best_g < math.inf and best_cand == 1:
+            # the preconditioned step undershoots where the minimum lies off the kink
+            # (it converges like a secant through the kink): extend it while g falls
+            c1, c2 = k1, k2
+            for _ in range(4):
+                c1 *= 2.0
+                c2 *= 2.0
+                clen = math.sqrt(c1 * c1 + c2 * c2)
+                if clen > MAX_STEP:
+                    break
+                tx, ty, tz = _normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+                rc = _g_eval(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+                if rc[0] >= best_g:
+                    break
+                best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
         if best_g < math.inf:
             nx, ny, nz = bx, by, bz
             g, pix, piy, piz, pjx, pjy, pjz = r
             if best_len < STEP_TOL:
                 if g < 0.0:
                     return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-                ok = _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
-                return (1 if ok else 0), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+                if not p[0]:
+                    return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
             continue
         slen = math.sqrt(s1 * s1 + s2 * s2)
         if slen > MAX_STEP:
@@ -281,19 +303,20 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
             alpha *= 0.5
             if alpha * slen < 1e-16:
                 break
-        if not accepted:
-            # no decrease along the Newton direction: either a minimum at round-off level
-            # or a near-kink of g (blocky faces) that Newton cannot resolve
-            if math.sqrt(G1 * G1 + G2 * G2) <= 1e-9 * scale:
-                return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-            return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-        nx, ny, nz = tx, ty, tz
-        g, pix, piy, piz, pjx, pjy, pjz = r
-        if alpha * slen < STEP_TOL:
+        if accepted:
+            nx, ny, nz = tx, ty, tz
+            g, pix, piy, piz, pjx, pjy, pjz = r
             if g < 0.0:
                 return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-            ok = _is_local_minimum(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
-            return (1 if ok else 0), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            if alpha * slen >= STEP_TOL:
+                continue
+        # no decrease along the Newton direction, or a tiny step: a minimum at round-off
+        # level, or a near-kink of g (blocky faces) that Newton cannot resolve; the probe
+        # tells which, and Newton resumes from a lower point if it finds one
+        p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+        if not p[0]:
+            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
     if g < 0.0:
         return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
     return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
