@@ -449,14 +449,18 @@ def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
         w_xx = k2 * (px - ux * ux) * a * a
         w_yy = k2 * (py - uy * uy) * b * b
         w_xy = -k2 * ux * uy * a * b
-    else:  # n along the body z axis: the xy part is a kink; use its largest finite value
-        big = (1.0 if kink_scaled else q2 - 1.0) * _RATIO_FLOOR ** (q2 - 2.0) / max(h, 1e-300)
-        w_xx = big * a * a
-        w_yy = big * b * b
-        w_xy = 0.0
-    hxx = f1_ww * dwx * dwx + uw * w_xx
-    hyy = f1_ww * dwy * dwy + uw * w_yy
-    hxy = f1_ww * dwx * dwy + uw * w_xy
+        hxx = f1_ww * dwx * dwx + uw * w_xx
+        hyy = f1_ww * dwy * dwy + uw * w_yy
+        hxy = f1_ww * dwx * dwy + uw * w_xy
+    elif q1 == 2.0:  # n along body z, round z profile: the pole's radii a^2/h, b^2/h
+        hxx = a * a / h
+        hyy = b * b / h
+        hxy = 0.0
+    else:  # n along body z, blocky z profile (flat there): the largest finite value
+        big = (1.0 if kink_scaled else q1 - 1.0) * _RATIO_FLOOR ** (q1 - 2.0) / max(h, 1e-300)
+        hxx = big * a * a
+        hyy = big * b * b
+        hxy = 0.0
     hxz = f1_wz * dwx * c
     hyz = f1_wz * dwy * c
     hzz = f1_zz * c * c

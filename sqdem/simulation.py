@@ -21,12 +21,14 @@ import numpy as np
 
 from . import forces, integrate
 from .comm import SerialComm
+from .contact import models
 from .contact.detect import (
     FLAG_FALLBACK,
     FLAG_REJECTED_OBB,
     FLAG_REJECTED_SPHERE,
     FLAG_UNCONVERGED,
     detect_pairs,
+    detect_planes,
 )
 from .contact.history import PairHistory
 from .domain import Domain
@@ -50,6 +52,7 @@ STAT_NAMES = (
     "newton_iterations",
     "fallbacks",
     "unconverged",
+    "wall_contacts",
 )
 
 log = logging.getLogger("sqdem")
@@ -57,7 +60,7 @@ log = logging.getLogger("sqdem")
 _NO_CONTACTS: dict[str, np.ndarray] = {
     name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
                    else np.int64)
-    for name in ("rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point")
+    for name in ("rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
 }  # fmt: skip
 
 
@@ -74,6 +77,10 @@ class Simulation:
         (the note's eqs. 11-14, first order); see sqdem.integrate.
     neighbor_skin : m, > 0; default 0.3 x the largest bounding radius (set when the run
         starts). The pair list is rebuilt when a particle has moved skin/2.
+    contact_radius : "curvature" (default: Gaussian radius of curvature of each surface at
+        the contact) or "volume_equivalent" (LIGGGHTS' default); see sqdem.contact.models.
+    damping : "calibrated" (default: the restitution achieved equals the one requested) or
+        "liggghts" (LIGGGHTS' closed-form damping coefficient).
     """
 
     def __init__(
@@ -84,6 +91,8 @@ class Simulation:
         gravity: Sequence[float] = (0.0, 0.0, -9.81),
         rotation_integrator: str = integrate.DEFAULT_ROTATION,
         neighbor_skin: float | None = None,
+        contact_radius: str = "curvature",
+        damping: str = "calibrated",
     ) -> None:
         if len(box) != 2:
             raise ValueError(f"box = {box!r} must be ((x0, y0, z0), (x1, y1, z1))")
@@ -121,6 +130,17 @@ class Simulation:
         self.history = PairHistory(3)  # warm-start normal of each listed pair
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         self.contacts: dict[str, np.ndarray] = {}
+        modes = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
+        if contact_radius not in modes:
+            raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(modes)}")
+        self._radius_mode = modes[contact_radius]
+        if damping not in ("calibrated", "liggghts"):
+            raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
+        self.damping = damping
+        self._pair_overrides: dict[tuple[int, int], float] = {}
+        self._tables: tuple[np.ndarray, np.ndarray] | None = None
+        self._walls: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []  # point, normal, material, velocity
+        self.wall_contacts: dict[str, np.ndarray] = {}
 
     # -- set-up ------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -166,6 +186,51 @@ class Simulation:
         (n, 3) N m, world frame. It must be vectorised (no per-particle Python loop)."""
         self._external.append(forces.ExternalForce(hook))
         self._forces_current = False
+
+    def add_wall(self, point, normal, material: Material, velocity=(0.0, 0.0, 0.0)) -> int:
+        """Add an infinite plane wall through ``point`` (m) with ``normal`` pointing into the
+        particles' side, moving at constant ``velocity`` (m/s); returns its index."""
+        p = np.asarray(point, dtype=float)
+        n = np.asarray(normal, dtype=float)
+        vel = np.asarray(velocity, dtype=float)
+        for name, arr in (("point", p), ("normal", n), ("velocity", vel)):
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"wall {name} = {arr.tolist()!r} must be a finite 3-vector")
+        if not np.linalg.norm(n) > 0.0:
+            raise ValueError("wall normal must be non-zero")
+        self._walls.append((p, n / np.linalg.norm(n), self._material_index(material), vel))
+        self._tables = None
+        self._forces_current = False
+        return len(self._walls) - 1
+
+    def set_pair(self, material_a: Material, material_b: Material, restitution: float) -> None:
+        """Override the mixing rule for one pair of materials (restitution in (0, 1])."""
+        models.damping_beta(restitution)  # validates
+        a, b = self._material_index(material_a), self._material_index(material_b)
+        self._pair_overrides[(min(a, b), max(a, b))] = float(restitution)
+        self._tables = None
+
+    def pair_restitution(self, a: int, b: int) -> float:
+        """Restitution used between materials a and b (indices): an override if set, else
+        the geometric mean sqrt(e_a e_b) (equal materials: their own value)."""
+        key = (min(a, b), max(a, b))
+        if key in self._pair_overrides:
+            return self._pair_overrides[key]
+        return math.sqrt(self.materials[a].restitution * self.materials[b].restitution)
+
+    def _material_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """(E*, beta) for every pair of materials."""
+        if self._tables is None or len(self._tables[0]) != len(self.materials):
+            m = len(self.materials)
+            e_star = np.empty((m, m))
+            beta = np.empty((m, m))
+            for a, ma in enumerate(self.materials):
+                for b, mb in enumerate(self.materials):
+                    e_star[a, b] = models.effective_modulus(ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus,
+                                                            mb.poisson_ratio)  # fmt: skip
+                    beta[a, b] = models.damping_beta(self.pair_restitution(a, b), self.damping)
+            self._tables = (e_star, beta)
+        return self._tables
 
     # -- the step loop ---------------------------------------------------------------------
     def run(self, steps: int) -> None:
@@ -213,8 +278,49 @@ class Simulation:
         for ext in self._external:
             ext.apply(self.store, self.time)
         self._detect_contacts()
+        self._contact_forces()
         self.comm.reverse(self.store)
         self._forces_current = True
+
+    def _volume_radius(self) -> np.ndarray:
+        s = self.store
+        mass, density = s.array("mass", ghosts=True), s.array("density", ghosts=True)
+        return np.cbrt(3.0 * mass / (4.0 * math.pi * density))
+
+    def _contact_forces(self) -> None:
+        """Normal forces and torques of this step's particle and wall contacts."""
+        s, c = self.store, self.contacts
+        if not len(c["overlap"]) and not self._walls:
+            return
+        e_star, beta = self._material_tables()
+        r_volume = self._volume_radius()
+        common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
+                  s.full("mass"), r_volume, s.full("material"))  # fmt: skip
+        force = np.empty(len(c["overlap"]))
+        models.apply_normal_forces(c["rows_i"], c["rows_j"], c["overlap"], c["normal"], c["point"], *common, e_star,
+                                   beta, self._radius_mode, s.full("f"), s.full("torque"), force)  # fmt: skip
+        c["force"] = force
+        if self._walls:
+            self._wall_forces(common, e_star, beta)
+
+    def _wall_forces(self, common, e_star, beta) -> None:
+        s = self.store
+        n, m = s.n_local, len(self._walls)
+        planes = np.array([np.concatenate([p + vel * self.time, nrm]) for p, nrm, _, vel in self._walls])
+        velocity = np.array([vel for _, _, _, vel in self._walls])
+        wall_material = np.array([mat for _, _, mat, _ in self._walls], dtype=np.int32)
+        out = np.empty((n * m, 13))
+        touching = np.empty(n * m, dtype=np.bool_)
+        detect_planes(n * m, n, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"), planes, out,
+                      touching)  # fmt: skip
+        k = np.flatnonzero(touching)
+        particle, wall = (k // m).astype(np.int64), (k % m).astype(np.int64)
+        force = np.empty(len(k))
+        models.apply_wall_forces(particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material,
+                                 e_star, beta, self._radius_mode, s.full("f"), s.full("torque"), force)  # fmt: skip
+        self.stats["wall_contacts"] += len(k)
+        self.wall_contacts = {"ids": s.array("id")[particle], "walls": wall, "overlap": out[k, 0],
+                              "normal": out[k, 1:4], "point": out[k, 4:7], "force": force}  # fmt: skip
 
     def _detect_contacts(self) -> None:
         """Mid and narrow phase over the pair list; statistics; warm starts for next step."""

@@ -176,9 +176,10 @@ def test_energy_drift_over_1e5_steps(record_property):
 def test_momenta_conserved_without_torque(scheme, rng):
     sim = sqdem.Simulation(box=BIG, dt=1e-4, gravity=(0, 0, 0), rotation_integrator=scheme)
     shapes = [TUMBLER, sqdem.Superquadric((0.01, 0.01, 0.01), (10, 10)), sqdem.Superquadric((0.005, 0.01, 0.02))]
-    for shape in shapes:
-        sim.add_particles(shape, MAT, rng.uniform(-1, 1, (40, 3)), random_quaternions(40, rng),
-                          rng.uniform(-1, 1, (40, 3)), rng.uniform(-20, 20, (40, 3)))  # fmt: skip
+    lattice = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 3)[:120] * 0.3 - 0.6
+    for k, shape in enumerate(shapes):  # 30 cm apart: no contacts during the run
+        sim.add_particles(shape, MAT, lattice[40 * k : 40 * (k + 1)], random_quaternions(40, rng),
+                          rng.uniform(-1, 1, (40, 3)) * 1e-3, rng.uniform(-20, 20, (40, 3)))  # fmt: skip
     st0 = sim.state()
     m = sim.store.array("mass")[np.argsort(sim.store.array("id"))]
 

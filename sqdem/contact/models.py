@@ -1,0 +1,213 @@
+"""Contact force laws (normal force so far): small scalar evaluators plus the loop that
+applies them to the detected contacts (DESIGN.md §8: laws as evaluators).
+
+Conventions (DESIGN.md §3): overlap delta > 0 (m), unit normal n from i to j, the force
+on i is -F n with F >= 0 (repulsive; the normal force is never tensile: where damping
+would pull, the force is clipped to zero), torques use the lever arm from each centre to
+the one contact point, so every pair conserves linear and angular momentum to round-off.
+
+Hertz: F = 4/3 E* sqrt(R* delta) delta + gamma_n ddelta/dt, with the damping of the
+LIGGGHTS-type model gamma_n = 2 sqrt(5/6) |beta| sqrt(2 E* sqrt(R* delta) m*). In units of
+the impact, the collision obeys x'' = -x^(3/2) - sqrt(5) |beta| x^(1/4) x', so the
+restitution depends on beta alone; ``damping_beta`` finds the beta whose collision (with
+the no-tension clip) rebounds with the requested restitution, instead of LIGGGHTS' closed
+form beta = ln e / sqrt(ln^2 e + pi^2), which only holds for a linear spring without the
+clip (that one is kept as ``damping="liggghts"`` to reproduce LIGGGHTS runs).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+from numba import njit
+from scipy import integrate, optimize
+
+from .detect import _body_hessian_forms, _tangent_basis
+
+SQRT_5_6 = math.sqrt(5.0 / 6.0)
+
+
+def _hertz_restitution(b: float) -> float:
+    """Restitution of the dimensionless damped Hertz collision with |beta| = b, the force
+    clipped at zero (the bodies part when it would turn tensile)."""
+    if b == 0.0:
+        return 1.0
+    c = math.sqrt(5.0) * b
+
+    def rhs(_s, y):
+        x, v = y
+        xp = max(x, 0.0)
+        force = xp**1.5 + c * xp**0.25 * v
+        return [v, -max(force, 0.0)]
+
+    def parted(_s, y):  # rebounding and the force has reached zero
+        x, v = y
+        xp = max(x, 0.0)
+        return xp**1.5 + c * xp**0.25 * v if v < 0.0 else 1.0
+
+    parted.terminal = True
+    parted.direction = -1
+    sol = integrate.solve_ivp(rhs, (0.0, 50.0), [0.0, 1.0], events=parted, rtol=1e-11, atol=1e-13,
+                              max_step=0.01)  # fmt: skip
+    return float(-sol.y_events[0][0][1]) if sol.t_events[0].size else float(-sol.y[1, -1])
+
+
+@lru_cache(maxsize=256)
+def damping_beta(restitution: float, damping: str = "calibrated") -> float:
+    """beta (< 0, dimensionless) for the requested normal restitution in (0, 1].
+
+    ``"calibrated"`` (default): solved so that the simulated collision (Hertz with the
+    no-tension clip) rebounds at exactly that restitution, at any impact speed;
+    ``"liggghts"``: LIGGGHTS' closed form ln e / sqrt(ln^2 e + pi^2)."""
+    e = float(restitution)
+    if not 0.0 < e <= 1.0:
+        raise ValueError(f"restitution = {e!r} is out of range: it must be in (0, 1]")
+    if e == 1.0:
+        return 0.0
+    if damping == "liggghts":
+        return math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi**2)
+    if damping != "calibrated":
+        raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
+    b = optimize.brentq(lambda b: _hertz_restitution(b) - e, 0.0, 20.0, xtol=1e-12, rtol=1e-12)
+    return -b
+
+
+@njit(cache=True, inline="always")
+def hertz_normal_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
+    """Normal force magnitude (N, >= 0) of the damped Hertz law.
+
+    overlap (m), overlap_rate d(overlap)/dt (m/s, > 0 while approaching), r_eff (m),
+    e_eff = E* (Pa), m_eff (kg), beta (dimensionless, <= 0)."""
+    root = math.sqrt(r_eff * overlap)
+    elastic = 4.0 / 3.0 * e_eff * root * overlap
+    gamma = 2.0 * SQRT_5_6 * (-beta) * math.sqrt(2.0 * e_eff * root * m_eff)
+    return max(elastic + gamma * overlap_rate, 0.0)
+
+
+def effective_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:
+    """E* (Pa): 1/E* = (1 - nu_i^2)/E_i + (1 - nu_j^2)/E_j."""
+    return 1.0 / ((1.0 - nu_i**2) / e_i + (1.0 - nu_j**2) / e_j)
+
+
+def hertz_reference(r_eff: float, e_eff: float, m_eff: float, speed: float) -> tuple[float, float]:
+    """Undamped Hertz impact, analytic: (maximum overlap (m), contact duration (s)).
+
+    delta_max = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5); t_c = 2.94328 delta_max / v
+    (Johnson, Contact Mechanics, 1985, section 11.4)."""
+    delta_max = (15.0 * m_eff * speed**2 / (16.0 * e_eff * math.sqrt(r_eff))) ** 0.4
+    return delta_max, 2.94328 * delta_max / speed
+
+
+# --- effective radius ---------------------------------------------------------------------
+RADIUS_CURVATURE = 0
+RADIUS_VOLUME_EQUIVALENT = 1
+CURVATURE_RADIUS_LIMITS = (0.01, 10.0)  # x min / max semi-axis: flat faces and sharp edges
+
+
+@njit(cache=True)
+def surface_radius(q, s, nx, ny, nz, r_volume, mode):
+    """Radius (m) of body (orientation q, shape s = (a, b, c, e1, e2)) at the surface point
+    whose outward normal is the world unit n.
+
+    mode RADIUS_CURVATURE: the Gaussian radius sqrt(rho1 rho2) of the principal radii of
+    curvature there (the eigenvalues of the support function's Hessian in the tangent
+    plane), clamped to [0.01 min(a, b, c), 10 max(a, b, c)] so that stiffness stays finite
+    on flat faces and sharp edges; exact (= r) for spheres. mode
+    RADIUS_VOLUME_EQUIVALENT: r_volume, LIGGGHTS' default, blind to where the contact is."""
+    if mode == RADIUS_VOLUME_EQUIVALENT:
+        return r_volume
+    if s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0:
+        return s[0]
+    e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+    h11, h12, h22 = _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, False)
+    det = max(h11 * h22 - h12 * h12, 0.0)
+    lo = CURVATURE_RADIUS_LIMITS[0] * min(s[0], s[1], s[2])
+    hi = CURVATURE_RADIUS_LIMITS[1] * max(s[0], s[1], s[2])
+    return min(max(math.sqrt(det), lo), hi)
+
+
+# --- applying the normal force ------------------------------------------------------------------
+@njit(cache=True)
+def apply_normal_forces(rows_i, rows_j, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                        r_volume, material, e_star, beta, radius_mode, f, torque, force_out):  # fmt: skip
+    """Add the damped Hertz normal force of each particle-particle contact to f and torque
+    of both rows (ghost rows too; reverse communication returns those to their owners).
+    e_star, beta: (materials x materials) tables. force_out[k] = F (N)."""
+    for k in range(rows_i.shape[0]):
+        i = rows_i[k]
+        j = rows_j[k]
+        nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
+        si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
+        ri = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
+        rj = surface_radius(q[j], sj, -nx, -ny, -nz, r_volume[j], radius_mode)
+        r_eff = ri * rj / (ri + rj)
+        m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+        # lever arms and contact-point velocities
+        aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
+        ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
+        vix = v[i, 0] + omega[i, 1] * aiz - omega[i, 2] * aiy
+        viy = v[i, 1] + omega[i, 2] * aix - omega[i, 0] * aiz
+        viz = v[i, 2] + omega[i, 0] * aiy - omega[i, 1] * aix
+        vjx = v[j, 0] + omega[j, 1] * ajz - omega[j, 2] * ajy
+        vjy = v[j, 1] + omega[j, 2] * ajx - omega[j, 0] * ajz
+        vjz = v[j, 2] + omega[j, 0] * ajy - omega[j, 1] * ajx
+        rate = -((vjx - vix) * nx + (vjy - viy) * ny + (vjz - viz) * nz)  # d overlap / dt
+        mi, mj = material[i], material[j]
+        fn = hertz_normal_force(overlap[k], rate, r_eff, e_star[mi, mj], m_eff, beta[mi, mj])
+        force_out[k] = fn
+        fx, fy, fz = fn * nx, fn * ny, fn * nz  # on j; -F n on i
+        f[i, 0] -= fx
+        f[i, 1] -= fy
+        f[i, 2] -= fz
+        f[j, 0] += fx
+        f[j, 1] += fy
+        f[j, 2] += fz
+        torque[i, 0] -= aiy * fz - aiz * fy
+        torque[i, 1] -= aiz * fx - aix * fz
+        torque[i, 2] -= aix * fy - aiy * fx
+        torque[j, 0] += ajy * fz - ajz * fy
+        torque[j, 1] += ajz * fx - ajx * fz
+        torque[j, 2] += ajx * fy - ajy * fx
+
+
+@njit(cache=True)
+def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                      r_volume, material, wall_velocity, wall_material, e_star, beta, radius_mode, f, torque,
+                      force_out):  # fmt: skip
+    """Damped Hertz force of each particle-wall contact (normal: particle -> wall; the
+    wall is rigid, flat (infinite radius) and moves at wall_velocity)."""
+    for k in range(particle.shape[0]):
+        i = particle[k]
+        w = wall[k]
+        nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
+        si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        r_eff = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
+        aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
+        vix = v[i, 0] + omega[i, 1] * aiz - omega[i, 2] * aiy
+        viy = v[i, 1] + omega[i, 2] * aix - omega[i, 0] * aiz
+        viz = v[i, 2] + omega[i, 0] * aiy - omega[i, 1] * aix
+        rate = -((wall_velocity[w, 0] - vix) * nx + (wall_velocity[w, 1] - viy) * ny
+                 + (wall_velocity[w, 2] - viz) * nz)  # fmt: skip
+        mi, mw = material[i], wall_material[w]
+        fn = hertz_normal_force(overlap[k], rate, r_eff, e_star[mi, mw], mass[i], beta[mi, mw])
+        force_out[k] = fn
+        fx, fy, fz = fn * nx, fn * ny, fn * nz
+        f[i, 0] -= fx
+        f[i, 1] -= fy
+        f[i, 2] -= fz
+        torque[i, 0] -= aiy * fz - aiz * fy
+        torque[i, 1] -= aiz * fx - aix * fz
+        torque[i, 2] -= aix * fy - aiy * fx
+
+
+__all__ = [
+    "apply_normal_forces",
+    "apply_wall_forces",
+    "damping_beta",
+    "effective_modulus",
+    "hertz_normal_force",
+    "hertz_reference",
+    "surface_radius",
+]

@@ -1,0 +1,175 @@
+"""Normal contact force: Hertz against analytic impacts, restitution, conservation."""
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.contact import models
+from sqdem.rotation import random_quaternions
+
+BOX = ((-0.1, -0.1, -0.1), (0.1, 0.1, 0.1))
+
+
+def _head_on(shape_a, shape_b, mat, speed, dt, axis=(1.0, 0.0, 0.0), reach=None, **kw):
+    """Two bodies approaching along ``axis`` at +-speed/2, just apart; returns
+    (max overlap, contact duration, relative speed after, sim, peak force)."""
+    axis = np.asarray(axis, dtype=float)
+    sim = sqdem.Simulation(box=BOX, dt=dt, gravity=(0, 0, 0), **kw)
+    ra, rb = reach if reach is not None else (shape_a.bounding_radius, shape_b.bounding_radius)
+    sim.add_particles(shape_a, mat, [-axis * (ra + 1e-7)], velocities=[axis * speed / 2])
+    sim.add_particles(shape_b, mat, [axis * (rb + 1e-7)], velocities=[-axis * speed / 2])
+    max_overlap, steps, started, peak = 0.0, 0, False, 0.0
+    for _ in range(200_000):
+        sim.run(1)
+        if len(sim.contacts["overlap"]):
+            started = True
+            steps += 1
+            max_overlap = max(max_overlap, sim.contacts["overlap"].max())
+            peak = max(peak, sim.contacts["force"].max())
+        elif started:
+            break
+    v = sim.state()["velocities"]
+    return max_overlap, steps * dt, float((v[1] - v[0]) @ axis), sim, peak
+
+
+def test_hertz_spheres_head_on_matches_analytic():
+    r, mat = 1e-3, sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    ball = sqdem.Superquadric.sphere(r)
+    m = ball.mass(mat.density)
+    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
+    for speed in (0.05, 1.0):
+        delta_max, t_c = models.hertz_reference(r / 2, e_star, m / 2, speed)
+        overlap, duration, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 2000)
+        assert overlap == pytest.approx(delta_max, rel=1e-3)
+        assert duration == pytest.approx(t_c, rel=2e-3)
+        assert v_after == pytest.approx(speed, rel=1e-3)  # elastic: rebounds at the same speed
+
+
+@pytest.mark.parametrize("restitution", [0.1, 0.5, 0.9])
+def test_restitution_achieved_across_speeds(restitution):
+    mat = sqdem.Material(2500.0, 5e6, 0.3, restitution, 0.0)
+    ball = sqdem.Superquadric.sphere(1e-3)
+    achieved = []
+    for speed in (0.01, 0.1, 1.0, 10.0):
+        m = ball.mass(mat.density)
+        _, t_c = models.hertz_reference(0.5e-3, models.effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2, speed)
+        _, _, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 1000)
+        achieved.append(v_after / speed)
+    np.testing.assert_allclose(achieved, restitution, rtol=0.01)
+
+
+def test_restitution_on_a_wall_and_mixing():
+    steel = sqdem.Material(7800.0, 2e8, 0.3, 0.8, 0.0)
+    rubber = sqdem.Material(1100.0, 5e6, 0.45, 0.4, 0.0)
+    ball = sqdem.Superquadric.sphere(2e-3)
+    sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
+    sim.add_particles(ball, rubber, [[0, 0, 2.001e-3]], velocities=[[0, 0, -0.5]])
+    sim.add_wall([0, 0, 0], [0, 0, 1], steel)
+    sim.run(20000)
+    v = sim.state()["velocities"][0, 2]
+    assert v == pytest.approx(0.5 * np.sqrt(0.8 * 0.4), rel=0.01)  # geometric-mean mixing rule
+    sim2 = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
+    sim2.add_particles(ball, rubber, [[0, 0, 2.001e-3]], velocities=[[0, 0, -0.5]])
+    sim2.add_wall([0, 0, 0], [0, 0, 1], steel)
+    sim2.set_pair(rubber, steel, restitution=0.7)
+    sim2.run(20000)
+    assert sim2.state()["velocities"][0, 2] == pytest.approx(0.35, rel=0.01)
+    assert sim.stats["wall_contacts"] > 0
+
+
+def test_liggghts_head_on_case():
+    """LIGGGHTS' figures with its default radius (volume-equivalent) and damping:
+    a = b = 2 mm, c = 4 mm, e = 4, E = 1e7 Pa, nu = 0.3, e = 0.5, +-0.1 m/s: peak force
+    0.0880 N, 897 us of contact (density 2500 kg/m^3; LIGGGHTS lets the force turn tensile,
+    sqdem clips it, which ends the contact 0.8% earlier)."""
+    shape = sqdem.Superquadric((2e-3, 2e-3, 4e-3), (4.0, 4.0))
+    mat = sqdem.Material(2500.0, 1e7, 0.3, 0.5, 0.5)
+    _, duration, _, _, peak = _head_on(shape, shape, mat, 0.2, 1e-7, axis=np.array([0, 0, 1.0]), reach=(4e-3, 4e-3),
+                                       contact_radius="volume_equivalent", damping="liggghts")  # fmt: skip
+    assert peak == pytest.approx(0.0880, rel=0.005)
+    assert duration == pytest.approx(897e-6, rel=0.01)
+
+
+def test_ellipsoid_tip_on_wall_uses_tip_curvature():
+    """An ellipsoid falling tip-first on a wall: Hertz with the tip's radius of curvature
+    b^2/a (the default curvature radius), not the volume-equivalent radius."""
+    a, b = 3e-3, 1e-3
+    ell = sqdem.Superquadric((b, b, a))
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    speed = 0.2
+    m = ell.mass(mat.density)
+    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
+    delta_max, t_c = models.hertz_reference(b * b / a, e_star, m, speed)
+    sim = sqdem.Simulation(box=BOX, dt=t_c / 2000, gravity=(0, 0, 0))
+    sim.add_particles(ell, mat, [[0, 0, a + 1e-8]], velocities=[[0, 0, -speed]])
+    sim.add_wall([0, 0, 0], [0, 0, 1], mat)
+    overlap, steps, started = 0.0, 0, False
+    for _ in range(100_000):
+        sim.run(1)
+        if len(sim.wall_contacts["overlap"]):
+            started = True
+            steps += 1
+            overlap = max(overlap, sim.wall_contacts["overlap"].max())
+        elif started:
+            break
+    assert overlap == pytest.approx(delta_max, rel=2e-3)
+    assert steps * sim.dt == pytest.approx(t_c, rel=3e-3)
+    assert sim.state()["velocities"][0, 2] == pytest.approx(speed, rel=1e-3)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known open problem of issue 5: the curvature radius varies along the "
+    "contact and the lever arm to a near-flat face's support point is ill-conditioned, so the "
+    "single-point Hertz force is not exactly conservative (1-3% energy gained here)",
+)
+def test_oblique_elastic_collision_conserves_energy(rng):
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    shapes = [
+        sqdem.Superquadric((1e-3, 0.6e-3, 1.4e-3), (6.0, 3.0)),
+        sqdem.Superquadric((0.8e-3, 1.2e-3, 1e-3), (2.0, 8.0)),
+    ]
+    q = random_quaternions(2, rng)
+    sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
+    sim.add_particles(shapes[0], mat, [[-1.2e-3, 0.3e-3, 0.1e-3]], [q[0]], [[0.3, 0.0, 0.02]], [[5, -3, 2.0]])
+    sim.add_particles(shapes[1], mat, [[1.2e-3, -0.2e-3, 0.0]], [q[1]], [[-0.3, 0.05, 0.0]], [[-2, 4, 1.0]])
+    e0 = sum(sim.kinetic_energy())
+    sim.run(20000)
+    assert sim.stats["contacts"] > 100
+    assert sum(sim.kinetic_energy()) == pytest.approx(e0, rel=0.01)
+
+
+def test_oblique_collision_conserves_momenta(rng):
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    shapes = [
+        sqdem.Superquadric((1e-3, 0.6e-3, 1.4e-3), (6.0, 3.0)),
+        sqdem.Superquadric((0.8e-3, 1.2e-3, 1e-3), (2.0, 8.0)),
+    ]
+    for trial in range(3):
+        sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
+        q = random_quaternions(2, rng)
+        sim.add_particles(shapes[0], mat, [[-1.2e-3, 0.3e-3, 0.1e-3]], [q[0]], [[0.3, 0.0, 0.02]], [[5, -3, 2.0]])
+        sim.add_particles(shapes[1], mat, [[1.2e-3, -0.2e-3, 0.0]], [q[1]], [[-0.3, 0.05, 0.0]], [[-2, 4, 1.0]])
+        m = np.array([shapes[0].mass(mat.density), shapes[1].mass(mat.density)])
+
+        def momenta(st, m=m):
+            p = (m[:, None] * st["velocities"]).sum(axis=0)
+            parts = np.cross(st["positions"], m[:, None] * st["velocities"]) + st["angular_momenta"]
+            return p, parts.sum(axis=0), np.abs(parts).sum()
+
+        st0 = sim.state()
+        p0, l0, l_scale = momenta(st0)
+        sim.run(20000)
+        p1, l1, _ = momenta(sim.state())
+        assert sim.stats["contacts"] > 100, trial  # they did collide
+        np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-14 * np.abs(m[:, None] * st0["velocities"]).sum())
+        np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-11 * l_scale)  # round-off of 20 000 steps
+
+
+def test_damping_beta():
+    assert models.damping_beta(1.0) == 0.0
+    # LIGGGHTS' closed form under-damps Hertz with the no-tension clip: 0.5 requested gives 0.55
+    assert models._hertz_restitution(-models.damping_beta(0.5, "liggghts")) == pytest.approx(0.5503, abs=1e-3)
+    assert models._hertz_restitution(-models.damping_beta(0.5)) == pytest.approx(0.5, abs=1e-9)
+    with pytest.raises(ValueError, match="restitution = 0.0"):
+        models.damping_beta(0.0)
