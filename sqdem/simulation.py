@@ -62,6 +62,10 @@ _NO_CONTACTS: dict[str, np.ndarray] = {
                    else np.int64)
     for name in ("rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
 }  # fmt: skip
+_NO_WALL_CONTACTS: dict[str, np.ndarray] = {
+    "ids": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64), "overlap": np.empty(0),
+    "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
+}  # fmt: skip
 
 
 class Simulation:
@@ -129,7 +133,7 @@ class Simulation:
         self.comm = SerialComm(self.domain)
         self.history = PairHistory(3)  # warm-start normal of each listed pair
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        self.contacts: dict[str, np.ndarray] = {}
+        self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
         modes = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
         if contact_radius not in modes:
             raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(modes)}")
@@ -140,7 +144,7 @@ class Simulation:
         self._pair_overrides: dict[tuple[int, int], float] = {}
         self._tables: tuple[np.ndarray, np.ndarray] | None = None
         self._walls: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []  # point, normal, material, velocity
-        self.wall_contacts: dict[str, np.ndarray] = {}
+        self.wall_contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
 
     # -- set-up ------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -296,10 +300,13 @@ class Simulation:
         r_volume = self._volume_radius()
         common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
                   s.full("mass"), r_volume, s.full("material"))  # fmt: skip
-        force = np.empty(len(c["overlap"]))
-        models.apply_normal_forces(c["rows_i"], c["rows_j"], c["overlap"], c["normal"], c["point"], *common, e_star,
-                                   beta, self._radius_mode, s.full("f"), s.full("torque"), force)  # fmt: skip
-        c["force"] = force
+        if len(c["overlap"]):  # (the shared empty record is never written)
+            force = np.empty(len(c["overlap"]))
+            models.apply_normal_forces(
+                c["rows_i"], c["rows_j"], c["overlap"], c["normal"], c["point"], *common, e_star, beta,
+                self._radius_mode, s.full("f"), s.full("torque"), force,
+            )  # fmt: skip
+            c["force"] = force
         if self._walls:
             self._wall_forces(common, e_star, beta)
 

@@ -18,18 +18,25 @@ def _head_on(shape_a, shape_b, mat, speed, dt, axis=(1.0, 0.0, 0.0), reach=None,
     ra, rb = reach if reach is not None else (shape_a.bounding_radius, shape_b.bounding_radius)
     sim.add_particles(shape_a, mat, [-axis * (ra + 1e-7)], velocities=[axis * speed / 2])
     sim.add_particles(shape_b, mat, [axis * (rb + 1e-7)], velocities=[-axis * speed / 2])
+    max_overlap, duration, peak = _run_through_contact(sim, lambda: sim.contacts)
+    v = sim.state()["velocities"]
+    return max_overlap, duration, float((v[1] - v[0]) @ axis), sim, peak
+
+
+def _run_through_contact(sim, contacts):
+    """Step until a contact has begun and ended; (max overlap, duration, peak force)."""
     max_overlap, steps, started, peak = 0.0, 0, False, 0.0
     for _ in range(200_000):
         sim.run(1)
-        if len(sim.contacts["overlap"]):
+        c = contacts()
+        if len(c["overlap"]):
             started = True
             steps += 1
-            max_overlap = max(max_overlap, sim.contacts["overlap"].max())
-            peak = max(peak, sim.contacts["force"].max())
+            max_overlap = max(max_overlap, c["overlap"].max())
+            peak = max(peak, c["force"].max())
         elif started:
             break
-    v = sim.state()["velocities"]
-    return max_overlap, steps * dt, float((v[1] - v[0]) @ axis), sim, peak
+    return max_overlap, steps * sim.dt, peak
 
 
 def test_hertz_spheres_head_on_matches_analytic():
@@ -103,17 +110,9 @@ def test_ellipsoid_tip_on_wall_uses_tip_curvature():
     sim = sqdem.Simulation(box=BOX, dt=t_c / 2000, gravity=(0, 0, 0))
     sim.add_particles(ell, mat, [[0, 0, a + 1e-8]], velocities=[[0, 0, -speed]])
     sim.add_wall([0, 0, 0], [0, 0, 1], mat)
-    overlap, steps, started = 0.0, 0, False
-    for _ in range(100_000):
-        sim.run(1)
-        if len(sim.wall_contacts["overlap"]):
-            started = True
-            steps += 1
-            overlap = max(overlap, sim.wall_contacts["overlap"].max())
-        elif started:
-            break
+    overlap, duration, _ = _run_through_contact(sim, lambda: sim.wall_contacts)
     assert overlap == pytest.approx(delta_max, rel=2e-3)
-    assert steps * sim.dt == pytest.approx(t_c, rel=3e-3)
+    assert duration == pytest.approx(t_c, rel=3e-3)
     assert sim.state()["velocities"][0, 2] == pytest.approx(speed, rel=1e-3)
 
 

@@ -128,6 +128,14 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
 
 
 # --- applying the normal force ------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _point_velocity(v, omega, i, ax, ay, az):
+    """Velocity (m/s) of the material point at lever arm a of row i: v + omega x a."""
+    return (v[i, 0] + omega[i, 1] * az - omega[i, 2] * ay,
+            v[i, 1] + omega[i, 2] * ax - omega[i, 0] * az,
+            v[i, 2] + omega[i, 0] * ay - omega[i, 1] * ax)  # fmt: skip
+
+
 @njit(cache=True)
 def apply_normal_forces(rows_i, rows_j, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                         r_volume, material, e_star, beta, radius_mode, f, torque, force_out):  # fmt: skip
@@ -147,12 +155,8 @@ def apply_normal_forces(rows_i, rows_j, overlap, normal, point, x, v, omega, q, 
         # lever arms and contact-point velocities
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
-        vix = v[i, 0] + omega[i, 1] * aiz - omega[i, 2] * aiy
-        viy = v[i, 1] + omega[i, 2] * aix - omega[i, 0] * aiz
-        viz = v[i, 2] + omega[i, 0] * aiy - omega[i, 1] * aix
-        vjx = v[j, 0] + omega[j, 1] * ajz - omega[j, 2] * ajy
-        vjy = v[j, 1] + omega[j, 2] * ajx - omega[j, 0] * ajz
-        vjz = v[j, 2] + omega[j, 0] * ajy - omega[j, 1] * ajx
+        vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+        vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
         rate = -((vjx - vix) * nx + (vjy - viy) * ny + (vjz - viz) * nz)  # d overlap / dt
         mi, mj = material[i], material[j]
         fn = hertz_normal_force(overlap[k], rate, r_eff, e_star[mi, mj], m_eff, beta[mi, mj])
@@ -185,9 +189,7 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         r_eff = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
-        vix = v[i, 0] + omega[i, 1] * aiz - omega[i, 2] * aiy
-        viy = v[i, 1] + omega[i, 2] * aix - omega[i, 0] * aiz
-        viz = v[i, 2] + omega[i, 0] * aiy - omega[i, 1] * aix
+        vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         rate = -((wall_velocity[w, 0] - vix) * nx + (wall_velocity[w, 1] - viy) * ny
                  + (wall_velocity[w, 2] - viz) * nz)  # fmt: skip
         mi, mw = material[i], wall_material[w]
