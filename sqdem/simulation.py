@@ -129,6 +129,7 @@ class Simulation:
         if neighbor_skin is not None:
             NeighborList(neighbor_skin)  # validates
         self._skin = neighbor_skin
+        self._skin_from_particles: float | None = None
         self.neighbor: NeighborList | None = None
         self.comm = SerialComm(self.domain)
         self.history = PairHistory(3)  # warm-start normal of each listed pair
@@ -265,12 +266,14 @@ class Simulation:
         self._remove_lost()
         radius = self.store.array("bounding_radius")
         r_max = float(radius.max()) if len(radius) else 0.0
-        if self.neighbor is None and r_max > 0.0:
-            self.neighbor = NeighborList(self._skin if self._skin is not None else 0.3 * r_max)
-        skin = self.neighbor.skin if self.neighbor is not None else 0.0
+        if r_max > 0.0 and (self.neighbor is None or self._skin_from_particles is None):
+            # the skin is fixed by the first particles (0.3 x their largest bounding radius)
+            self._skin_from_particles = self._skin if self._skin is not None else 0.3 * r_max
+            self.neighbor = NeighborList(self._skin_from_particles)
+        elif self.neighbor is None:
+            self.neighbor = NeighborList(1.0)  # no particles yet: an empty list until some arrive
+        skin = self.neighbor.skin if r_max > 0.0 else 0.0
         self.comm.borders(self.store, 2.0 * r_max + skin)
-        if self.neighbor is None:
-            self.neighbor = NeighborList(1.0)  # no particles yet: an empty list
         self.neighbor.build(self.store)
         ids = self.store.array("id", ghosts=True)
         self.history.rebuild(ids[self.neighbor.pairs_i], ids[self.neighbor.pairs_j])

@@ -305,3 +305,17 @@ def test_half_angle_polynomials_match_libm():
     for angle in np.concatenate([np.geomspace(1e-12, 3.0, 4000), -np.geomspace(1e-12, 3.0, 400), [0.0, 4e-3, 0.2]]):
         c, s = f(angle)
         assert abs(c - np.cos(angle / 2)) <= 2.3e-16 and abs(s - np.sin(angle / 2)) <= 2.3e-16 * max(abs(s), 1e-300)
+
+
+def test_skin_set_by_the_first_particles_even_after_an_empty_start():
+    sim = sqdem.Simulation(box=BIG, dt=1e-4, gravity=(0, 0, 0))
+    sim.run(3)  # nothing to simulate yet
+    sim.add_particles(TUMBLER, MAT, [[0.0, 0.0, 0.0]])
+    sim.run(1)
+    assert sim.neighbor.skin == pytest.approx(0.3 * TUMBLER.bounding_radius)
+    sim2 = sqdem.Simulation(box=BIG, dt=1e-4, neighbor_skin=1e-3)
+    sim2.add_particles(TUMBLER, MAT, [[0.0, 0.0, 0.0]])
+    sim2.run(1)
+    assert sim2.neighbor.skin == 1e-3
+    with pytest.raises(ValueError, match="neighbor skin"):
+        sqdem.Simulation(box=BIG, neighbor_skin=-1.0)
