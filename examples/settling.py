@@ -1,7 +1,7 @@
 """Example: 200 rounded cubes (1 mm, e = 4) poured onto a floor in a box periodic in x, y.
 
-Frictionless for now (normal Hertz force with restitution 0.5): the bed settles and
-slowly rearranges. Prints energy, contacts and detection statistics every 1000 steps.
+Hertz normal force (restitution 0.5) with Mindlin friction (0.5): the bed settles.
+Prints energy, contacts and detection statistics every 1000 steps.
 
     python examples/settling.py [--steps N] [--out DIR]
 """

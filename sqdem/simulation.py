@@ -60,7 +60,7 @@ log = logging.getLogger("sqdem")
 _NO_CONTACTS: dict[str, np.ndarray] = {
     name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
                    else np.int64)
-    for name in ("rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
+    for name in ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
 }  # fmt: skip
 _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
     "ids": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64), "overlap": np.empty(0),
@@ -132,7 +132,8 @@ class Simulation:
         self._skin_from_particles: float | None = None
         self.neighbor: NeighborList | None = None
         self.comm = SerialComm(self.domain)
-        self.history = PairHistory(3)  # warm-start normal of each listed pair
+        # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m)
+        self.history = PairHistory(6)
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
         modes = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
@@ -142,7 +143,9 @@ class Simulation:
         if damping not in ("calibrated", "liggghts"):
             raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
         self.damping = damping
-        self._pair_overrides: dict[tuple[int, int], float] = {}
+        self._pair_overrides: dict[tuple[str, int, int], float] = {}
+        self._wall_keys = np.empty(0, dtype=np.int64)  # (particle id, wall) of last step's wall contacts
+        self._wall_springs = np.empty((0, 3))
         self._tables: tuple[np.ndarray, np.ndarray] | None = None
         self._walls: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []  # point, normal, material, velocity
         self.wall_contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
@@ -208,33 +211,43 @@ class Simulation:
         self._forces_current = False
         return len(self._walls) - 1
 
-    def set_pair(self, material_a: Material, material_b: Material, restitution: float) -> None:
-        """Override the mixing rule for one pair of materials (restitution in (0, 1])."""
-        models.damping_beta(restitution)  # validates
+    def set_pair(self, material_a: Material, material_b: Material, restitution: float | None = None,
+                 friction: float | None = None) -> None:  # fmt: skip
+        """Override the mixing rules for one pair of materials: restitution in (0, 1],
+        friction >= 0."""
         a, b = self._material_index(material_a), self._material_index(material_b)
-        self._pair_overrides[(min(a, b), max(a, b))] = float(restitution)
+        key = (min(a, b), max(a, b))
+        if restitution is not None:
+            models.damping_beta(restitution)  # validates
+            self._pair_overrides[("restitution", *key)] = float(restitution)
+        if friction is not None:
+            friction = float(friction)
+            if not math.isfinite(friction) or friction < 0.0:
+                raise ValueError(f"friction = {friction!r} is out of range: it must be finite and >= 0")
+            self._pair_overrides[("friction", *key)] = friction
         self._tables = None
 
-    def pair_restitution(self, a: int, b: int) -> float:
-        """Restitution used between materials a and b (indices): an override if set, else
-        the geometric mean sqrt(e_a e_b) (equal materials: their own value)."""
-        key = (min(a, b), max(a, b))
+    def pair_property(self, name: str, a: int, b: int) -> float:
+        """Restitution or friction used between materials a and b (indices): an override
+        if set, else the geometric mean of the two materials' values."""
+        key = (name, min(a, b), max(a, b))
         if key in self._pair_overrides:
             return self._pair_overrides[key]
-        return math.sqrt(self.materials[a].restitution * self.materials[b].restitution)
+        return math.sqrt(getattr(self.materials[a], name) * getattr(self.materials[b], name))
 
-    def _material_tables(self) -> tuple[np.ndarray, np.ndarray]:
-        """(E*, beta) for every pair of materials."""
+    def _material_tables(self) -> tuple[np.ndarray, ...]:
+        """(E*, G*, beta, friction) for every pair of materials."""
         if self._tables is None or len(self._tables[0]) != len(self.materials):
             m = len(self.materials)
-            e_star = np.empty((m, m))
-            beta = np.empty((m, m))
+            tables = np.empty((4, m, m))
             for a, ma in enumerate(self.materials):
                 for b, mb in enumerate(self.materials):
-                    e_star[a, b] = models.effective_modulus(ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus,
-                                                            mb.poisson_ratio)  # fmt: skip
-                    beta[a, b] = models.damping_beta(self.pair_restitution(a, b), self.damping)
-            self._tables = (e_star, beta)
+                    elastic = (ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus, mb.poisson_ratio)
+                    tables[0, a, b] = models.effective_modulus(*elastic)
+                    tables[1, a, b] = models.effective_shear_modulus(*elastic)
+                    tables[2, a, b] = models.damping_beta(self.pair_property("restitution", a, b), self.damping)
+                    tables[3, a, b] = self.pair_property("friction", a, b)
+            self._tables = tuple(tables)
         return self._tables
 
     # -- the step loop ---------------------------------------------------------------------
@@ -247,7 +260,7 @@ class Simulation:
             self._reneighbor()
             self._forces_current = False
         if not self._forces_current:
-            self._compute_forces()
+            self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched
         for _ in range(steps):
             integrate.first_half(self.store, self.dt, self._scheme)
             if self.neighbor.needs_rebuild(self.store):
@@ -280,7 +293,8 @@ class Simulation:
         self.stats["neighbor_builds"] += 1
         self._ready = True
 
-    def _compute_forces(self) -> None:
+    def _compute_forces(self, spring_dt: float | None = None) -> None:
+        self._spring_dt = self.dt if spring_dt is None else spring_dt
         forces.reset_with_gravity(self.store, self.gravity)
         for ext in self._external:
             ext.apply(self.store, self.time)
@@ -295,25 +309,25 @@ class Simulation:
         return np.cbrt(3.0 * mass / (4.0 * math.pi * density))
 
     def _contact_forces(self) -> None:
-        """Normal forces and torques of this step's particle and wall contacts."""
+        """Forces and torques of this step's particle and wall contacts."""
         s, c = self.store, self.contacts
         if not len(c["overlap"]) and not self._walls:
             return
-        e_star, beta = self._material_tables()
+        tables = self._material_tables()
         r_volume = self._volume_radius()
         common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
                   s.full("mass"), r_volume, s.full("material"))  # fmt: skip
         if len(c["overlap"]):  # (the shared empty record is never written)
             force = np.empty(len(c["overlap"]))
-            models.apply_normal_forces(
-                c["rows_i"], c["rows_j"], c["overlap"], c["normal"], c["point"], *common, e_star, beta,
-                self._radius_mode, s.full("f"), s.full("torque"), force,
+            models.apply_pair_forces(
+                c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *tables,
+                self._radius_mode, self.history.data[:, 3:], self._spring_dt, s.full("f"), s.full("torque"), force,
             )  # fmt: skip
             c["force"] = force
         if self._walls:
-            self._wall_forces(common, e_star, beta)
+            self._wall_forces(common, tables)
 
-    def _wall_forces(self, common, e_star, beta) -> None:
+    def _wall_forces(self, common, tables) -> None:
         s = self.store
         n, m = s.n_local, len(self._walls)
         planes = np.array([np.concatenate([p + vel * self.time, nrm]) for p, nrm, _, vel in self._walls])
@@ -325,12 +339,23 @@ class Simulation:
                       touching)  # fmt: skip
         k = np.flatnonzero(touching)
         particle, wall = (k // m).astype(np.int64), (k % m).astype(np.int64)
+        ids = s.array("id")[particle]
+        # tangential springs carried over from the last step by (particle id, wall)
+        keys = (ids.astype(np.int64) << 32) | wall
+        springs = np.zeros((len(k), 3))
+        if len(self._wall_keys) and len(keys):
+            pos = np.minimum(np.searchsorted(self._wall_keys, keys), len(self._wall_keys) - 1)
+            hit = self._wall_keys[pos] == keys
+            springs[hit] = self._wall_springs[pos[hit]]
         force = np.empty(len(k))
         models.apply_wall_forces(particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material,
-                                 e_star, beta, self._radius_mode, s.full("f"), s.full("torque"), force)  # fmt: skip
+                                 *tables, self._radius_mode, springs, self._spring_dt, s.full("f"), s.full("torque"),
+                                 force)  # fmt: skip
+        order = np.argsort(keys)
+        self._wall_keys, self._wall_springs = keys[order], springs[order]
         self.stats["wall_contacts"] += len(k)
-        self.wall_contacts = {"ids": s.array("id")[particle], "walls": wall, "overlap": out[k, 0],
-                              "normal": out[k, 1:4], "point": out[k, 4:7], "force": force}  # fmt: skip
+        self.wall_contacts = {"ids": ids, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
+                              "point": out[k, 4:7], "force": force}  # fmt: skip
 
     def _detect_contacts(self) -> None:
         """Mid and narrow phase over the pair list; statistics; warm starts for next step."""
@@ -345,9 +370,10 @@ class Simulation:
         flags = np.empty(n_pairs, dtype=np.int8)
         detect_pairs(
             n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, iterations, flags,
+            s.full("bounding_radius"), self.history.data[:, :3], self.history.valid, out, touching, iterations, flags,
         )  # fmt: skip
-        self.history.data[touching] = out[touching, 1:4]
+        self.history.data[touching, :3] = out[touching, 1:4]
+        self.history.data[~touching, 3:] = 0.0  # a pair that separates forgets its spring
         self.history.valid = touching.copy()
         st = self.stats
         rej_sphere = int(np.count_nonzero(flags & FLAG_REJECTED_SPHERE))
@@ -370,6 +396,7 @@ class Simulation:
         ids = s.array("id", ghosts=True)
         k = np.flatnonzero(touching)
         self.contacts = {
+            "pairs": k,
             "rows_i": nb.pairs_i[k],
             "rows_j": nb.pairs_j[k],
             "ids_i": ids[nb.pairs_i[k]],

@@ -172,3 +172,46 @@ def test_damping_beta():
     assert models._hertz_restitution(-models.damping_beta(0.5)) == pytest.approx(0.5, abs=1e-9)
     with pytest.raises(ValueError, match="restitution = 0.0"):
         models.damping_beta(0.0)
+
+
+@pytest.mark.parametrize("degrees", [15.0, 35.0])
+def test_blocky_particle_on_an_incline(degrees):
+    """An e = 8 cube on a plane (gravity tilted by the slope angle), friction 0.5 (26.6 deg):
+    below the friction angle it stays put, above it slides with g (sin t - mu cos t)."""
+    theta, mu, g = np.radians(degrees), 0.5, 9.81
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 0.5, mu)
+    cube = sqdem.Superquadric((1e-3, 1e-3, 1e-3), (8.0, 8.0))
+    sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=2e-6, gravity=(g * np.sin(theta), 0, -g * np.cos(theta)))
+    sim.add_particles(cube, mat, [[0, 0, 1e-3 - 1e-7]])
+    sim.add_wall([0, 0, 0], [0, 0, 1], mat)
+    times, xs = [], []
+    for _ in range(50):
+        sim.run(500)
+        times.append(sim.time)
+        xs.append(sim.state()["positions"][0, 0])
+    times, xs = np.array(times), np.array(xs)
+    late = times > 0.02
+    accel = 2 * np.polyfit(times[late], xs[late], 2)[0]
+    if np.tan(theta) < mu:
+        assert abs(xs[-1]) < 1e-6 and abs(accel) < 1e-3  # static: only the spring's creep while settling
+    else:
+        assert accel == pytest.approx(g * (np.sin(theta) - mu * np.cos(theta)), rel=0.02)
+
+
+def test_tangential_spring_survives_neighbour_list_rebuilds():
+    """The same sliding contact with a skin that forces rebuilds every few steps and with
+    one that never rebuilds: identical trajectories (the spring is carried by pair id)."""
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.3)
+    ball = sqdem.Superquadric.sphere(1e-3)
+    finals = []
+    for skin in (2e-6, 5e-3):
+        sim = sqdem.Simulation(box=BOX, dt=1e-6, gravity=(0, 0, 0), neighbor_skin=skin)
+        sim.add_particles(ball, mat, [[0, 0, 0], [1.999e-3, 0, 0]], velocities=[[0, 0.02, 0], [0, -0.02, 0]])
+        sim.add_force(lambda t, ids, x, v, q, w: np.outer(np.where(ids == 0, 1.0, -1.0), [5e-4, 0, 0]))
+        sim.run(3000)
+        finals.append((sim.state(), sim.stats["neighbor_builds"]))
+    (a, builds_a), (b, builds_b) = finals
+    assert builds_a > 20 and builds_b == 1
+    np.testing.assert_allclose(a["velocities"], b["velocities"], rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(a["angular_velocities"], b["angular_velocities"], rtol=1e-10, atol=1e-12)
+    assert np.abs(a["angular_velocities"]).max() > 1.0  # friction did spin them up

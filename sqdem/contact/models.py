@@ -136,12 +136,64 @@ def _point_velocity(v, omega, i, ax, ay, az):
             v[i, 2] + omega[i, 0] * ay - omega[i, 1] * ax)  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_eff, beta, mu, spring, dt):
+    """Force (N) on body j of one contact: damped Hertz normal force plus the Mindlin
+    tangential spring with damping and Coulomb's limit. (rvx, rvy, rvz) is the velocity
+    of j's contact point relative to i's (m/s); ``spring`` (3,) the tangential spring
+    (m, relative displacement of j), updated in place. Returns (fx, fy, fz, F_normal)."""
+    vn = rvx * nx + rvy * ny + rvz * nz
+    fn = hertz_normal_force(overlap, -vn, r_eff, e_eff, m_eff, beta)
+    fx, fy, fz = fn * nx, fn * ny, fn * nz
+    if mu <= 0.0:
+        spring[0] = 0.0
+        spring[1] = 0.0
+        spring[2] = 0.0
+        return fx, fy, fz, fn
+    tx, ty, tz = rvx - vn * nx, rvy - vn * ny, rvz - vn * nz  # tangential relative velocity
+    # the spring, turned into the current tangent plane with its length kept, then stretched
+    sx, sy, sz = spring[0], spring[1], spring[2]
+    old = math.sqrt(sx * sx + sy * sy + sz * sz)
+    sn = sx * nx + sy * ny + sz * nz
+    sx, sy, sz = sx - sn * nx, sy - sn * ny, sz - sn * nz
+    new = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if new > 0.0:
+        sx, sy, sz = sx * (old / new), sy * (old / new), sz * (old / new)
+    sx, sy, sz = sx + tx * dt, sy + ty * dt, sz + tz * dt
+    kt = 8.0 * g_eff * math.sqrt(r_eff * overlap)
+    gamma_t = 2.0 * SQRT_5_6 * (-beta) * math.sqrt(kt * m_eff)
+    ftx, fty, ftz = -kt * sx - gamma_t * tx, -kt * sy - gamma_t * ty, -kt * sz - gamma_t * tz
+    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    limit = mu * fn
+    if ft > limit:  # sliding: cap at mu F_n and reset the spring to match (as LIGGGHTS)
+        scale = limit / ft
+        ftx, fty, ftz = ftx * scale, fty * scale, ftz * scale
+        if kt > 0.0:
+            sx, sy, sz = -(ftx + gamma_t * tx) / kt, -(fty + gamma_t * ty) / kt, -(ftz + gamma_t * tz) / kt
+    spring[0] = sx
+    spring[1] = sy
+    spring[2] = sz
+    return fx + ftx, fy + fty, fz + ftz, fn
+
+
+@njit(cache=True, inline="always")
+def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
+    f[i, 0] += sign * fx
+    f[i, 1] += sign * fy
+    f[i, 2] += sign * fz
+    torque[i, 0] += sign * (ay * fz - az * fy)
+    torque[i, 1] += sign * (az * fx - ax * fz)
+    torque[i, 2] += sign * (ax * fy - ay * fx)
+
+
 @njit(cache=True)
-def apply_normal_forces(rows_i, rows_j, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                        r_volume, material, e_star, beta, radius_mode, f, torque, force_out):  # fmt: skip
-    """Add the damped Hertz normal force of each particle-particle contact to f and torque
-    of both rows (ghost rows too; reverse communication returns those to their owners).
-    e_star, beta: (materials x materials) tables. force_out[k] = F (N)."""
+def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                      r_volume, material, e_star, g_star, beta, friction, radius_mode, springs, dt, f, torque,
+                      force_out):  # fmt: skip
+    """Add the contact force of each particle-particle contact to f and torque of both
+    rows (ghost rows too; reverse communication returns those to their owners).
+    e_star, g_star (Pa), beta, friction: (materials x materials) tables; springs[pair[k]]
+    is the contact's tangential spring (m). force_out[k] = normal force (N)."""
     for k in range(rows_i.shape[0]):
         i = rows_i[k]
         j = rows_j[k]
@@ -150,38 +202,26 @@ def apply_normal_forces(rows_i, rows_j, overlap, normal, point, x, v, omega, q, 
         sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
         ri = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
         rj = surface_radius(q[j], sj, -nx, -ny, -nz, r_volume[j], radius_mode)
-        r_eff = ri * rj / (ri + rj)
-        m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        # lever arms and contact-point velocities
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
-        rate = -((vjx - vix) * nx + (vjy - viy) * ny + (vjz - viz) * nz)  # d overlap / dt
         mi, mj = material[i], material[j]
-        fn = hertz_normal_force(overlap[k], rate, r_eff, e_star[mi, mj], m_eff, beta[mi, mj])
+        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, ri * rj / (ri + rj),
+                                        e_star[mi, mj], g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]),
+                                        beta[mi, mj], friction[mi, mj], springs[pair[k]], dt)  # fmt: skip
         force_out[k] = fn
-        fx, fy, fz = fn * nx, fn * ny, fn * nz  # on j; -F n on i
-        f[i, 0] -= fx
-        f[i, 1] -= fy
-        f[i, 2] -= fz
-        f[j, 0] += fx
-        f[j, 1] += fy
-        f[j, 2] += fz
-        torque[i, 0] -= aiy * fz - aiz * fy
-        torque[i, 1] -= aiz * fx - aix * fz
-        torque[i, 2] -= aix * fy - aiy * fx
-        torque[j, 0] += ajy * fz - ajz * fy
-        torque[j, 1] += ajz * fx - ajx * fz
-        torque[j, 2] += ajx * fy - ajy * fx
+        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+        _add_force_and_torque(f, torque, j, 1.0, fx, fy, fz, ajx, ajy, ajz)
 
 
 @njit(cache=True)
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, wall_velocity, wall_material, e_star, beta, radius_mode, f, torque,
-                      force_out):  # fmt: skip
-    """Damped Hertz force of each particle-wall contact (normal: particle -> wall; the
-    wall is rigid, flat (infinite radius) and moves at wall_velocity)."""
+                      r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, radius_mode,
+                      springs, dt, f, torque, force_out):  # fmt: skip
+    """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
+    rigid, flat (infinite radius) and moves at wall_velocity). springs[k] belongs to
+    contact k."""
     for k in range(particle.shape[0]):
         i = particle[k]
         w = wall[k]
@@ -190,22 +230,23 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         r_eff = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
-        rate = -((wall_velocity[w, 0] - vix) * nx + (wall_velocity[w, 1] - viy) * ny
-                 + (wall_velocity[w, 2] - viz) * nz)  # fmt: skip
         mi, mw = material[i], wall_material[w]
-        fn = hertz_normal_force(overlap[k], rate, r_eff, e_star[mi, mw], mass[i], beta[mi, mw])
+        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_velocity[w, 0] - vix, wall_velocity[w, 1] - viy,
+                                        wall_velocity[w, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
+                                        beta[mi, mw], friction[mi, mw], springs[k], dt)  # fmt: skip
         force_out[k] = fn
-        fx, fy, fz = fn * nx, fn * ny, fn * nz
-        f[i, 0] -= fx
-        f[i, 1] -= fy
-        f[i, 2] -= fz
-        torque[i, 0] -= aiy * fz - aiz * fy
-        torque[i, 1] -= aiz * fx - aix * fz
-        torque[i, 2] -= aix * fy - aiy * fx
+        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+
+
+def effective_shear_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:
+    """G* (Pa): 1/G* = (2 - nu_i)/G_i + (2 - nu_j)/G_j, G = E / (2 (1 + nu)) (Mindlin)."""
+    g_i, g_j = e_i / (2.0 * (1.0 + nu_i)), e_j / (2.0 * (1.0 + nu_j))
+    return 1.0 / ((2.0 - nu_i) / g_i + (2.0 - nu_j) / g_j)
 
 
 __all__ = [
-    "apply_normal_forces",
+    "apply_pair_forces",
+    "effective_shear_modulus",
     "apply_wall_forces",
     "damping_beta",
     "effective_modulus",
