@@ -212,23 +212,25 @@ class Simulation:
         return len(self._walls) - 1
 
     def set_pair(self, material_a: Material, material_b: Material, restitution: float | None = None,
-                 friction: float | None = None) -> None:  # fmt: skip
+                 friction: float | None = None, rolling_friction: float | None = None) -> None:  # fmt: skip
         """Override the mixing rules for one pair of materials: restitution in (0, 1],
-        friction >= 0."""
+        friction and rolling_friction >= 0."""
         a, b = self._material_index(material_a), self._material_index(material_b)
         key = (min(a, b), max(a, b))
         if restitution is not None:
             models.damping_beta(restitution)  # validates
             self._pair_overrides[("restitution", *key)] = float(restitution)
-        if friction is not None:
-            friction = float(friction)
-            if not math.isfinite(friction) or friction < 0.0:
-                raise ValueError(f"friction = {friction!r} is out of range: it must be finite and >= 0")
-            self._pair_overrides[("friction", *key)] = friction
+        for name, value in (("friction", friction), ("rolling_friction", rolling_friction)):
+            if value is None:
+                continue
+            value = float(value)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name} = {value!r} is out of range: it must be finite and >= 0")
+            self._pair_overrides[(name, *key)] = value
         self._tables = None
 
     def pair_property(self, name: str, a: int, b: int) -> float:
-        """Restitution or friction used between materials a and b (indices): an override
+        """Restitution, friction or rolling_friction between materials a and b (indices): an override
         if set, else the geometric mean of the two materials' values."""
         key = (name, min(a, b), max(a, b))
         if key in self._pair_overrides:
@@ -236,10 +238,10 @@ class Simulation:
         return math.sqrt(getattr(self.materials[a], name) * getattr(self.materials[b], name))
 
     def _material_tables(self) -> tuple[np.ndarray, ...]:
-        """(E*, G*, beta, friction) for every pair of materials."""
+        """(E*, G*, beta, friction, rolling friction) for every pair of materials."""
         if self._tables is None or len(self._tables[0]) != len(self.materials):
             m = len(self.materials)
-            tables = np.empty((4, m, m))
+            tables = np.empty((5, m, m))
             for a, ma in enumerate(self.materials):
                 for b, mb in enumerate(self.materials):
                     elastic = (ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus, mb.poisson_ratio)
@@ -247,6 +249,7 @@ class Simulation:
                     tables[1, a, b] = models.effective_shear_modulus(*elastic)
                     tables[2, a, b] = models.damping_beta(self.pair_property("restitution", a, b), self.damping)
                     tables[3, a, b] = self.pair_property("friction", a, b)
+                    tables[4, a, b] = self.pair_property("rolling_friction", a, b)
             self._tables = tuple(tables)
         return self._tables
 

@@ -215,3 +215,28 @@ def test_tangential_spring_survives_neighbour_list_rebuilds():
     np.testing.assert_allclose(a["velocities"], b["velocities"], rtol=1e-10, atol=1e-15)
     np.testing.assert_allclose(a["angular_velocities"], b["angular_velocities"], rtol=1e-10, atol=1e-12)
     assert np.abs(a["angular_velocities"]).max() > 1.0  # friction did spin them up
+
+
+def test_rolling_resistance_decelerates_a_rolling_ball():
+    """Constant directional torque mu_r R F_n on a ball rolling without slipping on a
+    floor: v falls linearly at (5/7) mu_r g; without rolling friction (the default) it
+    keeps rolling."""
+    g, mu_r, r = 9.81, 0.05, 1e-3
+    ball = sqdem.Superquadric.sphere(r)
+    slopes = {}
+    for rolling in (0.0, mu_r):
+        mat = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.5, rolling_friction=rolling)
+        sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=2e-6, gravity=(0, 0, -g))
+        sim.add_particles(
+            ball, mat, [[0, 0, r - 1e-7]], velocities=[[0.05, 0, 0]], angular_velocities=[[0, 0.05 / r, 0]]
+        )
+        sim.add_wall([0, 0, 0], [0, 0, 1], mat)
+        sim.run(2000)  # settle on the floor
+        times, speeds = [], []
+        for _ in range(20):
+            sim.run(500)
+            times.append(sim.time)
+            speeds.append(sim.state()["velocities"][0, 0])
+        slopes[rolling] = np.polyfit(times, speeds, 1)[0]
+    assert abs(slopes[0.0]) < 1e-3
+    assert slopes[mu_r] == pytest.approx(-5 / 7 * mu_r * g, rel=0.02)

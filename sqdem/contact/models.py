@@ -186,13 +186,31 @@ def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
     torque[i, 2] += sign * (ax * fy - ay * fx)
 
 
+@njit(cache=True, inline="always")
+def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
+    """Rolling resistance, constant directional torque (LIGGGHTS' rolling_friction cdt):
+    a couple of ``magnitude`` = mu_r F_n R* (N m) against the relative angular velocity
+    w = omega_i - omega_j, on i, and its opposite on j (j < 0: a wall)."""
+    w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if w == 0.0:
+        return
+    mx, my, mz = magnitude * wx / w, magnitude * wy / w, magnitude * wz / w
+    torque[i, 0] -= mx
+    torque[i, 1] -= my
+    torque[i, 2] -= mz
+    if j >= 0:
+        torque[j, 0] += mx
+        torque[j, 1] += my
+        torque[j, 2] += mz
+
+
 @njit(cache=True)
 def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, e_star, g_star, beta, friction, radius_mode, springs, dt, f, torque,
-                      force_out):  # fmt: skip
+                      r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, springs, dt, f,
+                      torque, force_out):  # fmt: skip
     """Add the contact force of each particle-particle contact to f and torque of both
     rows (ghost rows too; reverse communication returns those to their owners).
-    e_star, g_star (Pa), beta, friction: (materials x materials) tables; springs[pair[k]]
+    e_star, g_star (Pa), beta, friction, rolling: (materials x materials) tables; springs[pair[k]]
     is the contact's tangential spring (m). force_out[k] = normal force (N)."""
     for k in range(rows_i.shape[0]):
         i = rows_i[k]
@@ -213,12 +231,16 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         _add_force_and_torque(f, torque, j, 1.0, fx, fy, fz, ajx, ajy, ajz)
+        mu_r = rolling[mi, mj]
+        if mu_r > 0.0:
+            _rolling_torque(torque, i, j, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
+                            omega[i, 2] - omega[j, 2], mu_r * fn * ri * rj / (ri + rj))  # fmt: skip
 
 
 @njit(cache=True)
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, radius_mode,
-                      springs, dt, f, torque, force_out):  # fmt: skip
+                      r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
+                      radius_mode, springs, dt, f, torque, force_out):  # fmt: skip
     """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
     rigid, flat (infinite radius) and moves at wall_velocity). springs[k] belongs to
     contact k."""
@@ -236,6 +258,8 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
                                         beta[mi, mw], friction[mi, mw], springs[k], dt)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+        if rolling[mi, mw] > 0.0:
+            _rolling_torque(torque, i, -1, omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
 
 
 def effective_shear_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:
