@@ -253,6 +253,39 @@ class Simulation:
             self._tables = tuple(tables)
         return self._tables
 
+    #: dt above this fraction of the Rayleigh time draws a warning
+    RAYLEIGH_FRACTION = 0.2
+
+    def time_step_guidance(self, impact_speed: float = 1.0) -> dict[str, float]:
+        """Time scales of the particles present (s): the smallest Rayleigh time (with each
+        shape's smallest semi-axis as the radius, conservative for non-spheres), the
+        shortest Hertz contact between equal particles (volume-equivalent radius) at
+        ``impact_speed`` (m/s), and dt as fractions of both."""
+        if not self.shapes:
+            return {}
+        t_rayleigh, t_hertz = math.inf, math.inf
+        types, mats = self.store.array("type"), self.store.array("material")
+        for t, m in {(int(a), int(b)) for a, b in zip(types, mats, strict=True)}:
+            shape, mat = self.shapes[t], self.materials[m]
+            t_rayleigh = min(t_rayleigh, models.rayleigh_time(min(shape.semi_axes), mat.density, mat.youngs_modulus,
+                                                              mat.poisson_ratio))  # fmt: skip
+            r = (3.0 * shape.volume / (4.0 * math.pi)) ** (1.0 / 3.0)
+            e_star = models.effective_modulus(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
+                                              mat.poisson_ratio)  # fmt: skip
+            t_hertz = min(t_hertz, models.hertz_reference(r / 2, e_star, shape.mass(mat.density) / 2, impact_speed)[1])
+        return {"rayleigh_time": t_rayleigh, "hertz_time": t_hertz, "dt_over_rayleigh": self.dt / t_rayleigh,
+                "dt_over_hertz": self.dt / t_hertz}  # fmt: skip
+
+    def _check_time_step(self) -> None:
+        if self.store.n_local < 2 and not self._walls:
+            return  # nothing can touch
+        g = self.time_step_guidance()
+        if g and g["dt_over_rayleigh"] > self.RAYLEIGH_FRACTION:
+            log.warning("dt = %g s is %.0f%% of the Rayleigh time %.3g s (keep it below %.0f%%); the Hertz contact "
+                        "at 1 m/s lasts %.3g s = %.0f steps", self.dt, 100 * g["dt_over_rayleigh"],
+                        g["rayleigh_time"], 100 * self.RAYLEIGH_FRACTION, g["hertz_time"],
+                        g["hertz_time"] / self.dt)  # fmt: skip
+
     # -- the step loop ---------------------------------------------------------------------
     def run(self, steps: int) -> None:
         """Advance by ``steps`` time steps."""
@@ -261,6 +294,7 @@ class Simulation:
             raise ValueError(f"steps = {steps!r} is out of range: it must be >= 0")
         if not self._ready:
             self._reneighbor()
+            self._check_time_step()
             self._forces_current = False
         if not self._forces_current:
             self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched

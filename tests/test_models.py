@@ -240,3 +240,38 @@ def test_rolling_resistance_decelerates_a_rolling_ball():
         slopes[rolling] = np.polyfit(times, speeds, 1)[0]
     assert abs(slopes[0.0]) < 1e-3
     assert slopes[mu_r] == pytest.approx(-5 / 7 * mu_r * g, rel=0.02)
+
+
+def test_time_step_guidance(caplog):
+    """The Rayleigh time against the Rayleigh wave speed solved here from Rayleigh's
+    equation (the fit in the code is within 0.5%), and a warning for a too-long step."""
+    import logging
+
+    from scipy import optimize
+
+    nu, e_mod, rho, r = 0.3, 5e6, 2500.0, 1e-3
+    shear = e_mod / (2 * (1 + nu))
+    k2 = (1 - 2 * nu) / (2 * (1 - nu))  # (c_s / c_p)^2
+
+    def rayleigh(x):  # x = (c_R / c_s)^2
+        return x**3 - 8 * x**2 + 8 * (3 - 2 * k2) * x - 16 * (1 - k2)
+
+    c_r = np.sqrt(optimize.brentq(rayleigh, 0.5, 0.99)) * np.sqrt(shear / rho)
+    t_exact = np.pi * r / c_r
+    assert models.rayleigh_time(r, rho, e_mod, nu) == pytest.approx(t_exact, rel=5e-3)
+    mat = sqdem.Material(rho, e_mod, nu, 0.5, 0.5)
+    sim = sqdem.Simulation(box=BOX, dt=5e-5, gravity=(0, 0, 0))
+    sim.add_particles(sqdem.Superquadric.sphere(r), mat, [[0, 0, 0.01]])
+    sim.add_wall([0, 0, 0], [0, 0, 1], mat)  # (a lone particle with nothing to touch is not checked)
+    with caplog.at_level(logging.WARNING, logger="sqdem"):
+        sim.run(1)
+    assert "Rayleigh time" in caplog.text
+    g = sim.time_step_guidance()
+    assert g["dt_over_rayleigh"] == pytest.approx(5e-5 / models.rayleigh_time(r, rho, e_mod, nu))
+    ok = sqdem.Simulation(box=BOX, dt=1e-6, gravity=(0, 0, 0))
+    ok.add_particles(sqdem.Superquadric.sphere(r), mat, [[0, 0, 0.01]])
+    ok.add_wall([0, 0, 0], [0, 0, 1], mat)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="sqdem"):
+        ok.run(1)
+    assert "Rayleigh time" not in caplog.text

@@ -262,6 +262,14 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
             _rolling_torque(torque, i, -1, omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
 
 
+def rayleigh_time(radius: float, density: float, youngs_modulus: float, poisson_ratio: float) -> float:
+    """Rayleigh time (s), the time a Rayleigh surface wave needs to cross a particle:
+    pi R sqrt(rho / G) / (0.1631 nu + 0.8766) (Li, Xu & Thornton, Powder Technol. 160, 219,
+    2005). The usual DEM rule keeps dt below 10-20% of it."""
+    shear = youngs_modulus / (2.0 * (1.0 + poisson_ratio))
+    return math.pi * radius * math.sqrt(density / shear) / (0.1631 * poisson_ratio + 0.8766)
+
+
 def effective_shear_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:
     """G* (Pa): 1/G* = (2 - nu_i)/G_i + (2 - nu_j)/G_j, G = E / (2 (1 + nu)) (Mindlin)."""
     g_i, g_j = e_i / (2.0 * (1.0 + nu_i)), e_j / (2.0 * (1.0 + nu_j))
@@ -276,5 +284,6 @@ __all__ = [
     "effective_modulus",
     "hertz_normal_force",
     "hertz_reference",
+    "rayleigh_time",
     "surface_radius",
 ]
