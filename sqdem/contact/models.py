@@ -112,8 +112,8 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
 
     mode RADIUS_CURVATURE: the Gaussian radius sqrt(rho1 rho2) of the principal radii of
     curvature there (the eigenvalues of the support function's Hessian in the tangent
-    plane), clamped to [0.01 min(a, b, c), 10 max(a, b, c)] so that stiffness stays finite
-    on flat faces and sharp edges; exact (= r) for spheres. mode
+    plane), each clamped to [0.01 min(a, b, c), 10 max(a, b, c)] so that stiffness stays
+    finite on flat faces and sharp edges; exact (= r) for spheres. mode
     RADIUS_VOLUME_EQUIVALENT: r_volume, LIGGGHTS' default, blind to where the contact is."""
     if mode == RADIUS_VOLUME_EQUIVALENT:
         return r_volume
@@ -121,10 +121,14 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
         return s[0]
     e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
     h11, h12, h22 = _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, False)
-    det = max(h11 * h22 - h12 * h12, 0.0)
+    # principal radii: the eigenvalues of the 2 x 2 tangent Hessian, each clamped
+    half_trace = 0.5 * (h11 + h22)
+    root = math.sqrt(max(0.25 * (h11 - h22) ** 2 + h12 * h12, 0.0))
     lo = CURVATURE_RADIUS_LIMITS[0] * min(s[0], s[1], s[2])
     hi = CURVATURE_RADIUS_LIMITS[1] * max(s[0], s[1], s[2])
-    return min(max(math.sqrt(det), lo), hi)
+    rho1 = min(max(half_trace + root, lo), hi)
+    rho2 = min(max(half_trace - root, lo), hi)
+    return math.sqrt(rho1 * rho2)
 
 
 # --- applying the normal force ------------------------------------------------------------------
