@@ -120,7 +120,7 @@ def test_ellipsoid_tip_on_wall_uses_tip_curvature():
     strict=True,
     reason="known open problem of issue 5: the curvature radius varies along the "
     "contact and the lever arm to a near-flat face's support point is ill-conditioned, so the "
-    "single-point Hertz force is not exactly conservative (1-3% energy gained here)",
+    "single-point Hertz force is not exactly conservative (0.9-2.5% energy gained in such collisions)",
 )
 def test_oblique_elastic_collision_conserves_energy(rng):
     mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
