@@ -3,12 +3,12 @@
 One step (DESIGN.md §4)::
 
     integrate first half (kick, drift, orientation)
-    exchange / borders when re-neighbouring is due (periodic wrap, lost particles, ghosts)
-    neighbour list if stale                                  (contact issue)
-    forces: gravity, user hooks, contacts and walls          (contacts: later issues)
-    reverse communication of ghost forces                     (MPI issue)
+    when the pair list is stale: exchange (periodic wrap, lost particles), borders
+        (ghosts), neighbour list; else forward communication of the ghosts
+    forces: gravity, user hooks, contact detection, contact and wall forces
+    reverse communication of ghost forces
     integrate second half (kick, omega)
-    time, step, reporters
+    time, step
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from .contact.detect import (
     detect_pairs,
     detect_planes,
 )
-from .contact.history import PairHistory
+from .contact.history import PairHistory, match_keys
 from .domain import Domain
 from .material import Material
 from .neighbor import NeighborList
@@ -146,7 +146,7 @@ class Simulation:
         self._pair_overrides: dict[tuple[str, int, int], float] = {}
         self._wall_keys = np.empty(0, dtype=np.int64)  # (particle id, wall) of last step's wall contacts
         self._wall_springs = np.empty((0, 3))
-        self._tables: tuple[np.ndarray, np.ndarray] | None = None
+        self._tables: tuple[np.ndarray, ...] | None = None  # see _material_tables
         self._walls: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []  # point, normal, material, velocity
         self.wall_contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
 
@@ -327,6 +327,9 @@ class Simulation:
         self.neighbor.build(self.store)
         ids = self.store.array("id", ghosts=True)
         self.history.rebuild(ids[self.neighbor.pairs_i], ids[self.neighbor.pairs_j])
+        # volume-equivalent radii of locals and ghosts (m): rows change only here
+        mass, density = self.store.array("mass", ghosts=True), self.store.array("density", ghosts=True)
+        self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
         self.stats["neighbor_builds"] += 1
         self._ready = True
 
@@ -340,20 +343,14 @@ class Simulation:
         self.comm.reverse(self.store)
         self._forces_current = True
 
-    def _volume_radius(self) -> np.ndarray:
-        s = self.store
-        mass, density = s.array("mass", ghosts=True), s.array("density", ghosts=True)
-        return np.cbrt(3.0 * mass / (4.0 * math.pi * density))
-
     def _contact_forces(self) -> None:
         """Forces and torques of this step's particle and wall contacts."""
         s, c = self.store, self.contacts
         if not len(c["overlap"]) and not self._walls:
             return
         tables = self._material_tables()
-        r_volume = self._volume_radius()
         common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-                  s.full("mass"), r_volume, s.full("material"))  # fmt: skip
+                  s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
         if len(c["overlap"]):  # (the shared empty record is never written)
             force = np.empty(len(c["overlap"]))
             models.apply_pair_forces(
@@ -380,16 +377,13 @@ class Simulation:
         # tangential springs carried over from the last step by (particle id, wall)
         keys = (ids.astype(np.int64) << 32) | wall
         springs = np.zeros((len(k), 3))
-        if len(self._wall_keys) and len(keys):
-            pos = np.minimum(np.searchsorted(self._wall_keys, keys), len(self._wall_keys) - 1)
-            hit = self._wall_keys[pos] == keys
-            springs[hit] = self._wall_springs[pos[hit]]
+        hit, src = match_keys(self._wall_keys, keys)
+        springs[hit] = self._wall_springs[src]
         force = np.empty(len(k))
         models.apply_wall_forces(particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material,
                                  *tables, self._radius_mode, springs, self._spring_dt, s.full("f"), s.full("torque"),
                                  force)  # fmt: skip
-        order = np.argsort(keys)
-        self._wall_keys, self._wall_springs = keys[order], springs[order]
+        self._wall_keys, self._wall_springs = keys, springs
         self.stats["wall_contacts"] += len(k)
         self.wall_contacts = {"ids": ids, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
                               "point": out[k, 4:7], "force": force}  # fmt: skip

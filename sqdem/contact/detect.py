@@ -63,6 +63,12 @@ def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
+def is_sphere(s):
+    """Whether shape s = (a, b, c, e1, e2) is a sphere (equal axes, e1 = e2 = 2)."""
+    return s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0
+
+
+@njit(cache=True, inline="always")
 def _tangent_basis(nx, ny, nz):
     """Two unit vectors orthogonal to the unit n and to each other."""
     if abs(nx) < 0.57:
@@ -362,9 +368,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist >= ri + rj:
         return APART, 0, False, False, True, False
-    sphere_i = si[0] == si[1] == si[2] and si[3] == 2.0 and si[4] == 2.0
-    sphere_j = sj[0] == sj[1] == sj[2] and sj[3] == 2.0 and sj[4] == 2.0
-    if sphere_i and sphere_j:
+    if is_sphere(si) and is_sphere(sj):
         overlap = si[0] + sj[0] - dist
         if overlap <= 0.0:
             return APART, 0, False, False, False, False
@@ -378,13 +382,11 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
     # starting direction
     if use_warm:
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
-        g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
+    elif dist > 0.0:
+        nx, ny, nz = dx / dist, dy / dist, dz / dist
     else:
-        if dist > 0.0:
-            nx, ny, nz = dx / dist, dy / dist, dz / dist
-        else:
-            nx, ny, nz = 0.0, 0.0, 1.0
-        g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
+        nx, ny, nz = 0.0, 0.0, 1.0
+    g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
     # alternative starts from the boxes' separating axes: all 15 on a cold start; when
     # warm, only the axis of least box overlap (catches a switch of the deepest face)
     best_axis = 0
@@ -450,7 +452,7 @@ def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
     normal (particle -> wall, = -n), contact point, deepest point P_i, its projection on
     the plane) and returns TOUCHING or APART."""
     dist = (x[0] - px) * nx + (x[1] - py) * ny + (x[2] - pz) * nz
-    if s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0:
+    if is_sphere(s):
         overlap = s[0] - dist
         dix, diy, diz = -s[0] * nx, -s[0] * ny, -s[0] * nz
     else:
@@ -484,8 +486,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, warm, w
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
         # spheres never touch the scratch array: skip its allocation
-        both_spheres = si[0] == si[1] == si[2] and sj[0] == sj[1] == sj[2] and max(si[3], si[4], sj[3], sj[4]) == 2.0
-        scratch = np.empty((0 if both_spheres else 15, 4))
+        scratch = np.empty((0 if is_sphere(si) and is_sphere(sj) else 15, 4))
         status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
             x[i], q[i], si, radius[i], x[j], q[j], sj, radius[j], warm[k], warm_valid[k], scratch, out[k]
         )

@@ -1,5 +1,5 @@
-"""Per-pair data kept across steps and neighbour-list rebuilds (warm-start normals now,
-tangential springs later), keyed by the pair's two particle ids."""
+"""Per-contact data kept across steps and neighbour-list rebuilds (warm-start normals,
+tangential springs), keyed by the two particle ids (or a particle id and a wall)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,17 @@ def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
     lo = np.minimum(ids_i, ids_j).astype(np.int64)
     hi = np.maximum(ids_i, ids_j).astype(np.int64)
     return (lo << 32) | hi
+
+
+def match_keys(old_keys: np.ndarray, new_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each new key: whether it is among the old keys, and (where it is) its index
+    there. Returns (hit mask over new_keys, old indices of the hits)."""
+    if not len(old_keys) or not len(new_keys):
+        return np.zeros(len(new_keys), dtype=np.bool_), np.empty(0, dtype=np.int64)
+    order = np.argsort(old_keys)
+    pos = np.minimum(np.searchsorted(old_keys[order], new_keys), len(order) - 1)
+    hit = old_keys[order][pos] == new_keys
+    return hit, order[pos[hit]]
 
 
 class PairHistory:
@@ -33,13 +44,8 @@ class PairHistory:
         sign = np.where(ids_i < ids_j, 1.0, -1.0)
         data = np.zeros((len(keys), self.width))
         valid = np.zeros(len(keys), dtype=np.bool_)
-        if len(self.keys) and len(keys):
-            order = np.argsort(self.keys)
-            pos = np.searchsorted(self.keys[order], keys)
-            pos = np.minimum(pos, len(order) - 1)
-            hit = self.keys[order][pos] == keys
-            src = order[pos[hit]]
-            # stored oriented lower -> higher id: undo the old sign, apply the new one
-            data[hit] = self.data[src] * (self.sign[src] * sign[hit])[:, None]
-            valid[hit] = self.valid[src]
+        hit, src = match_keys(self.keys, keys)
+        # stored in the old listing's orientation: undo the old sign, apply the new one
+        data[hit] = self.data[src] * (self.sign[src] * sign[hit])[:, None]
+        valid[hit] = self.valid[src]
         self.keys, self.data, self.valid, self.sign = keys, data, valid, sign

@@ -23,7 +23,7 @@ from functools import lru_cache
 from numba import njit
 from scipy import integrate, optimize
 
-from .detect import _body_hessian_forms, _tangent_basis
+from .detect import _body_hessian_forms, _tangent_basis, is_sphere
 
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
 
@@ -117,7 +117,7 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
     RADIUS_VOLUME_EQUIVALENT: r_volume, LIGGGHTS' default, blind to where the contact is."""
     if mode == RADIUS_VOLUME_EQUIVALENT:
         return r_volume
-    if s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0:
+    if is_sphere(s):
         return s[0]
     e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
     h11, h12, h22 = _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, False)
