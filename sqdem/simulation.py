@@ -28,15 +28,15 @@ from .contact.detect import (
     FLAG_REJECTED_SPHERE,
     FLAG_UNCONVERGED,
     detect_pairs,
-    detect_planes,
 )
-from .contact.history import PairHistory, match_keys
+from .contact.history import PairHistory
 from .domain import Domain
 from .material import Material
 from .neighbor import NeighborList
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
+from .walls import PlaneWall, WallSet
 
 __all__ = ["Simulation", "STAT_NAMES"]
 
@@ -53,6 +53,7 @@ STAT_NAMES = (
     "fallbacks",
     "unconverged",
     "wall_contacts",
+    "radius_refreshes",
 )
 
 log = logging.getLogger("sqdem")
@@ -61,10 +62,6 @@ _NO_CONTACTS: dict[str, np.ndarray] = {
     name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
                    else np.int64)
     for name in ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
-}  # fmt: skip
-_NO_WALL_CONTACTS: dict[str, np.ndarray] = {
-    "ids": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64), "overlap": np.empty(0),
-    "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
 }  # fmt: skip
 
 
@@ -85,6 +82,8 @@ class Simulation:
         the contact) or "volume_equivalent" (LIGGGHTS' default); see sqdem.contact.models.
     damping : "calibrated" (default: the restitution achieved equals the one requested) or
         "liggghts" (LIGGGHTS' closed-form damping coefficient).
+    normal_model : "hertz" (default) or "hooke" (linear spring, LIGGGHTS' hooke: the
+        stiffness whose maximum overlap at ``hooke_velocity`` (m/s, > 0) equals Hertz's).
     """
 
     def __init__(
@@ -97,6 +96,8 @@ class Simulation:
         neighbor_skin: float | None = None,
         contact_radius: str = "curvature",
         damping: str = "calibrated",
+        normal_model: str = "hertz",
+        hooke_velocity: float = 1.0,
     ) -> None:
         if len(box) != 2:
             raise ValueError(f"box = {box!r} must be ((x0, y0, z0), (x1, y1, z1))")
@@ -132,8 +133,8 @@ class Simulation:
         self._skin_from_particles: float | None = None
         self.neighbor: NeighborList | None = None
         self.comm = SerialComm(self.domain)
-        # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m)
-        self.history = PairHistory(6)
+        # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
+        self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
         modes = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
@@ -143,12 +144,16 @@ class Simulation:
         if damping not in ("calibrated", "liggghts"):
             raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
         self.damping = damping
+        if normal_model not in models.NORMAL_MODELS:
+            raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(models.NORMAL_MODELS)}")
+        self.normal_model = normal_model
+        hooke_velocity = float(hooke_velocity)
+        if not math.isfinite(hooke_velocity) or hooke_velocity <= 0.0:
+            raise ValueError(f"hooke_velocity = {hooke_velocity!r} is out of range: it must be finite and > 0 (m/s)")
+        self.hooke_velocity = hooke_velocity
         self._pair_overrides: dict[tuple[str, int, int], float] = {}
-        self._wall_keys = np.empty(0, dtype=np.int64)  # (particle id, wall) of last step's wall contacts
-        self._wall_springs = np.empty((0, 3))
         self._tables: tuple[np.ndarray, ...] | None = None  # see _material_tables
-        self._walls: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []  # point, normal, material, velocity
-        self.wall_contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
+        self.walls = WallSet()
 
     # -- set-up ------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -195,21 +200,21 @@ class Simulation:
         self._external.append(forces.ExternalForce(hook))
         self._forces_current = False
 
-    def add_wall(self, point, normal, material: Material, velocity=(0.0, 0.0, 0.0)) -> int:
-        """Add an infinite plane wall through ``point`` (m) with ``normal`` pointing into the
-        particles' side, moving at constant ``velocity`` (m/s); returns its index."""
-        p = np.asarray(point, dtype=float)
-        n = np.asarray(normal, dtype=float)
-        vel = np.asarray(velocity, dtype=float)
-        for name, arr in (("point", p), ("normal", n), ("velocity", vel)):
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"wall {name} = {arr.tolist()!r} must be a finite 3-vector")
-        if not np.linalg.norm(n) > 0.0:
-            raise ValueError("wall normal must be non-zero")
-        self._walls.append((p, n / np.linalg.norm(n), self._material_index(material), vel))
+    def add_wall(self, point, normal, material: Material, velocity=(0.0, 0.0, 0.0), bounds=None) -> int:
+        """Add a plane wall through ``point`` (m) with ``normal`` pointing into the
+        particles' side, moving at constant ``velocity`` (m/s); infinite, or acting only
+        where the contact point lies in ``bounds`` = ((x0, y0, z0), (x1, y1, z1)) (m, a world
+        box that moves with the wall; +-inf leaves an axis open). Returns its index."""
+        self.walls.add(PlaneWall.make(point, normal, self._material_index(material), velocity, bounds))
         self._tables = None
         self._forces_current = False
-        return len(self._walls) - 1
+        return len(self.walls) - 1
+
+    @property
+    def wall_contacts(self) -> dict[str, np.ndarray]:
+        """This step's particle-wall contacts: ids, walls, overlap (m), normal (particle ->
+        wall), point (m), force (N, normal)."""
+        return self.walls.contacts
 
     def set_pair(self, material_a: Material, material_b: Material, restitution: float | None = None,
                  friction: float | None = None, rolling_friction: float | None = None) -> None:  # fmt: skip
@@ -247,7 +252,8 @@ class Simulation:
                     elastic = (ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus, mb.poisson_ratio)
                     tables[0, a, b] = models.effective_modulus(*elastic)
                     tables[1, a, b] = models.effective_shear_modulus(*elastic)
-                    tables[2, a, b] = models.damping_beta(self.pair_property("restitution", a, b), self.damping)
+                    tables[2, a, b] = models.damping_beta(self.pair_property("restitution", a, b), self.damping,
+                                                         self.normal_model)  # fmt: skip
                     tables[3, a, b] = self.pair_property("friction", a, b)
                     tables[4, a, b] = self.pair_property("rolling_friction", a, b)
             self._tables = tuple(tables)
@@ -277,7 +283,7 @@ class Simulation:
                 "dt_over_hertz": self.dt / t_hertz}  # fmt: skip
 
     def _check_time_step(self) -> None:
-        if self.store.n_local < 2 and not self._walls:
+        if self.store.n_local < 2 and not self.walls:
             return  # nothing can touch
         g = self.time_step_guidance()
         if g and g["dt_over_rayleigh"] > self.RAYLEIGH_FRACTION:
@@ -346,47 +352,23 @@ class Simulation:
     def _contact_forces(self) -> None:
         """Forces and torques of this step's particle and wall contacts."""
         s, c = self.store, self.contacts
-        if not len(c["overlap"]) and not self._walls:
+        if not len(c["overlap"]) and not self.walls:
             return
         tables = self._material_tables()
         common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
                   s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
+        law = (*tables, self._radius_mode, models.NORMAL_MODELS[self.normal_model], self.hooke_velocity)
         if len(c["overlap"]):  # (the shared empty record is never written)
             force = np.empty(len(c["overlap"]))
-            models.apply_pair_forces(
-                c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *tables,
-                self._radius_mode, self.history.data[:, 3:], self._spring_dt, s.full("f"), s.full("torque"), force,
+            self.stats["radius_refreshes"] += models.apply_pair_forces(
+                c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
+                self.history.data[:, 3:], self._spring_dt, s.full("f"), s.full("torque"), force,
             )  # fmt: skip
             c["force"] = force
-        if self._walls:
-            self._wall_forces(common, tables)
-
-    def _wall_forces(self, common, tables) -> None:
-        s = self.store
-        n, m = s.n_local, len(self._walls)
-        planes = np.array([np.concatenate([p + vel * self.time, nrm]) for p, nrm, _, vel in self._walls])
-        velocity = np.array([vel for _, _, _, vel in self._walls])
-        wall_material = np.array([mat for _, _, mat, _ in self._walls], dtype=np.int32)
-        out = np.empty((n * m, 13))
-        touching = np.empty(n * m, dtype=np.bool_)
-        detect_planes(n * m, n, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"), planes, out,
-                      touching)  # fmt: skip
-        k = np.flatnonzero(touching)
-        particle, wall = (k // m).astype(np.int64), (k % m).astype(np.int64)
-        ids = s.array("id")[particle]
-        # tangential springs carried over from the last step by (particle id, wall)
-        keys = (ids.astype(np.int64) << 32) | wall
-        springs = np.zeros((len(k), 3))
-        hit, src = match_keys(self._wall_keys, keys)
-        springs[hit] = self._wall_springs[src]
-        force = np.empty(len(k))
-        models.apply_wall_forces(particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material,
-                                 *tables, self._radius_mode, springs, self._spring_dt, s.full("f"), s.full("torque"),
-                                 force)  # fmt: skip
-        self._wall_keys, self._wall_springs = keys, springs
-        self.stats["wall_contacts"] += len(k)
-        self.wall_contacts = {"ids": ids, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
-                              "point": out[k, 4:7], "force": force}  # fmt: skip
+        if self.walls:
+            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt)
+            self.stats["wall_contacts"] += contacts
+            self.stats["radius_refreshes"] += refreshes
 
     def _detect_contacts(self) -> None:
         """Mid and narrow phase over the pair list; statistics; warm starts for next step."""

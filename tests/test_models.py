@@ -52,15 +52,39 @@ def test_hertz_spheres_head_on_matches_analytic():
         assert v_after == pytest.approx(speed, rel=1e-3)  # elastic: rebounds at the same speed
 
 
+def test_hooke_spheres_head_on_matches_analytic():
+    """Hooke (linear) spheres: at the characteristic velocity the maximum overlap equals
+    Hertz's analytic one (that is how LIGGGHTS sets k_n); the spring is then
+    k = m* v^2 / delta^2, and at any speed the contact lasts pi sqrt(m*/k) and reaches
+    v sqrt(m*/k) (harmonic oscillator)."""
+    r, mat = 1e-3, sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    ball = sqdem.Superquadric.sphere(r)
+    m_eff = ball.mass(mat.density) / 2
+    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
+    v_char = 0.5
+    delta_char, _ = models.hertz_reference(r / 2, e_star, m_eff, v_char)
+    k = m_eff * v_char**2 / delta_char**2
+    t_c = np.pi * np.sqrt(m_eff / k)
+    for speed in (0.02, v_char, 3.0):
+        overlap, duration, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 2000, normal_model="hooke",
+                                                    hooke_velocity=v_char)  # fmt: skip
+        assert overlap == pytest.approx(speed * np.sqrt(m_eff / k), rel=1e-3)
+        assert duration == pytest.approx(t_c, rel=2e-3)
+        assert v_after == pytest.approx(speed, rel=1e-3)
+
+
+@pytest.mark.parametrize("normal_model", ["hertz", "hooke"])
 @pytest.mark.parametrize("restitution", [0.1, 0.5, 0.9])
-def test_restitution_achieved_across_speeds(restitution):
+def test_restitution_achieved_across_speeds(restitution, normal_model):
     mat = sqdem.Material(2500.0, 5e6, 0.3, restitution, 0.0)
     ball = sqdem.Superquadric.sphere(1e-3)
     achieved = []
     for speed in (0.01, 0.1, 1.0, 10.0):
         m = ball.mass(mat.density)
-        _, t_c = models.hertz_reference(0.5e-3, models.effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2, speed)
-        _, _, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 1000)
+        # (the Hooke contact at speed v lasts as long as Hertz's at the characteristic 1 m/s)
+        _, t_c = models.hertz_reference(0.5e-3, models.effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2,
+                                        speed if normal_model == "hertz" else 1.0)  # fmt: skip
+        _, _, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 1000, normal_model=normal_model)
         achieved.append(v_after / speed)
     np.testing.assert_allclose(achieved, restitution, rtol=0.01)
 
@@ -116,39 +140,46 @@ def test_ellipsoid_tip_on_wall_uses_tip_curvature():
     assert sim.state()["velocities"][0, 2] == pytest.approx(speed, rel=1e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known open problem of issue 5: the curvature radius varies along the "
-    "contact and the lever arm to a near-flat face's support point is ill-conditioned, so the "
-    "single-point Hertz force is not exactly conservative (0.9-2.5% energy gained in such collisions)",
-)
-def test_oblique_elastic_collision_conserves_energy(rng):
-    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+def _oblique_collision(rng, contact_radius="curvature", mat=sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)):
+    """Two rotated, spinning blocky superquadrics, apart at the start, about to collide
+    (elastic and frictionless by default); returns the simulation."""
     shapes = [
         sqdem.Superquadric((1e-3, 0.6e-3, 1.4e-3), (6.0, 3.0)),
         sqdem.Superquadric((0.8e-3, 1.2e-3, 1e-3), (2.0, 8.0)),
     ]
     q = random_quaternions(2, rng)
-    sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
-    sim.add_particles(shapes[0], mat, [[-1.2e-3, 0.3e-3, 0.1e-3]], [q[0]], [[0.3, 0.0, 0.02]], [[5, -3, 2.0]])
-    sim.add_particles(shapes[1], mat, [[1.2e-3, -0.2e-3, 0.0]], [q[1]], [[-0.3, 0.05, 0.0]], [[-2, 4, 1.0]])
-    e0 = sum(sim.kinetic_energy())
-    sim.run(20000)
-    assert sim.stats["contacts"] > 100
-    assert sum(sim.kinetic_energy()) == pytest.approx(e0, rel=0.01)
+    sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0), contact_radius=contact_radius)
+    sim.add_particles(shapes[0], mat, [[-1.5e-3, 0.3e-3, 0.1e-3]], [q[0]], [[0.3, 0.0, 0.02]], [[5, -3, 2.0]])
+    sim.add_particles(shapes[1], mat, [[1.5e-3, -0.2e-3, 0.0]], [q[1]], [[-0.3, 0.05, 0.0]], [[-2, 4, 1.0]])
+    sim.run(0)
+    assert not len(sim.contacts["overlap"])  # no stored elastic energy at the start
+    return sim
+
+
+@pytest.mark.parametrize("contact_radius", ["curvature", "volume_equivalent"])
+def test_oblique_elastic_collision_conserves_energy(rng, contact_radius):
+    """Kinetic energy before and after the collision (both bodies apart, so no elastic
+    energy is stored) agree to 1e-6 (the requirement is 1%), in five random trials."""
+    for trial in range(5):
+        sim = _oblique_collision(rng, contact_radius)
+        e0 = sum(sim.kinetic_energy())
+        touched = False
+        for _ in range(400):
+            sim.run(50)
+            touched |= bool(len(sim.contacts["overlap"]))
+            if touched and not len(sim.contacts["overlap"]):
+                break
+        assert touched and not len(sim.contacts["overlap"]), trial
+        assert sim.stats["contacts"] > 500, trial
+        assert sum(sim.kinetic_energy()) == pytest.approx(e0, rel=1e-6), trial
 
 
 def test_oblique_collision_conserves_momenta(rng):
-    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
-    shapes = [
-        sqdem.Superquadric((1e-3, 0.6e-3, 1.4e-3), (6.0, 3.0)),
-        sqdem.Superquadric((0.8e-3, 1.2e-3, 1e-3), (2.0, 8.0)),
-    ]
+    """With damping, friction and rolling resistance off-centre forces and couples act."""
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 0.6, 0.5, rolling_friction=0.1)
     for trial in range(3):
-        sim = sqdem.Simulation(box=BOX, dt=2e-7, gravity=(0, 0, 0))
-        q = random_quaternions(2, rng)
-        sim.add_particles(shapes[0], mat, [[-1.2e-3, 0.3e-3, 0.1e-3]], [q[0]], [[0.3, 0.0, 0.02]], [[5, -3, 2.0]])
-        sim.add_particles(shapes[1], mat, [[1.2e-3, -0.2e-3, 0.0]], [q[1]], [[-0.3, 0.05, 0.0]], [[-2, 4, 1.0]])
+        sim = _oblique_collision(rng, mat=mat)
+        shapes = sim.shapes
         m = np.array([shapes[0].mass(mat.density), shapes[1].mass(mat.density)])
 
         def momenta(st, m=m):
@@ -170,6 +201,15 @@ def test_damping_beta():
     # LIGGGHTS' closed form under-damps Hertz with the no-tension clip: 0.5 requested gives 0.55
     assert models._hertz_restitution(-models.damping_beta(0.5, "liggghts")) == pytest.approx(0.5503, abs=1e-3)
     assert models._hertz_restitution(-models.damping_beta(0.5)) == pytest.approx(0.5, abs=1e-9)
+    # a linear spring-dashpot whose force may turn tensile: e = exp(-pi z / sqrt(1 - z^2)) for
+    # damping ratio z; LIGGGHTS' form is that, inverted. The no-tension clip removes the
+    # dashpot's pull at the end of the contact, so it needs more damping for the same e.
+    z = -models.damping_beta(0.5, "liggghts", "hooke")
+    assert np.exp(-np.pi * z / np.sqrt(1 - z * z)) == pytest.approx(0.5, rel=1e-12)
+    assert models._restitution(z, "hooke") == pytest.approx(0.550283, abs=1e-6)  # closed form, first zero of x + 2 z v
+    assert -models.damping_beta(0.5, "calibrated", "hooke") > z
+    with pytest.raises(ValueError, match="normal_model = 'linear'"):
+        models.damping_beta(0.5, "calibrated", "linear")
     with pytest.raises(ValueError, match="restitution = 0.0"):
         models.damping_beta(0.0)
 
@@ -275,3 +315,36 @@ def test_time_step_guidance(caplog):
     with caplog.at_level(logging.WARNING, logger="sqdem"):
         ok.run(1)
     assert "Rayleigh time" not in caplog.text
+
+
+def test_bounded_walls_act_only_inside_their_bounds():
+    """Three balls fall on a floor patch |x| <= 2 mm: the one above it rebounds, the one
+    beside it falls past; a patch moving at 2 m/s along x is beside the third ball at the
+    start and under it from the impact on (its bounds move with it)."""
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+    ball = sqdem.Superquadric.sphere(0.5e-3)
+    sim = sqdem.Simulation(box=BOX, dt=1e-7, gravity=(0, 0, 0))
+    sim.add_particles(ball, mat, [[0, 0, 0.6e-3], [5e-3, 0, 0.6e-3], [0, 0.05, 0.6e-3]], velocities=[[0, 0, -0.5]] * 3)
+    sim.add_wall([0, 0, 0], [0, 0, 1], mat, bounds=((-2e-3, -0.01, -1), (2e-3, 0.01, 1)))
+    # the impact starts at t = 0.2 ms; the moving patch then spans x in [-2.6, 0.2] mm
+    sim.add_wall([0, 0, 0], [0, 0, 1], mat, velocity=(2.0, 0, 0), bounds=((-3e-3, 0.04, -1), (-0.2e-3, 0.06, 1)))
+    sim.run(6000)
+    assert len(sim.wall_contacts["ids"]) == 0
+    v = sim.state()["velocities"][:, 2]
+    np.testing.assert_allclose(v, [0.5, -0.5, 0.5], rtol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"normal": (0, 0, 0)}, "wall normal"),
+        ({"point": (0, np.nan, 0)}, "wall point"),
+        ({"bounds": ((0, 0, 1), (1, 1, 0))}, "wall bounds"),
+        ({"bounds": (0, 1)}, "wall bounds"),
+    ],
+)
+def test_wall_validation(kwargs, message):
+    sim = sqdem.Simulation(box=BOX)
+    args = {"point": (0, 0, 0), "normal": (0, 0, 1), "material": sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.5)}
+    with pytest.raises(ValueError, match=message):
+        sim.add_wall(**(args | kwargs))

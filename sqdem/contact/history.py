@@ -28,11 +28,14 @@ class PairHistory:
     """Rows of ``width`` doubles per listed pair, carried over when the list is rebuilt.
 
     Vectors are stored oriented from the pair's lower id to its higher id, so that a
-    pair listed as (j, i) after a rebuild reads the same physical vector.
+    pair listed as (j, i) after a rebuild reads the same physical vector; the columns in
+    ``scalar_columns`` (e.g. a radius) are carried over unchanged.
     """
 
-    def __init__(self, width: int) -> None:
+    def __init__(self, width: int, scalar_columns: tuple[int, ...] = ()) -> None:
         self.width = width
+        self._flips = np.ones(width)
+        self._flips[list(scalar_columns)] = 0.0
         self.keys = np.empty(0, dtype=np.int64)
         self.data = np.empty((0, width))
         self.valid = np.empty(0, dtype=np.bool_)
@@ -46,6 +49,7 @@ class PairHistory:
         valid = np.zeros(len(keys), dtype=np.bool_)
         hit, src = match_keys(self.keys, keys)
         # stored in the old listing's orientation: undo the old sign, apply the new one
-        data[hit] = self.data[src] * (self.sign[src] * sign[hit])[:, None]
+        flip = (self.sign[src] * sign[hit])[:, None]
+        data[hit] = self.data[src] * np.where(self._flips > 0.0, flip, 1.0)
         valid[hit] = self.valid[src]
         self.keys, self.data, self.valid, self.sign = keys, data, valid, sign

@@ -1,5 +1,6 @@
-"""Contact force laws (normal force so far): small scalar evaluators plus the loop that
-applies them to the detected contacts (DESIGN.md §8: laws as evaluators).
+"""Contact force laws (Hertz or Hooke normal force, Mindlin tangential spring, rolling
+resistance): small scalar evaluators plus the loops that apply them to the detected
+contacts (DESIGN.md §8: laws as evaluators).
 
 Conventions (DESIGN.md §3): overlap delta > 0 (m), unit normal n from i to j, the force
 on i is -F n with F >= 0 (repulsive; the normal force is never tensile: where damping
@@ -28,23 +29,33 @@ from .detect import _body_hessian_forms, _tangent_basis, is_sphere
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
 
 
-def _hertz_restitution(b: float) -> float:
-    """Restitution of the dimensionless damped Hertz collision with |beta| = b, the force
-    clipped at zero (the bodies part when it would turn tensile)."""
+NORMAL_HERTZ = 0
+NORMAL_HOOKE = 1
+NORMAL_MODELS = {"hertz": NORMAL_HERTZ, "hooke": NORMAL_HOOKE}
+
+
+def _restitution(b: float, model: str = "hertz") -> float:
+    """Restitution of the dimensionless damped collision with |beta| = b, the force
+    clipped at zero (the bodies part when it would turn tensile). Hertz:
+    x'' = -x^(3/2) - sqrt(5) b x^(1/4) x'; Hooke: x'' = -x - 2 b x' (units of the impact)."""
     if b == 0.0:
         return 1.0
-    c = math.sqrt(5.0) * b
+    if model == "hertz":
+        c = math.sqrt(5.0) * b
+
+        def force(x, v):
+            xp = max(x, 0.0)
+            return xp**1.5 + c * xp**0.25 * v
+    else:
+
+        def force(x, v):
+            return max(x, 0.0) + 2.0 * b * v
 
     def rhs(_s, y):
-        x, v = y
-        xp = max(x, 0.0)
-        force = xp**1.5 + c * xp**0.25 * v
-        return [v, -max(force, 0.0)]
+        return [y[1], -max(force(y[0], y[1]), 0.0)]
 
     def parted(_s, y):  # rebounding and the force has reached zero
-        x, v = y
-        xp = max(x, 0.0)
-        return xp**1.5 + c * xp**0.25 * v if v < 0.0 else 1.0
+        return force(y[0], y[1]) if y[1] < 0.0 else 1.0
 
     parted.terminal = True
     parted.direction = -1
@@ -53,23 +64,30 @@ def _hertz_restitution(b: float) -> float:
     return float(-sol.y_events[0][0][1]) if sol.t_events[0].size else float(-sol.y[1, -1])
 
 
+def _hertz_restitution(b: float) -> float:
+    return _restitution(b, "hertz")
+
+
 @lru_cache(maxsize=256)
-def damping_beta(restitution: float, damping: str = "calibrated") -> float:
+def damping_beta(restitution: float, damping: str = "calibrated", model: str = "hertz") -> float:
     """beta (< 0, dimensionless) for the requested normal restitution in (0, 1].
 
-    ``"calibrated"`` (default): solved so that the simulated collision (Hertz with the
-    no-tension clip) rebounds at exactly that restitution, at any impact speed;
-    ``"liggghts"``: LIGGGHTS' closed form ln e / sqrt(ln^2 e + pi^2)."""
+    ``"calibrated"`` (default): solved so that the simulated collision of the normal
+    ``model`` ("hertz" or "hooke", with the no-tension clip) rebounds at exactly that
+    restitution, at any impact speed; ``"liggghts"``: LIGGGHTS' closed form
+    ln e / sqrt(ln^2 e + pi^2), exact for a linear spring whose force may turn tensile."""
     e = float(restitution)
     if not 0.0 < e <= 1.0:
         raise ValueError(f"restitution = {e!r} is out of range: it must be in (0, 1]")
+    if model not in NORMAL_MODELS:
+        raise ValueError(f"normal_model = {model!r} is not one of {sorted(NORMAL_MODELS)}")
     if e == 1.0:
         return 0.0
     if damping == "liggghts":
         return math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi**2)
     if damping != "calibrated":
         raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
-    b = optimize.brentq(lambda b: _hertz_restitution(b) - e, 0.0, 20.0, xtol=1e-12, rtol=1e-12)
+    b = optimize.brentq(lambda b: _restitution(b, model) - e, 0.0, 20.0, xtol=1e-12, rtol=1e-12)
     return -b
 
 
@@ -83,6 +101,27 @@ def hertz_normal_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
     elastic = 4.0 / 3.0 * e_eff * root * overlap
     gamma = 2.0 * SQRT_5_6 * (-beta) * math.sqrt(2.0 * e_eff * root * m_eff)
     return max(elastic + gamma * overlap_rate, 0.0)
+
+
+@njit(cache=True, inline="always")
+def hooke_stiffness(r_eff, e_eff, m_eff, velocity):
+    """Linear normal stiffness k_n (N/m) of LIGGGHTS' hooke model: the spring whose
+    maximum overlap at the characteristic impact ``velocity`` (m/s) equals Hertz's,
+    k_n = 16/15 sqrt(R*) E* (15 m* v^2 / (16 sqrt(R*) E*))^(1/5)."""
+    root_r = math.sqrt(r_eff)
+    return 16.0 / 15.0 * root_r * e_eff * (15.0 * m_eff * velocity * velocity / (16.0 * root_r * e_eff)) ** 0.2
+
+
+@njit(cache=True, inline="always")
+def normal_force(model, overlap, overlap_rate, r_eff, e_eff, m_eff, beta, hooke_velocity):
+    """Normal force magnitude (N, >= 0) and tangential stiffness scale sqrt(R* delta) (m)
+    of the normal ``model``: NORMAL_HERTZ (hertz_normal_force) or NORMAL_HOOKE,
+    F = k_n delta + 2 |beta| sqrt(k_n m*) ddelta/dt with k_n = hooke_stiffness(...)."""
+    if model == NORMAL_HERTZ:
+        return hertz_normal_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta), math.sqrt(r_eff * overlap)
+    k = hooke_stiffness(r_eff, e_eff, m_eff, hooke_velocity)
+    # the tangential spring is k_t = 4 G*/E* k_n, as for Hertz-Mindlin: 8 G* a = k_n (tangent) 4 G*/E*
+    return max(k * overlap - 2.0 * beta * math.sqrt(k * m_eff) * overlap_rate, 0.0), k / (2.0 * e_eff)
 
 
 def effective_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:
@@ -131,7 +170,28 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
     return math.sqrt(rho1 * rho2)
 
 
-# --- applying the normal force ------------------------------------------------------------------
+#: a held contact radius is re-evaluated when the current one differs from it by more than this factor
+RADIUS_REFRESH_FACTOR = 2.0
+
+
+@njit(cache=True, inline="always")
+def _held_radius(state, r_now):
+    """Effective radius (m) a contact uses, and 1 if a held radius was refreshed, else 0.
+
+    The radius is taken when the contact starts and held (state[3]) for its life: Hertz's
+    law is the gradient of the elastic energy 8/15 E* sqrt(R) delta^(5/2) only for a fixed
+    R, so letting R follow the contact point would create or destroy energy (1-5% in
+    oblique collisions of blocky particles). Where the geometry has changed materially (a
+    contact sliding from an edge onto a face), the current radius r_now differs from the
+    held one by more than RADIUS_REFRESH_FACTOR, and it is taken instead."""
+    held = state[3]
+    if held > 0.0 and r_now <= RADIUS_REFRESH_FACTOR * held and held <= RADIUS_REFRESH_FACTOR * r_now:
+        return held, 0
+    state[3] = r_now
+    return r_now, 1 if held > 0.0 else 0
+
+
+# --- applying the contact forces ------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _point_velocity(v, omega, i, ax, ay, az):
     """Velocity (m/s) of the material point at lever arm a of row i: v + omega x a."""
@@ -141,13 +201,14 @@ def _point_velocity(v, omega, i, ax, ay, az):
 
 
 @njit(cache=True, inline="always")
-def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_eff, beta, mu, spring, dt):
-    """Force (N) on body j of one contact: damped Hertz normal force plus the Mindlin
-    tangential spring with damping and Coulomb's limit. (rvx, rvy, rvz) is the velocity
-    of j's contact point relative to i's (m/s); ``spring`` (3,) the tangential spring
-    (m, relative displacement of j), updated in place. Returns (fx, fy, fz, F_normal)."""
+def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_eff, beta, mu, spring, dt, model,
+                   hooke_velocity):  # fmt: skip
+    """Force (N) on body j of one contact: damped normal force (``model``) plus the
+    Mindlin tangential spring with damping and Coulomb's limit. (rvx, rvy, rvz) is the
+    velocity of j's contact point relative to i's (m/s); ``spring`` (3,) the tangential
+    spring (m, relative displacement of j), updated in place. Returns (fx, fy, fz, F_normal)."""
     vn = rvx * nx + rvy * ny + rvz * nz
-    fn = hertz_normal_force(overlap, -vn, r_eff, e_eff, m_eff, beta)
+    fn, contact_scale = normal_force(model, overlap, -vn, r_eff, e_eff, m_eff, beta, hooke_velocity)
     fx, fy, fz = fn * nx, fn * ny, fn * nz
     if mu <= 0.0:
         spring[0] = 0.0
@@ -164,8 +225,8 @@ def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_ef
     if new > 0.0:
         sx, sy, sz = sx * (old / new), sy * (old / new), sz * (old / new)
     sx, sy, sz = sx + tx * dt, sy + ty * dt, sz + tz * dt
-    kt = 8.0 * g_eff * math.sqrt(r_eff * overlap)
-    gamma_t = 2.0 * SQRT_5_6 * (-beta) * math.sqrt(kt * m_eff)
+    kt = 8.0 * g_eff * contact_scale
+    gamma_t = (2.0 * SQRT_5_6 if model == NORMAL_HERTZ else 2.0) * (-beta) * math.sqrt(kt * m_eff)
     ftx, fty, ftz = -kt * sx - gamma_t * tx, -kt * sy - gamma_t * ty, -kt * sz - gamma_t * tz
     ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
     limit = mu * fn
@@ -210,12 +271,15 @@ def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
 
 @njit(cache=True)
 def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, springs, dt, f,
-                      torque, force_out):  # fmt: skip
+                      r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
+                      hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
     """Add the contact force of each particle-particle contact to f and torque of both
     rows (ghost rows too; reverse communication returns those to their owners).
     e_star, g_star (Pa), beta, friction, rolling: (materials x materials) tables; springs[pair[k]]
-    is the contact's tangential spring (m). force_out[k] = normal force (N)."""
+    is the contact's state: tangential spring (m, columns 0-2) and held effective radius
+    (m, column 3; 0 = not yet set). force_out[k] = normal force (N). Returns the number
+    of held radii refreshed (see _held_radius)."""
+    refreshes = 0
     for k in range(rows_i.shape[0]):
         i = rows_i[k]
         j = rows_j[k]
@@ -229,41 +293,50 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
         mi, mj = material[i], material[j]
-        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, ri * rj / (ri + rj),
+        state = springs[pair[k]]
+        r_eff, refreshed = _held_radius(state, ri * rj / (ri + rj))
+        refreshes += refreshed
+        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff,
                                         e_star[mi, mj], g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]),
-                                        beta[mi, mj], friction[mi, mj], springs[pair[k]], dt)  # fmt: skip
+                                        beta[mi, mj], friction[mi, mj], state, dt, normal_model,
+                                        hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         _add_force_and_torque(f, torque, j, 1.0, fx, fy, fz, ajx, ajy, ajz)
         mu_r = rolling[mi, mj]
         if mu_r > 0.0:
             _rolling_torque(torque, i, j, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
-                            omega[i, 2] - omega[j, 2], mu_r * fn * ri * rj / (ri + rj))  # fmt: skip
+                            omega[i, 2] - omega[j, 2], mu_r * fn * r_eff)  # fmt: skip
+    return refreshes
 
 
 @njit(cache=True)
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
-                      radius_mode, springs, dt, f, torque, force_out):  # fmt: skip
+                      radius_mode, normal_model, hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
     """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
-    rigid, flat (infinite radius) and moves at wall_velocity). springs[k] belongs to
-    contact k."""
+    rigid, flat (infinite radius) and moves at wall_velocity). springs[k] is contact k's
+    state, as in apply_pair_forces; returns the number of held radii refreshed."""
+    refreshes = 0
     for k in range(particle.shape[0]):
         i = particle[k]
         w = wall[k]
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        r_eff = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
+        r_eff, refreshed = _held_radius(springs[k], surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode))
+        refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         mi, mw = material[i], wall_material[w]
         fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_velocity[w, 0] - vix, wall_velocity[w, 1] - viy,
                                         wall_velocity[w, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
-                                        beta[mi, mw], friction[mi, mw], springs[k], dt)  # fmt: skip
+                                        beta[mi, mw], friction[mi, mw], springs[k], dt, normal_model,
+                                        hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         if rolling[mi, mw] > 0.0:
             _rolling_torque(torque, i, -1, omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
+    return refreshes
 
 
 def rayleigh_time(radius: float, density: float, youngs_modulus: float, poisson_ratio: float) -> float:
@@ -288,6 +361,8 @@ __all__ = [
     "effective_modulus",
     "hertz_normal_force",
     "hertz_reference",
+    "hooke_stiffness",
+    "normal_force",
     "rayleigh_time",
     "surface_radius",
 ]
