@@ -140,7 +140,10 @@ def test_ellipsoid_tip_on_wall_uses_tip_curvature():
     assert sim.state()["velocities"][0, 2] == pytest.approx(speed, rel=1e-3)
 
 
-def _oblique_collision(rng, contact_radius="curvature", mat=sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)):
+ELASTIC = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
+
+
+def _oblique_collision(rng, contact_radius="curvature", mat=ELASTIC):
     """Two rotated, spinning blocky superquadrics, apart at the start, about to collide
     (elastic and frictionless by default); returns the simulation."""
     shapes = [
