@@ -4,11 +4,12 @@ Conventions (SI units, frames, quaternions): docs/conventions.md and DESIGN.md Â
 """
 
 from .contact import Contact, detect_contact, detect_wall_contact
+from .io.checkpoint import load_state
 from .material import Material
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
-from .simulation import Simulation
+from .simulation import Simulation, State
 
 __all__ = [
     "Contact",
@@ -17,6 +18,8 @@ __all__ = [
     "Material",
     "ParticleStore",
     "Simulation",
+    "State",
+    "load_state",
     "Superquadric",
     "rotation_matrix",
 ]

@@ -1,6 +1,7 @@
-"""Command line: ``sqdem shape ...`` (more sub-commands as the engine grows).
+"""Command line: ``sqdem run | shape | render | plot``.
 
-Errors in the user's input print one line on stderr and exit with status 2.
+Errors in the user's input (bad arguments, an invalid case file, a missing output
+folder) print one line on stderr and exit with status 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -80,6 +81,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p_shape.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
     p_shape.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    p_run = sub.add_parser("run", help="run a TOML case file (docs/case-file.md)")
+    p_run.add_argument("case", help="the case file")
+    p_run.add_argument("--out", help="output folder (default: the case's [output] dir, else CASE_output)")
+    p_run.add_argument("--steps", type=int, help="stop at step N counted from the case's start (default: its end)")
+    p_run.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in the folder")
+    p_run.add_argument("--check", action="store_true", help="validate the case and build it, but do not run")
+    p_run.add_argument("--quiet", action="store_true", help="no progress bar or thermo lines on the screen")
+
+    p_render = sub.add_parser("render", help="render a frame of an output folder to PNG (offscreen)")
+    p_render.add_argument("dir", help="output folder of `sqdem run`")
+    p_render.add_argument("--step", type=int, help="step of the frame (default: the latest)")
+    p_render.add_argument("-o", "--output", default="frame.png", help="PNG file (default frame.png)")
+
+    p_plot = sub.add_parser("plot", help="plot the thermo curves of an output folder to PNG")
+    p_plot.add_argument("dir", help="output folder of `sqdem run`")
+    p_plot.add_argument("-o", "--output", help="PNG file (default DIR/thermo.png)")
     args = parser.parse_args(argv)
 
     try:
@@ -89,9 +107,45 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(json.dumps(rep, indent=2))
             else:
                 _print_shape(rep)
-    except ValueError as exc:
+        elif args.command == "run":
+            return _run(args)
+        elif args.command == "render":
+            from .io.render import render_frame
+
+            print(render_frame(args.dir, args.output, step=args.step))
+        elif args.command == "plot":
+            from pathlib import Path
+
+            from .io.plot import plot_thermo
+
+            print(plot_thermo(args.dir, args.output or str(Path(args.dir) / "thermo.png")))
+    except (ValueError, ImportError) as exc:  # CaseError and InsertionError are ValueErrors
         print(f"sqdem: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("sqdem: interrupted (the latest checkpoint is kept; continue with --resume)", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    import logging
+
+    from .io.case import build, load_case
+    from .io.runner import Runner
+
+    logging.basicConfig(level=logging.WARNING, format="sqdem: %(message)s")
+    case = load_case(args.case)
+    if args.check:
+        sim = build(case)
+        print(f"{args.case}: valid; {sim.n_particles} particles inserted, {case.steps} steps of {sim.dt:g} s")
+        return 0
+    if args.steps is not None and args.steps < 0:
+        raise ValueError(f"--steps = {args.steps} is out of range: it must be >= 0")
+    progress = False if args.quiet else None  # None: a bar when attached to a terminal
+    runner = Runner(case, args.out, resume=args.resume, stop_step=args.steps, progress=progress, quiet=args.quiet)
+    runner.run()
+    print(f"{runner.out_dir}: step {runner.sim.step} of {case.steps}, {runner.sim.n_particles} particles")
     return 0
 
 

@@ -73,3 +73,22 @@ class SerialComm:
             store.unpack_reverse(sw.rows, store.pack_reverse(sw.ghost_rows))
             f[sw.ghost_rows] = 0.0
             torque[sw.ghost_rows] = 0.0
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The ghost swaps (for checkpoints): their source rows, shifts and first rows."""
+        sizes = np.array([len(sw.rows) for sw in self.swaps], dtype=np.int64)
+        return {
+            "sizes": sizes,
+            "first": np.array([sw.first for sw in self.swaps], dtype=np.int64),
+            "rows": np.concatenate([sw.rows for sw in self.swaps]) if self.swaps else np.empty(0, dtype=np.int64),
+            "shift": np.concatenate([sw.shift for sw in self.swaps]) if self.swaps else np.empty((0, 3)),
+        }
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        bounds = np.concatenate([[0], np.cumsum(snap["sizes"])]).astype(np.int64)
+        self.swaps = []
+        for k, first in enumerate(snap["first"]):
+            a, b = bounds[k], bounds[k + 1]
+            first = int(first)
+            self.swaps.append(_Swap(snap["rows"][a:b].astype(np.int64), snap["shift"][a:b].copy(), first,
+                                    np.arange(first, first + b - a)))  # fmt: skip

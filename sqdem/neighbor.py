@@ -159,6 +159,19 @@ class NeighborList:
         self._x_build = np.empty((0, 3))
         self.builds = 0
 
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The pair list and the positions it was built at (for checkpoints)."""
+        return {"skin": np.array([self.skin]), "pairs_i": self.pairs_i.copy(), "pairs_j": self.pairs_j.copy(),
+                "x_build": self._x_build.copy(), "builds": np.array([self.builds], dtype=np.int64)}  # fmt: skip
+
+    @classmethod
+    def from_snapshot(cls, snap: dict[str, np.ndarray]) -> NeighborList:
+        nb = cls(float(snap["skin"][0]))
+        nb.pairs_i, nb.pairs_j = snap["pairs_i"].astype(np.int64), snap["pairs_j"].astype(np.int64)
+        nb._x_build = snap["x_build"].copy()
+        nb.builds = int(snap["builds"][0])
+        return nb
+
     def needs_rebuild(self, store) -> bool:
         """True when some local particle moved more than skin/2 since the last build."""
         n = store.n_local

@@ -375,6 +375,32 @@ class ParticleStore:
     pack_restart = pack_exchange
     unpack_restart = unpack_exchange
 
+    # -- checkpoints ---------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Every field over locals and ghosts (exact dtypes) plus the counters: what a
+        checkpoint needs to continue bit-identically (registered extra fields included)."""
+        out = {f"field.{name}": arr[: self.n_total].copy() for name, arr in self._data.items()}
+        out["counts"] = np.array([self.n_local, self.n_ghost, self.next_id], dtype=np.int64)
+        return out
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Replace the contents by a :meth:`snapshot` (fields missing from it are refused;
+        extra fields in it are registered)."""
+        n_local, n_ghost, next_id = (int(v) for v in snap["counts"])
+        names = [k[len("field.") :] for k in snap if k.startswith("field.")]
+        missing = set(self._schema) - set(names)
+        if missing:
+            raise ValueError(f"checkpoint lacks particle fields {sorted(missing)}")
+        for name in names:
+            arr = snap[f"field.{name}"]
+            if name not in self._schema:
+                self.add_field(name, arr.dtype, 1 if arr.ndim == 1 else arr.shape[1])
+        self.n_local, self.n_ghost = 0, 0
+        self._reserve(n_local + n_ghost)
+        for name in names:
+            self._data[name][: n_local + n_ghost] = snap[f"field.{name}"]
+        self.n_local, self.n_ghost, self.next_id = n_local, n_ghost, next_id
+
 
 def _rows(values, width: int, name: str, n: int | None = None, default=None) -> np.ndarray:
     """Validate an (n, width) per-particle input array (None -> default or zeros)."""

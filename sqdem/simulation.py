@@ -13,9 +13,11 @@ One step (DESIGN.md §4)::
 
 from __future__ import annotations
 
+import json
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,7 +40,70 @@ from .rotation import rotation_matrix
 from .shape import Superquadric
 from .walls import PlaneWall, WallSet
 
-__all__ = ["Simulation", "STAT_NAMES"]
+__all__ = ["Simulation", "State", "STAT_NAMES"]
+
+_STATE_FIELDS = ("ids", "positions", "orientations", "velocities", "angular_velocities", "angular_momenta")
+
+
+@dataclass
+class _PourJob:
+    """A pour and the simulation's material index of each of its templates."""
+
+    pour: object
+    materials: list[int]
+    last_step: int = -1  # the step at which it last inserted
+
+    def _event_step(self, k: int, dt: float) -> int:
+        return math.ceil((self.pour.start + k * self.pour.interval) / dt - 1e-9)
+
+    def is_event(self, step: int, dt: float) -> bool:
+        k = self.next_event_index(step, dt)
+        return k is not None and self._event_step(k, dt) == step
+
+    def next_event_index(self, step: int, dt: float) -> int | None:
+        """The first event k whose step is >= ``step``, or None after the pour's stop."""
+        k = max(0, math.floor((step * dt - self.pour.start) / self.pour.interval) - 1)
+        while self._event_step(k, dt) < step:
+            k += 1
+        return k if self.pour.start + k * self.pour.interval <= self.pour.stop else None
+
+    def next_event(self, step: int, dt: float) -> int | None:
+        """The step of the first event at or after ``step``."""
+        k = self.next_event_index(step, dt)
+        return None if k is None else self._event_step(k, dt)
+
+
+@dataclass(frozen=True, eq=False)
+class State(Mapping):
+    """Per-particle state at one whole step, rows ordered by id (also readable as a
+    mapping: ``st["positions"]``): ids, positions (m, wrapped into periodic boxes),
+    orientations (unit quaternions w, x, y, z), velocities (m/s), angular_velocities
+    (rad/s, world), angular_momenta (kg m^2/s, world); and the time (s) and step."""
+
+    time: float
+    step: int
+    ids: np.ndarray
+    positions: np.ndarray
+    orientations: np.ndarray
+    velocities: np.ndarray
+    angular_velocities: np.ndarray
+    angular_momenta: np.ndarray
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in _STATE_FIELDS:
+            raise KeyError(name)
+        return getattr(self, name)
+
+    def __iter__(self):
+        return iter(_STATE_FIELDS)
+
+    def __len__(self) -> int:
+        return len(_STATE_FIELDS)
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.ids)
+
 
 #: Cumulative run statistics in ``Simulation.stats`` (counts summed over steps).
 STAT_NAMES = (
@@ -57,6 +122,8 @@ STAT_NAMES = (
 )
 
 log = logging.getLogger("sqdem")
+
+_RADIUS_MODES = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
 
 _NO_CONTACTS: dict[str, np.ndarray] = {
     name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
@@ -137,10 +204,9 @@ class Simulation:
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
-        modes = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
-        if contact_radius not in modes:
-            raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(modes)}")
-        self._radius_mode = modes[contact_radius]
+        if contact_radius not in _RADIUS_MODES:
+            raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(_RADIUS_MODES)}")
+        self._radius_mode = _RADIUS_MODES[contact_radius]
         if damping not in ("calibrated", "liggghts"):
             raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
         self.damping = damping
@@ -154,6 +220,8 @@ class Simulation:
         self._pair_overrides: dict[tuple[str, int, int], float] = {}
         self._tables: tuple[np.ndarray, ...] | None = None  # see _material_tables
         self.walls = WallSet()
+        self.pours: list[_PourJob] = []
+        self._dt_checked: tuple[int, int] | None = None
 
     # -- set-up ------------------------------------------------------------------------------
     def _material_index(self, material: Material) -> int:
@@ -283,8 +351,10 @@ class Simulation:
                 "dt_over_hertz": self.dt / t_hertz}  # fmt: skip
 
     def _check_time_step(self) -> None:
-        if self.store.n_local < 2 and not self.walls:
-            return  # nothing can touch
+        kinds = (len(self.shapes), len(self.materials))
+        if self._dt_checked == kinds or (self.store.n_local < 2 and not self.walls):
+            return  # checked for these particles already, or nothing can touch
+        self._dt_checked = kinds
         g = self.time_step_guidance()
         if g and g["dt_over_rayleigh"] > self.RAYLEIGH_FRACTION:
             log.warning("dt = %g s is %.0f%% of the Rayleigh time %.3g s (keep it below %.0f%%); the Hertz contact "
@@ -294,10 +364,22 @@ class Simulation:
 
     # -- the step loop ---------------------------------------------------------------------
     def run(self, steps: int) -> None:
-        """Advance by ``steps`` time steps."""
+        """Advance by ``steps`` time steps (pours insert at their event steps)."""
         steps = int(steps)
         if steps < 0:
             raise ValueError(f"steps = {steps!r} is out of range: it must be >= 0")
+        end = self.step + steps
+        while True:
+            for job in self.pours:
+                if job.last_step != self.step and job.is_event(self.step, self.dt):
+                    self._pour(job)
+            if self.step >= end:
+                break
+            upcoming = [job.next_event(self.step + 1, self.dt) for job in self.pours]
+            self._advance(min([end] + [s for s in upcoming if s is not None]) - self.step)
+
+    def _advance(self, steps: int) -> None:
+        """The step loop proper."""
         if not self._ready:
             self._reneighbor()
             self._check_time_step()
@@ -315,6 +397,30 @@ class Simulation:
             integrate.second_half(self.store, self.dt)
             self.step += 1
             self.stats["steps"] += 1
+
+    # -- pours -------------------------------------------------------------------------------
+    def add_pour(self, pour, materials: Sequence[Material]) -> None:
+        """Insert particles at a rate during the run: ``pour`` is a sqdem.insert.Pour,
+        ``materials[k]`` the material of its template k. Insertion happens at the whole
+        steps nearest after each of the pour's event times."""
+        if len(materials) != len(pour.templates):
+            raise ValueError(f"materials has {len(materials)} entries; the pour has {len(pour.templates)} templates")
+        self.pours.append(_PourJob(pour, [self._material_index(m) for m in materials]))
+
+    def _pour(self, job: _PourJob) -> None:
+        job.last_step = self.step
+        self.store.clear_ghosts()
+        self._ready = False
+        types = self.store.array("type")
+        new = job.pour.insert(self.time, existing=(self.store.array("x"), self.store.array("q"), (self.shapes, types)))
+        for k in np.unique(new.template):
+            rows = new.template == k
+            shape = job.pour.templates[k]
+            velocity = np.broadcast_to(np.asarray(job.pour.velocity, dtype=float), (int(rows.sum()), 3))
+            self.add_particles(shape, self.materials[job.materials[k]], new.positions[rows], new.orientations[rows],
+                               velocity)  # fmt: skip
+        if job.pour.deficit:
+            log.info("step %d: the pour region is full; %d particle(s) owed", self.step, job.pour.deficit)
 
     def _reneighbor(self) -> None:
         """Exchange (periodic wrap, lost particles), borders (ghosts), pair list."""
@@ -428,29 +534,166 @@ class Simulation:
             log.warning("step %d: %d particle(s) left the box and were removed (ids %s); %d lost in total",
                         self.step, len(ids), ids[:10].tolist(), self.lost_particles)  # fmt: skip
 
+    # -- checkpoints ---------------------------------------------------------------------------
+    def config(self) -> dict:
+        """The constructor's arguments (JSON-compatible), so that a checkpoint can rebuild
+        the simulation it came from."""
+        return {
+            "box": [self.domain.lo.tolist(), self.domain.hi.tolist()],
+            "periodic": [bool(p) for p in self.domain.periodic],
+            "dt": self.dt,
+            "gravity": self.gravity.tolist(),
+            "rotation_integrator": self.rotation_integrator,
+            "neighbor_skin": self._skin,
+            "contact_radius": {v: k for k, v in _RADIUS_MODES.items()}[self._radius_mode],
+            "damping": self.damping,
+            "normal_model": self.normal_model,
+            "hooke_velocity": self.hooke_velocity,
+        }
+
+    @classmethod
+    def from_case(cls, path) -> Simulation:
+        """The simulation a TOML case file describes (docs/case-file.md), built and with
+        its initial particles inserted, not run; raises sqdem.io.schema.CaseError (a
+        ValueError naming the file and key) for an invalid case."""
+        from .io.case import build, load_case
+
+        return build(load_case(path))
+
+    @classmethod
+    def from_checkpoint(cls, path) -> Simulation:
+        """The simulation a checkpoint file (sqdem.io.checkpoint) holds, ready to continue."""
+        from .io.checkpoint import read_checkpoint
+
+        config, snap, _ = read_checkpoint(path)
+        sim = cls(**config)
+        sim.restore(snap)
+        return sim
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue this run bit-identically, as named arrays (no
+        Python objects): particles and ghosts, ghost swaps, pair list, pair and wall
+        contact state, shapes, materials, walls, pair overrides, counters and statistics."""
+        out: dict[str, np.ndarray] = {}
+
+        def put(prefix: str, arrays: dict[str, np.ndarray]) -> None:
+            out.update({f"{prefix}.{k}": v for k, v in arrays.items()})
+
+        put("store", self.store.snapshot())
+        put("comm", self.comm.snapshot())
+        put("history", self.history.snapshot())
+        put("walls", self.walls.snapshot())
+        if self.neighbor is not None:
+            put("neighbor", self.neighbor.snapshot())
+        out["sim.shapes"] = np.array([[*sh.semi_axes, *sh.blockiness] for sh in self.shapes]).reshape(-1, 5)
+        out["sim.materials"] = np.array([[m.density, m.youngs_modulus, m.poisson_ratio, m.restitution, m.friction,
+                                          m.rolling_friction] for m in self.materials]).reshape(-1, 6)  # fmt: skip
+        out["sim.walls"] = np.array([[*w.point, *w.normal, w.material, *w.velocity,
+                                      *(w.bounds[0] if w.bounds is not None else [np.nan] * 3),
+                                      *(w.bounds[1] if w.bounds is not None else [np.nan] * 3)]
+                                     for w in self.walls.walls]).reshape(-1, 16)  # fmt: skip
+        out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
+        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current), int(self._ready),
+                                        self.stats["steps"]], dtype=np.int64)  # fmt: skip
+        out["sim.time"] = np.array([self.time, self._skin_from_particles or 0.0])
+        out["sim.stats"] = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
+        out["sim.lost_ids"] = np.array(self.lost_ids, dtype=np.int64)
+        out["sim.pours"] = np.array([[job.pour.inserted, job.last_step] for job in self.pours],
+                                    dtype=np.int64).reshape(-1, 2)  # fmt: skip
+        return out
+
+    def restore(self, snap: Mapping[str, np.ndarray]) -> None:
+        """Continue from a :meth:`snapshot` taken of a simulation with the same config. The
+        shapes, materials, walls and pair overrides are taken from the snapshot."""
+
+        def get(prefix: str) -> dict[str, np.ndarray]:
+            n = len(prefix) + 1
+            return {k[n:]: v for k, v in snap.items() if k.startswith(prefix + ".")}
+
+        self.shapes = [Superquadric(tuple(r[:3]), tuple(r[3:])) for r in snap["sim.shapes"]]
+        self.materials = [Material(*r) for r in snap["sim.materials"]]
+        self.walls = WallSet()
+        for r in snap["sim.walls"]:
+            bounds = None if np.isnan(r[10]) else (r[10:13], r[13:16])
+            self.walls.add(PlaneWall.make(r[0:3], r[3:6], int(r[6]), r[7:10], bounds))
+        self.walls.restore(get("walls"))
+        self._pair_overrides = {(k[0], int(k[1]), int(k[2])): float(k[3])
+                                for k in json.loads(str(snap["sim.overrides"]))}  # fmt: skip
+        self._tables = None
+        self.store = ParticleStore()
+        self.store.restore(get("store"))
+        self.comm.restore(get("comm"))
+        self.history.restore(get("history"))
+        nb = get("neighbor")
+        self.neighbor = NeighborList.from_snapshot(nb) if nb else None
+        step, lost, forces_current, ready, _ = (int(v) for v in snap["sim.counters"])
+        self.step, self.lost_particles = step, lost
+        self._forces_current, self._ready = bool(forces_current), bool(ready)
+        self.time = float(snap["sim.time"][0])
+        self._skin_from_particles = float(snap["sim.time"][1]) or None
+        self.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
+        self.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
+        pours = snap["sim.pours"]
+        if len(pours) and not self.pours:
+            log.info("the checkpoint's %d pour(s) are not continued: pours are defined by the case", len(pours))
+            pours = pours[:0]
+        if len(pours) != len(self.pours):
+            raise ValueError(f"the checkpoint has {len(pours)} pour(s); this simulation has {len(self.pours)}")
+        for job, (inserted, last_step) in zip(self.pours, pours, strict=True):
+            job.pour.inserted, job.last_step = int(inserted), int(last_step)
+        mass, density = self.store.array("mass", ghosts=True), self.store.array("density", ghosts=True)
+        self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
+        self.contacts = _NO_CONTACTS
+
     # -- observables -----------------------------------------------------------------------------
     @property
     def n_particles(self) -> int:
         return self.store.n_local
 
-    def state(self) -> dict[str, np.ndarray]:
-        """Per-particle state as arrays ordered by id: ids, positions (m), orientations,
-        velocities (m/s), angular_velocities (rad/s, world), angular_momenta
-        (kg m^2/s, world). Copies, all at the same whole step."""
+    def state(self) -> State:
+        """Per-particle state (see State): copies, all at the same whole step."""
         s = self.store
         order = np.argsort(s.array("id"), kind="stable")
         x = s.array("x")[order].copy()
         dom = self.domain
         for d in np.flatnonzero(dom.periodic):  # between re-neighbourings x may be past a face
             x[:, d] = dom.lo[d] + np.mod(x[:, d] - dom.lo[d], dom.length[d])
-        return {
-            "ids": s.array("id")[order].copy(),
-            "positions": x,
-            "orientations": s.array("q")[order].copy(),
-            "velocities": s.array("v")[order].copy(),
-            "angular_velocities": s.array("omega")[order].copy(),
-            "angular_momenta": s.array("angmom")[order].copy(),
-        }
+        return State(
+            time=self.time,
+            step=self.step,
+            ids=s.array("id")[order].copy(),
+            positions=x,
+            orientations=s.array("q")[order].copy(),
+            velocities=s.array("v")[order].copy(),
+            angular_velocities=s.array("omega")[order].copy(),
+            angular_momenta=s.array("angmom")[order].copy(),
+        )
+
+    def frame(self) -> dict[str, np.ndarray]:
+        """Per-particle data for output, rows ordered by id: ids, types (shape index),
+        positions (m), orientations, velocities (m/s), angular_velocities (rad/s, world),
+        forces (N, of the last step), semi_axes (m), blockiness."""
+        s = self.store
+        order = np.argsort(s.array("id"), kind="stable")
+        st = self.state()
+        out = {name: st[name] for name in ("ids", "positions", "orientations", "velocities", "angular_velocities")}
+        for name, field in (("types", "type"), ("forces", "f"), ("semi_axes", "semi_axes"),
+                            ("blockiness", "blockiness")):
+            out[name] = s.array(field)[order].copy()
+        return out
+
+    def max_overlap_ratio(self) -> float:
+        """The largest overlap of this step's contacts relative to the smaller of the two
+        particles' smallest semi-axes (walls: the particle's); 0 without contacts."""
+        semi = self.store.array("semi_axes", ghosts=True).min(axis=1) if self.store.n_total else np.empty(0)
+        worst = 0.0
+        c = self.contacts
+        if len(c["overlap"]):
+            worst = float(np.max(c["overlap"] / np.minimum(semi[c["rows_i"]], semi[c["rows_j"]])))
+        w = self.wall_contacts
+        if len(w["overlap"]):
+            worst = max(worst, float(np.max(w["overlap"] / semi[w["rows"]])))
+        return worst
 
     def kinetic_energy(self) -> tuple[float, float]:
         """(translational, rotational) kinetic energy, J. Rotational = 1/2 L_b . I^-1 L_b."""

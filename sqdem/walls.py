@@ -26,8 +26,8 @@ from .contact.history import match_keys
 __all__ = ["PlaneWall", "WallSet"]
 
 _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
-    "ids": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64), "overlap": np.empty(0),
-    "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
+    "ids": np.empty(0, dtype=np.int64), "rows": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64),
+    "overlap": np.empty(0), "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
 }  # fmt: skip
 
 
@@ -120,6 +120,13 @@ class WallSet:
             spring_dt, store.full("f"), store.full("torque"), force,
         )  # fmt: skip
         self._keys, self._state = keys, state
-        self.contacts = {"ids": ids, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
+        self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
                          "point": out[k, 4:7], "force": force}  # fmt: skip
         return len(k), refreshes
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The per-contact state carried between steps (for checkpoints)."""
+        return {"keys": self._keys.copy(), "state": self._state.copy()}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        self._keys, self._state = snap["keys"].astype(np.int64), snap["state"].copy()

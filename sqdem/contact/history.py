@@ -53,3 +53,12 @@ class PairHistory:
         data[hit] = self.data[src] * np.where(self._flips > 0.0, flip, 1.0)
         valid[hit] = self.valid[src]
         self.keys, self.data, self.valid, self.sign = keys, data, valid, sign
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name).copy() for name in ("keys", "data", "valid", "sign")}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        if snap["data"].shape[1:] != (self.width,):
+            raise ValueError(f"checkpoint pair history has width {snap['data'].shape[1:]}; expected {self.width}")
+        self.keys, self.data = snap["keys"].astype(np.int64), snap["data"].copy()
+        self.valid, self.sign = snap["valid"].astype(np.bool_), snap["sign"].copy()

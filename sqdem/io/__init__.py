@@ -1,0 +1,1 @@
+"""Input and output: case files, VTK output, checkpoints, thermo, pictures."""

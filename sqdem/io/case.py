@@ -1,0 +1,425 @@
+"""Case files (TOML): what a run is, validated before anything runs.
+
+``load_case(path)`` parses and validates a case (every key checked: unknown keys, types,
+ranges, references between tables) and returns it with the defaults filled in;
+``build(case)`` makes the Simulation it describes (materials, walls, templates, initial
+insertion, pours) without running it; ``Simulation.from_case(path)`` does both. The key
+reference (docs/case-file.md) is generated from ``SCHEMA`` by ``reference_markdown()``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import integrate
+from ..material import Material
+from ..shape import Superquadric
+from .schema import REQUIRED, CaseError, Checker, Key, markdown
+
+__all__ = ["CaseError", "Case", "load_case", "build", "reference_markdown", "SCHEMA"]
+
+INF = math.inf
+
+_REGION = {
+    "shape": Key("str", "region kind", choices=("box", "cylinder", "sphere")),
+    "lo": Key("vec3", "box: lower corner", None, "m"),
+    "hi": Key("vec3", "box: upper corner", None, "m"),
+    "center": Key("vec3", "cylinder (middle of its axis) or sphere: centre", None, "m"),
+    "axis": Key("vec3", "cylinder: axis direction (any, normalised)", None),
+    "radius": Key("float", "cylinder or sphere: radius", None, "m", lo=0.0, lo_open=True),
+    "length": Key("float", "cylinder: length along the axis", None, "m", lo=0.0, lo_open=True),
+}
+
+_DISTRIBUTION = {
+    "distribution": Key("str", "size distribution of the scale factor", choices=("uniform", "normal", "lognormal")),
+    "min": Key("float", "uniform: smallest scale", None, lo=0.0, lo_open=True),
+    "max": Key("float", "uniform: largest scale", None, lo=0.0, lo_open=True),
+    "mean": Key("float", "normal / lognormal: mean scale", None, lo=0.0, lo_open=True),
+    "std": Key("float", "normal / lognormal: standard deviation of the scale", None, lo=0.0, lo_open=True),
+    "classes": Key("int", "number of discrete size classes the distribution is binned into", 5, lo=1, hi=50),
+}
+
+_BLOCKINESS_RANGE = {
+    "min": Key("vec2", "smallest (e1, e2)", REQUIRED, lo=2.0, hi=100.0),
+    "max": Key("vec2", "largest (e1, e2)", REQUIRED, lo=2.0, hi=100.0),
+    "classes": Key("int", "number of discrete shape classes between min and max (evenly spaced)", 3, lo=1, hi=20),
+}
+
+SCHEMA: dict[str, Key] = {
+    "simulation": Key("table", "time stepping and physics options", keys={
+        "dt": Key("float", "time step", REQUIRED, "s", lo=0.0, lo_open=True),
+        "duration": Key("float", "simulated time; the run ends at step round(duration / dt)", None, "s", lo=0.0,
+                        lo_open=True),
+        "steps": Key("int", "number of steps (instead of duration)", None, lo=1),
+        "gravity": Key("vec3", "gravitational acceleration, world frame", [0.0, 0.0, -9.81], "m/s^2"),
+        "seed": Key("int", "random seed of every insertion (orientations, positions, pours)", 0, lo=0),
+        "rotation_integrator": Key("str", "rotation scheme", integrate.DEFAULT_ROTATION,
+                                   choices=tuple(sorted(integrate.ROTATION_SCHEMES))),
+        "normal_model": Key("str", "normal force law", "hertz", choices=("hertz", "hooke")),
+        "hooke_velocity": Key("float", "Hooke: characteristic impact speed setting the stiffness", 1.0, "m/s",
+                              lo=0.0, lo_open=True),
+        "contact_radius": Key("str", "effective radius of a contact", "curvature",
+                              choices=("curvature", "volume_equivalent")),
+        "damping": Key("str", "normal damping from restitution", "calibrated", choices=("calibrated", "liggghts")),
+        "neighbor_skin": Key("float", "Verlet skin (default 0.3 x the largest bounding radius)", None, "m", lo=0.0,
+                             lo_open=True),
+    }),
+    "domain": Key("table", "simulation box", keys={
+        "box": Key("box", "box corners; particles leaving a non-periodic side are removed and counted", REQUIRED,
+                   "m"),
+        "periodic": Key("bools3", "periodic axes (x, y, z)", [False, False, False]),
+    }),
+    "materials": Key("table", "named materials: [materials.NAME] tables", REQUIRED, keys={
+        "density": Key("float", "density", REQUIRED, "kg/m^3", lo=0.0, lo_open=True),
+        "youngs_modulus": Key("float", "Young's modulus", REQUIRED, "Pa", lo=0.0, lo_open=True),
+        "poisson_ratio": Key("float", "Poisson's ratio", REQUIRED, lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
+        "restitution": Key("float", "normal coefficient of restitution", REQUIRED, lo=0.0, hi=1.0, lo_open=True),
+        "friction": Key("float", "Coulomb friction coefficient", REQUIRED, lo=0.0),
+        "rolling_friction": Key("float", "rolling resistance coefficient (0 = off)", 0.0, lo=0.0),
+    }),
+    "pairs": Key("table", "[[pairs]]: overrides of the mixing rules (geometric means) for a pair of materials",
+                 None, keys={
+        "materials": Key("names", "the two material names", REQUIRED),
+        "restitution": Key("float", "restitution of the pair", None, lo=0.0, hi=1.0, lo_open=True),
+        "friction": Key("float", "friction of the pair", None, lo=0.0),
+        "rolling_friction": Key("float", "rolling friction of the pair", None, lo=0.0),
+    }),
+    "templates": Key("table", "named particle templates: [templates.NAME] tables", REQUIRED, keys={
+        "semi_axes": Key("vec3", "semi-axes a, b, c at scale 1", REQUIRED, "m", lo=0.0, lo_open=True),
+        "blockiness": Key("vec2_or_table", "(e1, e2), or a table {min, max, classes} of evenly spaced shape "
+                          "classes", [2.0, 2.0], lo=2.0, hi=100.0, keys=_BLOCKINESS_RANGE),
+        "material": Key("str", "material name", REQUIRED),
+        "scale": Key("float_or_table", "size: a fixed scale factor of the semi-axes, or a distribution "
+                     "{distribution, min, max | mean, std, classes}", 1.0, lo=0.0, lo_open=True,
+                     keys=_DISTRIBUTION),
+    }),
+    "insert": Key("table", "[[insert]]: insertions, done in order", None, keys={
+        "kind": Key("str", "lattice (simple cubic), random (non-overlapping packing) or pour (at a rate)",
+                    REQUIRED, choices=("lattice", "random", "pour")),
+        "templates": Key("names", "template names", REQUIRED),
+        "fractions": Key("floats", "number fractions of the templates (default equal)", None, lo=0.0),
+        "region": Key("table", "where: {shape = box | cylinder | sphere, ...}", REQUIRED, keys=_REGION),
+        "count": Key("int", "lattice (at most; default all sites) or random: number of particles", None, lo=1),
+        "spacing": Key("float_or_vec3", "lattice: site spacing", None, "m", lo=0.0, lo_open=True),
+        "orientation": Key("str", "initial orientations", "random", choices=("random", "identity")),
+        "velocity": Key("vec3", "initial velocity", [0.0, 0.0, 0.0], "m/s"),
+        "rate": Key("float", "pour: particles per second", None, "1/s", lo=0.0, lo_open=True),
+        "mass_rate": Key("float", "pour: kilograms per second (instead of rate)", None, "kg/s", lo=0.0,
+                         lo_open=True),
+        "start": Key("float", "pour: start time", 0.0, "s", lo=0.0),
+        "stop": Key("float", "pour: stop time (default: the end of the run)", None, "s", lo=0.0),
+        "interval": Key("float", "pour: time between insertion events (default 100 dt)", None, "s", lo=0.0,
+                        lo_open=True),
+    }),
+    "walls": Key("table", "[[walls]]: plane walls", None, keys={
+        "point": Key("vec3", "a point of the plane at t = 0", REQUIRED, "m"),
+        "normal": Key("vec3", "normal pointing into the particles' side", REQUIRED),
+        "material": Key("str", "material name", REQUIRED),
+        "velocity": Key("vec3", "constant velocity of the wall", [0.0, 0.0, 0.0], "m/s"),
+        "bounds": Key("box", "optional world box (at t = 0, moving with the wall) outside which the wall does not "
+                      "act", None, "m"),
+    }),
+    "output": Key("table", "output, thermo and checkpoints (intervals in steps)", {}, keys={
+        "dir": Key("str", "output folder (relative to the current directory; `sqdem run --out` overrides)",
+                   None),
+        "frame_every": Key("int", "steps between VTK frames (default: 50 frames per run)", None, lo=1),
+        "surfaces": Key("bool", "write the triangulated surfaces (.vtp) as well as the centres (.vtu)", True),
+        "resolution": Key("int", "surface mesh: squares per cube-face edge (12 r^2 triangles per particle)", 6,
+                          lo=1, hi=64),
+        "thermo_every": Key("int", "steps between thermo lines (default: 100 lines per run)", None, lo=1),
+        "checkpoint_every": Key("int", "steps between checkpoints (default: 10 per run); one is also written at "
+                                "the end", None, lo=1),
+        "keep_checkpoints": Key("int", "how many of the latest checkpoints to keep", 2, lo=1),
+    }),
+}  # fmt: skip
+
+_ARRAYS_OF_TABLES = ("pairs", "insert", "walls")
+_NAMED_TABLES = ("materials", "templates")
+
+
+@dataclass
+class Case:
+    """A validated case: ``data`` (tables with defaults filled in), its file and steps."""
+
+    path: Path
+    data: dict
+    steps: int
+
+    @property
+    def name(self) -> str:
+        return self.path.stem
+
+
+def load_case(path: str | Path) -> Case:
+    """Parse and validate a case file; raises CaseError naming the file and key."""
+    path = Path(path)
+    where = str(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CaseError(f"{where}: no such case file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{where}: invalid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"{where}: cannot be read: {exc}") from None
+    chk = Checker(where)
+    for name in raw:
+        if name not in SCHEMA:
+            chk.fail(name, f"is not a known table (allowed: {', '.join(SCHEMA)})")
+    data: dict = {}
+    for name, key in SCHEMA.items():
+        value = raw.get(name)
+        if value is None:
+            if key.default is REQUIRED:
+                chk.fail(f"[{name}]", f"is required: {key.doc}")
+            data[name] = (
+                [] if name in _ARRAYS_OF_TABLES else ({} if name in _NAMED_TABLES else chk.table(name, key.keys, {}))
+            )
+            continue
+        if name in _ARRAYS_OF_TABLES:
+            if not isinstance(value, list):
+                chk.fail(name, f"must be an array of tables, written [[{name}]]")
+            data[name] = [chk.table(f"{name}[{i}]", key.keys, t) for i, t in enumerate(value)]
+        elif name in _NAMED_TABLES:
+            if not isinstance(value, dict) or not value or not all(isinstance(t, dict) for t in value.values()):
+                chk.fail(f"[{name}]", f"must hold at least one named table, e.g. [{name}.NAME]")
+            data[name] = {n: chk.table(f"{name}.{n}", key.keys, t) for n, t in value.items()}
+        else:
+            data[name] = chk.table(name, key.keys, value)
+    _check_references(chk, data)
+    sim = data["simulation"]
+    if (sim["duration"] is None) == (sim["steps"] is None):
+        chk.fail("simulation", "needs exactly one of duration (s) or steps")
+    steps = sim["steps"] if sim["steps"] is not None else max(1, round(sim["duration"] / sim["dt"]))
+    return Case(path, data, int(steps))
+
+
+def _defined(names) -> str:
+    return "defined: " + ", ".join(names)
+
+
+def _check_references(chk: Checker, data: dict) -> None:
+    """Names that refer to other tables, and keys that depend on each other."""
+    materials, templates = data["materials"], data["templates"]
+    for name, m in materials.items():
+        try:
+            Material(**m)
+        except ValueError as exc:
+            chk.fail(f"materials.{name}", f"is invalid: {exc}")
+    for i, p in enumerate(data["pairs"]):
+        if len(p["materials"]) != 2:
+            chk.fail(f"pairs[{i}].materials", f"= {p['materials']!r} must name exactly two materials")
+        for m in p["materials"]:
+            if m not in materials:
+                chk.fail(f"pairs[{i}].materials", f"names {m!r}, which is not a material ({_defined(materials)})")
+    for name, t in templates.items():
+        path = f"templates.{name}"
+        if t["material"] not in materials:
+            chk.fail(f"{path}.material", f"= {t['material']!r} is not a material ({_defined(materials)})")
+        scale = t["scale"]
+        if isinstance(scale, dict):
+            need = ("min", "max") if scale["distribution"] == "uniform" else ("mean", "std")
+            for k in need:
+                if scale[k] is None:
+                    chk.fail(f"{path}.scale.{k}", f"is required for a {scale['distribution']} distribution")
+            if scale["distribution"] == "uniform" and not scale["max"] >= scale["min"]:
+                chk.fail(f"{path}.scale", f"max = {scale['max']} must be >= min = {scale['min']}")
+        try:
+            for shape, _ in template_classes(t):
+                shape.bounding_radius  # noqa: B018 - validates the shape
+        except ValueError as exc:
+            chk.fail(path, f"is invalid: {exc}")
+    for i, ins in enumerate(data["insert"]):
+        path = f"insert[{i}]"
+        for t in ins["templates"]:
+            if t not in templates:
+                chk.fail(f"{path}.templates", f"names {t!r}, which is not a template ({_defined(templates)})")
+        if ins["fractions"] is not None:
+            if len(ins["fractions"]) != len(ins["templates"]):
+                chk.fail(
+                    f"{path}.fractions", f"has {len(ins['fractions'])} entries; templates has {len(ins['templates'])}"
+                )
+            if not sum(ins["fractions"]) > 0.0:
+                chk.fail(f"{path}.fractions", "must not all be zero")
+        _check_region(chk, f"{path}.region", ins["region"])
+        kind = ins["kind"]
+        if kind == "lattice" and ins["spacing"] is None:
+            chk.fail(f"{path}.spacing", "is required for a lattice insertion (m)")
+        if kind == "random" and ins["count"] is None:
+            chk.fail(f"{path}.count", "is required for a random insertion")
+        if kind == "pour" and (ins["rate"] is None) == (ins["mass_rate"] is None):
+            chk.fail(path, "a pour needs exactly one of rate (1/s) or mass_rate (kg/s)")
+        if kind != "pour":
+            for k in ("rate", "mass_rate", "stop", "interval"):
+                if ins[k] is not None:
+                    chk.fail(f"{path}.{k}", f'applies only to kind = "pour" (this is {kind!r})')
+    for i, w in enumerate(data["walls"]):
+        if w["material"] not in materials:
+            chk.fail(f"walls[{i}].material", f"= {w['material']!r} is not a material ({_defined(materials)})")
+        if not any(w["normal"]):
+            chk.fail(f"walls[{i}].normal", f"= {w['normal']!r} must be non-zero")
+
+
+_REGION_KEYS = {"box": ("lo", "hi"), "cylinder": ("center", "axis", "radius", "length"), "sphere": ("center", "radius")}
+
+
+def _check_region(chk: Checker, path: str, region: dict) -> None:
+    kind = region["shape"]
+    needed = _REGION_KEYS[kind]
+    for k in needed:
+        if region[k] is None:
+            chk.fail(f"{path}.{k}", f"is required for a {kind} region")
+    for k, v in region.items():
+        if k != "shape" and v is not None and k not in needed:
+            chk.fail(f"{path}.{k}", f"does not apply to a {kind} region (it takes {', '.join(needed)})")
+    if kind == "box" and not all(h > lo for lo, h in zip(region["lo"], region["hi"], strict=True)):
+        chk.fail(path, f"hi = {region['hi']} must exceed lo = {region['lo']} on every axis (m)")
+    if kind == "cylinder" and not any(region["axis"]):
+        chk.fail(f"{path}.axis", "must be non-zero")
+
+
+def make_region(region: dict):
+    """The sqdem.insert region a validated region table describes."""
+    from .. import insert
+
+    kind = region["shape"]
+    if kind == "box":
+        return insert.Box(region["lo"], region["hi"])
+    if kind == "cylinder":
+        return insert.Cylinder(region["center"], region["axis"], region["radius"], region["length"])
+    return insert.Sphere(region["center"], region["radius"])
+
+
+def template_classes(template: dict) -> list[tuple[Superquadric, float]]:
+    """The discrete (shape, number fraction) classes of a template: the product of its
+    size classes (scale distribution binned into equal-width classes over [min, max] or
+    mean +- 2.5 std, each weighted by its probability) and its shape classes (blockiness
+    evenly spaced between min and max, equal weights)."""
+    semi = np.asarray(template["semi_axes"], dtype=float)
+    scale = template["scale"]
+    if isinstance(scale, dict):
+        n = scale["classes"]
+        if scale["distribution"] == "uniform":
+            edges = np.linspace(scale["min"], scale["max"], n + 1)
+            scales, weights = 0.5 * (edges[1:] + edges[:-1]), np.full(n, 1.0 / n)
+            if n == 1 or scale["max"] == scale["min"]:
+                scales, weights = np.array([0.5 * (scale["min"] + scale["max"])]), np.array([1.0])
+        else:
+            from scipy import stats
+
+            if scale["distribution"] == "normal":
+                dist = stats.truncnorm(-scale["mean"] / scale["std"], np.inf, loc=scale["mean"], scale=scale["std"])
+            else:  # lognormal with the given mean and standard deviation of the scale
+                s2 = math.log(1.0 + (scale["std"] / scale["mean"]) ** 2)
+                dist = stats.lognorm(math.sqrt(s2), scale=math.exp(math.log(scale["mean"]) - 0.5 * s2))
+            lo = max(dist.ppf(0.005), 1e-6 * scale["mean"])
+            hi = dist.ppf(0.995)
+            edges = np.linspace(lo, hi, n + 1)
+            weights = np.diff(dist.cdf(edges))
+            scales, weights = 0.5 * (edges[1:] + edges[:-1]), weights / weights.sum()
+    else:
+        scales, weights = np.array([float(scale)]), np.array([1.0])
+    block = template["blockiness"]
+    if isinstance(block, dict):
+        lo, hi = np.asarray(block["min"]), np.asarray(block["max"])
+        n = block["classes"]
+        blocks = [tuple(lo + (hi - lo) * (k / (n - 1) if n > 1 else 0.5)) for k in range(n)]
+    else:
+        blocks = [tuple(block)]
+    return [(Superquadric(tuple(semi * s), b), float(w) / len(blocks)) for s, w in zip(scales, weights, strict=True)
+            for b in blocks]  # fmt: skip
+
+
+def reference_markdown() -> str:
+    """The key reference of docs/case-file.md, generated from SCHEMA."""
+    parts = []
+    for name, key in SCHEMA.items():
+        title = f"[[{name}]]" if name in _ARRAYS_OF_TABLES else (f"[{name}.NAME]" if name in _NAMED_TABLES else
+                                                                f"[{name}]")  # fmt: skip
+        parts.append(markdown(f"`{title}` — {key.doc}", key.keys))
+    return "\n".join(parts)
+
+
+def _mixture(case: Case, spec: dict) -> tuple[list[Superquadric], np.ndarray, list[Material]]:
+    """The (shape, number fraction, material) classes of an insertion's templates."""
+    data = case.data
+    weights = spec["fractions"] or [1.0] * len(spec["templates"])
+    total = float(sum(weights))
+    shapes, fractions, materials = [], [], []
+    for name, w in zip(spec["templates"], weights, strict=True):
+        template = data["templates"][name]
+        material = Material(**data["materials"][template["material"]])
+        for shape, f in template_classes(template):
+            shapes.append(shape)
+            fractions.append(w / total * f)
+            materials.append(material)
+    return shapes, np.asarray(fractions), materials
+
+
+def build(case: Case, insert: bool = True):
+    """The Simulation a validated case describes, not run. ``insert=False`` skips the
+    initial (lattice and random) insertions, for a run that continues from a checkpoint."""
+    from .. import insert as ins
+    from ..rotation import random_quaternions
+    from ..simulation import Simulation
+
+    d = case.data
+    s = d["simulation"]
+    sim = Simulation(box=d["domain"]["box"], periodic=d["domain"]["periodic"], dt=s["dt"], gravity=s["gravity"],
+                     rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
+                     contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
+                     hooke_velocity=s["hooke_velocity"])  # fmt: skip
+    materials = {name: Material(**m) for name, m in d["materials"].items()}
+    for p in d["pairs"]:
+        a, b = (materials[m] for m in p["materials"])
+        sim.set_pair(a, b, restitution=p["restitution"], friction=p["friction"], rolling_friction=p["rolling_friction"])
+    for w in d["walls"]:
+        sim.add_wall(w["point"], w["normal"], materials[w["material"]], w["velocity"], w["bounds"])
+    for k, spec in enumerate(d["insert"]):
+        where = f"{case.path}: insert[{k}]"
+        shapes, fractions, mats = _mixture(case, spec)
+        region = make_region(spec["region"])
+        rng = ins.insertion_rng(s["seed"], k)
+        if spec["kind"] == "pour":
+            by_mass = spec["mass_rate"] is not None
+            pour = ins.Pour(region, shapes, spec["mass_rate"] if by_mass else spec["rate"], fractions=fractions,
+                            by="mass" if by_mass else "number", densities=[m.density for m in mats],
+                            start=spec["start"], stop=spec["stop"] if spec["stop"] is not None else INF,
+                            interval=spec["interval"] or 100 * s["dt"], velocity=spec["velocity"], seed=s["seed"],
+                            index=k)  # fmt: skip
+            sim.add_pour(pour, mats)
+            continue
+        if not insert:
+            continue
+        try:
+            if spec["kind"] == "lattice":
+                margin = max(sh.bounding_radius for sh in shapes)
+                sites = ins.lattice(region, spec["spacing"], margin=margin)
+                count = spec["count"] if spec["count"] is not None else len(sites)
+                if count > len(sites):
+                    raise CaseError(f"{where}: count = {count} exceeds the {len(sites)} lattice sites of the region "
+                                    f"(spacing {spec['spacing']} m, margin {margin:.3g} m = the largest bounding "
+                                    "radius)")  # fmt: skip
+                positions = sites[:count]
+                template = rng.choice(len(shapes), size=count, p=fractions / fractions.sum())
+                orientations = random_quaternions(count, rng)
+            else:
+                existing = (sim.store.array("x"), sim.store.array("q"), (list(sim.shapes), sim.store.array("type")))
+                placed = ins.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing)
+                positions, orientations, template = placed.positions, placed.orientations, placed.template
+        except CaseError:
+            raise
+        except ValueError as exc:
+            raise CaseError(f"{where}: {exc}") from None
+        if spec["orientation"] == "identity":
+            orientations = np.tile([1.0, 0.0, 0.0, 0.0], (len(positions), 1))
+        for t in np.unique(template):
+            rows = template == t
+            velocity = np.tile(spec["velocity"], (int(rows.sum()), 1))
+            sim.add_particles(shapes[t], mats[t], positions[rows], orientations[rows], velocity)
+    return sim

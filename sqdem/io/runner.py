@@ -1,0 +1,175 @@
+"""Running a case: the schedule of thermo lines, VTK frames and checkpoints around
+``Simulation.run``, progress on the terminal, and resuming from the latest checkpoint.
+
+Output folder layout::
+
+    DIR/thermo.csv                     one line per thermo interval (THERMO_COLUMNS)
+    DIR/particles.pvd, DIR/vtk/*.vtp   superquadric surfaces (ParaView time series)
+    DIR/centres.pvd,   DIR/vtk/*.vtu   particle centres
+    DIR/checkpoints/checkpoint_*.npz   the latest checkpoints (sqdem.io.checkpoint)
+
+All events fall on whole steps counted from the case's start (step 0), so a resumed run
+writes the same lines, frames and checkpoints as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from . import checkpoint
+from .case import Case, build
+
+THERMO_COLUMNS = ("time", "step", "particles", "ke_translational", "ke_rotational", "contacts", "max_overlap_ratio",
+                  "fallbacks", "lost", "wall_s_per_step")  # fmt: skip
+
+__all__ = ["Runner", "THERMO_COLUMNS"]
+
+
+def _every(value: int | None, steps: int, count: int) -> int:
+    return value if value is not None else max(1, steps // count)
+
+
+class Runner:
+    """Runs a validated case into ``out_dir``; ``resume`` continues from its latest
+    checkpoint. ``stop_step`` (default: the case's last step) ends the run early at that
+    step, counted from the case's start."""
+
+    def __init__(self, case: Case, out_dir: str | Path | None = None, resume: bool = False,
+                 stop_step: int | None = None, progress: bool | None = None, quiet: bool = False) -> None:  # fmt: skip
+        self.case = case
+        out = case.data["output"]
+        self.out_dir = Path(out_dir or out["dir"] or f"{case.name}_output")
+        self.end_step = case.steps if stop_step is None else min(int(stop_step), case.steps)
+        if self.end_step < 0:
+            raise ValueError(f"--steps = {stop_step} is out of range: it must be >= 0")
+        self.frame_every = _every(out["frame_every"], case.steps, 50)
+        self.thermo_every = _every(out["thermo_every"], case.steps, 100)
+        self.checkpoint_every = _every(out["checkpoint_every"], case.steps, 10)
+        self.keep = out["keep_checkpoints"]
+        self.progress = sys.stderr.isatty() if progress is None else progress
+        self.quiet = quiet
+        self.series = None
+        self._wall_mark = (time.perf_counter(), 0)
+        if resume:
+            found = checkpoint.latest_checkpoint(self.out_dir)
+            if found is None:
+                raise ValueError(f"--resume: no checkpoint in {self.out_dir / 'checkpoints'}")
+            self.sim = build(case, insert=False)
+            config, snap, _ = checkpoint.read_checkpoint(found)
+            if config != self.sim.config():
+                diff = sorted(k for k in config if config[k] != self.sim.config().get(k))
+                raise ValueError(f"--resume: {found} was written by a different case (differs in {', '.join(diff)})")
+            self.sim.restore(snap)
+            self._truncate_outputs()
+        else:
+            self._clear_outputs()
+            self.sim = build(case)
+        self.sim_start_step = self.sim.step
+
+    # -- files ------------------------------------------------------------------------------
+    def _clear_outputs(self) -> None:
+        """A fresh run replaces the files an earlier run left in the folder."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("thermo.csv", "particles.pvd", "centres.pvd"):
+            (self.out_dir / name).unlink(missing_ok=True)
+        for sub in ("vtk", "checkpoints"):
+            shutil.rmtree(self.out_dir / sub, ignore_errors=True)
+
+    def _truncate_outputs(self) -> None:
+        """On resume: drop thermo lines and frames written after the checkpoint."""
+        step = self.sim.step
+        path = self.out_dir / "thermo.csv"
+        if path.exists():
+            rows = list(csv.reader(io.StringIO(path.read_text())))
+            kept = [rows[0]] + [r for r in rows[1:] if r and int(r[1]) <= step] if rows else []
+            _atomic_text(path, "".join(",".join(r) + "\n" for r in kept))
+        if (self.out_dir / "particles.pvd").exists():
+            from .vtk import PvdSeries
+
+            self.series = {}
+            for key in ("particles", "centres"):
+                pvd = self.out_dir / f"{key}.pvd"
+                if pvd.exists():
+                    s = PvdSeries(pvd, existing=True)
+                    s.truncate_after(self.sim.time)
+                    self.series[key] = s
+
+    def _thermo(self) -> str:
+        sim = self.sim
+        now = time.perf_counter()
+        t0, s0 = self._wall_mark
+        per_step = (now - t0) / (sim.step - s0) if sim.step > s0 else 0.0
+        self._wall_mark = (now, sim.step)
+        trans, rot = sim.kinetic_energy()
+        values = (sim.time, sim.step, sim.n_particles, trans, rot, len(sim.contacts["overlap"]),
+                  sim.max_overlap_ratio(), sim.stats["fallbacks"], sim.lost_particles, per_step)  # fmt: skip
+        line = ",".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in values)
+        path = self.out_dir / "thermo.csv"
+        new = not path.exists()
+        with open(path, "a") as fh:
+            if new:
+                fh.write(",".join(THERMO_COLUMNS) + "\n")
+            fh.write(line + "\n")
+        return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {sim.n_particles}  KE {trans:.4g} + {rot:.4g} J  "
+                f"contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost {values[8]}  "
+                f"{per_step * 1e3:.3g} ms/step")  # fmt: skip
+
+    def _frame(self) -> None:
+        from .vtk import write_frame
+
+        out = self.case.data["output"]
+        self.series = write_frame(self.out_dir, self.sim.step, self.sim.time, self.sim.frame(), self.series,
+                                  resolution=out["resolution"], surfaces=out["surfaces"])  # fmt: skip
+
+    def _checkpoint(self) -> None:
+        folder = self.out_dir / "checkpoints"
+        checkpoint.write_checkpoint(checkpoint.checkpoint_path(folder, self.sim.step), self.sim)
+        old = sorted(folder.glob("checkpoint_*.npz"))
+        for p in old[: -self.keep]:
+            p.unlink(missing_ok=True)
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self) -> None:
+        sim = self.sim
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.end_step, initial=sim.step, unit="step", dynamic_ncols=True, file=sys.stderr)
+        say = bar.write if bar is not None else print
+        if self.quiet:
+
+            def say(_line: str) -> None:
+                pass
+
+        fresh = sim.step == 0
+        if fresh:  # the initial state
+            say(self._thermo())
+            self._frame()
+        events = (self.thermo_every, self.frame_every, self.checkpoint_every)
+        while sim.step < self.end_step:
+            nxt = min([self.end_step] + [(sim.step // e + 1) * e for e in events])
+            sim.run(nxt - sim.step)
+            if bar is not None:
+                bar.update(nxt - bar.n)
+            last = sim.step == self.end_step
+            if sim.step % self.thermo_every == 0 or last:
+                say(self._thermo())
+            if sim.step % self.frame_every == 0 or last:
+                self._frame()
+            if sim.step % self.checkpoint_every == 0 or last:
+                self._checkpoint()
+        if bar is not None:
+            bar.close()
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
