@@ -423,3 +423,7 @@ def build(case: Case, insert: bool = True):
             velocity = np.tile(spec["velocity"], (int(rows.sum()), 1))
             sim.add_particles(shapes[t], mats[t], positions[rows], orientations[rows], velocity)
     return sim
+
+
+if __name__ == "__main__":  # python -m sqdem.io.case: print the key reference
+    print(reference_markdown())

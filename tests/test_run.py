@@ -1,0 +1,139 @@
+"""`sqdem run` end to end: output files that VTK reads, thermo, checkpoints, resume
+(bit-identical, also after SIGKILL in the middle of writing a checkpoint)."""
+
+import csv
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.io.checkpoint import latest_checkpoint
+from sqdem.io.runner import THERMO_COLUMNS
+
+CASE = Path(__file__).parent / "data" / "cases" / "small.toml"
+
+
+def _run(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "sqdem.cli", "run", *map(str, args), "--quiet"], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _same_state(a, b):
+    assert a.step == b.step and a.time == b.time
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    _run(CASE, "--out", out)
+    return out
+
+
+def test_output_files_open_in_vtk(uninterrupted):
+    vtk = pytest.importorskip("vtk")
+    out = uninterrupted
+    rows = list(csv.DictReader(open(out / "thermo.csv")))
+    assert tuple(rows[0]) == THERMO_COLUMNS
+    assert [int(r["step"]) for r in rows] == list(range(0, 401, 50))
+    final = sqdem.load_state(out)
+    assert int(rows[-1]["particles"]) == final.n_particles == 130  # 30 packed + 5 pours of 20
+    series = ET.parse(out / "particles.pvd").getroot().find("Collection")
+    files = [d.get("file") for d in series]
+    assert [float(d.get("timestep")) for d in series] == pytest.approx([0, 1e-3, 2e-3, 3e-3, 4e-3])
+    reader = vtk.vtkXMLPolyDataReader()
+    reader.SetFileName(str(out / files[-1]))
+    reader.Update()
+    poly = reader.GetOutput()
+    res = 6  # the default resolution: 6 r^2 + 2 vertices and 12 r^2 triangles per particle
+    assert poly.GetNumberOfPoints() == 130 * (6 * res * res + 2)
+    assert poly.GetNumberOfPolys() == 130 * 12 * res * res
+    pd = poly.GetPointData()
+    for name, comps in (("id", 1), ("velocity", 3), ("angular_velocity", 3), ("force", 3), ("shape", 3),
+                        ("blockiness", 2), ("type", 1)):  # fmt: skip
+        arr = pd.GetArray(name)
+        assert arr is not None and arr.GetNumberOfComponents() == comps, name
+    ids = np.array([pd.GetArray("id").GetValue(k) for k in range(poly.GetNumberOfPoints())])
+    assert sorted(set(ids.tolist())) == final.ids.tolist()
+    ugrid = vtk.vtkXMLUnstructuredGridReader()
+    ugrid.SetFileName(str(out / files[-1].replace("particles", "centres").replace(".vtp", ".vtu")))
+    ugrid.Update()
+    grid = ugrid.GetOutput()
+    assert grid.GetNumberOfPoints() == grid.GetNumberOfCells() == 130
+    pts = np.array([grid.GetPoint(k) for k in range(130)])
+    np.testing.assert_allclose(pts, final.positions, rtol=0, atol=1e-12)
+
+
+def test_resume_is_bit_identical(uninterrupted, tmp_path):
+    _run(CASE, "--out", tmp_path, "--steps", 250)  # stops between checkpoints (every 100 steps)
+    assert sqdem.load_state(tmp_path).step == 250  # (a checkpoint is written where a run stops)
+    _run(CASE, "--out", tmp_path, "--resume")
+    _same_state(sqdem.load_state(tmp_path), sqdem.load_state(uninterrupted))
+    assert (tmp_path / "thermo.csv").read_text().splitlines()[1:-1] != []
+    full = [r.split(",")[:9] for r in (uninterrupted / "thermo.csv").read_text().splitlines()]
+    resumed = [r.split(",")[:9] for r in (tmp_path / "thermo.csv").read_text().splitlines()]
+    assert resumed == full  # the same lines (but the wall time), none twice
+
+
+KILL_IN_CHECKPOINT = """
+import os, signal, sys
+import numpy as np
+from sqdem import cli
+from sqdem.io import checkpoint
+calls = 0
+real = np.savez
+def torn_savez(fh, **arrays):
+    global calls
+    calls += 1
+    if calls == 3:  # the third checkpoint: write part of it, then die like kill -9
+        real(fh, **dict(list(arrays.items())[: len(arrays) // 2]))
+        fh.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+    real(fh, **arrays)
+checkpoint.np.savez = torn_savez
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_sigkill_during_a_checkpoint_resumes_from_the_last_good_one(uninterrupted, tmp_path):
+    proc = subprocess.run([sys.executable, "-c", KILL_IN_CHECKPOINT, "run", str(CASE), "--out", str(tmp_path),
+                           "--quiet"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == -9, proc.stderr
+    folder = tmp_path / "checkpoints"
+    assert (folder / "checkpoint_000000300.npz.tmp").exists()  # the torn file
+    assert latest_checkpoint(tmp_path).name == "checkpoint_000000200.npz"  # the last good one
+    _run(CASE, "--out", tmp_path, "--resume")
+    assert not list(folder.glob("*.tmp"))
+    _same_state(sqdem.load_state(tmp_path), sqdem.load_state(uninterrupted))
+
+
+def test_resume_needs_a_checkpoint_and_the_same_case(tmp_path):
+    proc = _run(CASE, "--out", tmp_path, "--resume", check=False)
+    assert proc.returncode == 2 and "no checkpoint" in proc.stderr
+    _run(CASE, "--out", tmp_path, "--steps", 100)
+    other = tmp_path / "other.toml"
+    other.write_text(CASE.read_text().replace("dt = 1e-5", "dt = 2e-5"))
+    proc = _run(other, "--out", tmp_path, "--resume", check=False)
+    assert proc.returncode == 2 and "different case" in proc.stderr and "dt" in proc.stderr
+
+
+def test_load_state_equals_sim_state(tmp_path):
+    """In the library: from_case, run, write a checkpoint, load_state gives sim.state()."""
+    from sqdem.io.checkpoint import write_checkpoint
+
+    sim = sqdem.Simulation.from_case(CASE)
+    sim.run(120)
+    path = write_checkpoint(tmp_path / "c.npz", sim)
+    _same_state(sqdem.load_state(path), sim.state())
+    torn = tmp_path / "torn.npz"
+    torn.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(ValueError, match="cannot be read"):
+        sqdem.load_state(torn)
