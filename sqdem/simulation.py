@@ -531,8 +531,13 @@ class Simulation:
             ids = self.store.remove(lost)
             self.lost_particles += len(ids)
             self.lost_ids.extend(int(i) for i in ids)
-            log.warning("step %d: %d particle(s) left the box and were removed (ids %s); %d lost in total",
-                        self.step, len(ids), ids[:10].tolist(), self.lost_particles)  # fmt: skip
+            first = self.lost_particles == len(ids)
+            # the first loss is a warning; later ones (a hopper discharging) are counted in
+            # lost_particles / lost_ids (and the thermo's "lost" column) and logged at info level
+            log.log(logging.WARNING if first else logging.INFO,
+                    "step %d: %d particle(s) left the box and were removed (ids %s); %d lost in total%s", self.step,
+                    len(ids), ids[:10].tolist(), self.lost_particles,
+                    " (later losses: info level)" if first else "")  # fmt: skip
 
     # -- checkpoints ---------------------------------------------------------------------------
     def config(self) -> dict:

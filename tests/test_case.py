@@ -159,3 +159,10 @@ def test_docs_case_reference_is_current():
     for table, key in SCHEMA.items():
         for name in key.keys:
             assert f"`{name}`" in text, (table, name)
+
+
+def test_docs_example_case_is_valid(tmp_path):
+    text = (ROOT / "docs" / "case-file.md").read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    sim = sqdem.Simulation.from_case(_write(tmp_path, block))
+    assert sim.n_particles == 100 and len(sim.shapes) == 3

@@ -1,4 +1,4 @@
-"""Examples are tests: each example runs for a few steps."""
+"""Examples are tests: each example script and case file runs for a few steps."""
 
 import pathlib
 import subprocess
@@ -6,11 +6,21 @@ import sys
 
 import pytest
 
-EXAMPLES = sorted((pathlib.Path(__file__).parents[1] / "examples").glob("*.py"))
+EXAMPLES = pathlib.Path(__file__).parents[1] / "examples"
+SCRIPTS = sorted(EXAMPLES.glob("*.py"))
+CASES = sorted(EXAMPLES.glob("*.toml"))
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+@pytest.mark.parametrize("path", SCRIPTS, ids=[p.name for p in SCRIPTS])
 def test_example_runs(path, tmp_path):
     proc = subprocess.run([sys.executable, str(path), "--steps", "50", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+def test_example_case_runs(path, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "sqdem.cli", "run", str(path), "--out", str(tmp_path), "--steps", "20",
+                           "--quiet"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "thermo.csv").exists() and (tmp_path / "particles.pvd").exists()

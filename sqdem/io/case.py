@@ -74,7 +74,7 @@ SCHEMA: dict[str, Key] = {
                    "m"),
         "periodic": Key("bools3", "periodic axes (x, y, z)", [False, False, False]),
     }),
-    "materials": Key("table", "named materials: [materials.NAME] tables", REQUIRED, keys={
+    "materials": Key("table", "named materials, one table each", REQUIRED, keys={
         "density": Key("float", "density", REQUIRED, "kg/m^3", lo=0.0, lo_open=True),
         "youngs_modulus": Key("float", "Young's modulus", REQUIRED, "Pa", lo=0.0, lo_open=True),
         "poisson_ratio": Key("float", "Poisson's ratio", REQUIRED, lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
@@ -82,14 +82,14 @@ SCHEMA: dict[str, Key] = {
         "friction": Key("float", "Coulomb friction coefficient", REQUIRED, lo=0.0),
         "rolling_friction": Key("float", "rolling resistance coefficient (0 = off)", 0.0, lo=0.0),
     }),
-    "pairs": Key("table", "[[pairs]]: overrides of the mixing rules (geometric means) for a pair of materials",
+    "pairs": Key("table", "overrides of the mixing rules (geometric means) for a pair of materials",
                  None, keys={
         "materials": Key("names", "the two material names", REQUIRED),
         "restitution": Key("float", "restitution of the pair", None, lo=0.0, hi=1.0, lo_open=True),
         "friction": Key("float", "friction of the pair", None, lo=0.0),
         "rolling_friction": Key("float", "rolling friction of the pair", None, lo=0.0),
     }),
-    "templates": Key("table", "named particle templates: [templates.NAME] tables", REQUIRED, keys={
+    "templates": Key("table", "named particle templates, one table each", REQUIRED, keys={
         "semi_axes": Key("vec3", "semi-axes a, b, c at scale 1", REQUIRED, "m", lo=0.0, lo_open=True),
         "blockiness": Key("vec2_or_table", "(e1, e2), or a table {min, max, classes} of evenly spaced shape "
                           "classes", [2.0, 2.0], lo=2.0, hi=100.0, keys=_BLOCKINESS_RANGE),
@@ -98,7 +98,7 @@ SCHEMA: dict[str, Key] = {
                      "{distribution, min, max | mean, std, classes}", 1.0, lo=0.0, lo_open=True,
                      keys=_DISTRIBUTION),
     }),
-    "insert": Key("table", "[[insert]]: insertions, done in order", None, keys={
+    "insert": Key("table", "insertions, done in order", None, keys={
         "kind": Key("str", "lattice (simple cubic), random (non-overlapping packing) or pour (at a rate)",
                     REQUIRED, choices=("lattice", "random", "pour")),
         "templates": Key("names", "template names", REQUIRED),
@@ -116,7 +116,7 @@ SCHEMA: dict[str, Key] = {
         "interval": Key("float", "pour: time between insertion events (default 100 dt)", None, "s", lo=0.0,
                         lo_open=True),
     }),
-    "walls": Key("table", "[[walls]]: plane walls", None, keys={
+    "walls": Key("table", "plane walls", None, keys={
         "point": Key("vec3", "a point of the plane at t = 0", REQUIRED, "m"),
         "normal": Key("vec3", "normal pointing into the particles' side", REQUIRED),
         "material": Key("str", "material name", REQUIRED),
@@ -341,7 +341,7 @@ def reference_markdown() -> str:
     for name, key in SCHEMA.items():
         title = f"[[{name}]]" if name in _ARRAYS_OF_TABLES else (f"[{name}.NAME]" if name in _NAMED_TABLES else
                                                                 f"[{name}]")  # fmt: skip
-        parts.append(markdown(f"`{title}` — {key.doc}", key.keys))
+        parts.append(markdown(f"`{title}`", key.doc, key.keys))
     return "\n".join(parts)
 
 

@@ -24,9 +24,7 @@ from pathlib import Path
 
 from . import checkpoint
 from .case import Case, build
-
-THERMO_COLUMNS = ("time", "step", "particles", "ke_translational", "ke_rotational", "contacts", "max_overlap_ratio",
-                  "fallbacks", "lost", "wall_s_per_step")  # fmt: skip
+from .plot import THERMO_COLUMNS
 
 __all__ = ["Runner", "THERMO_COLUMNS"]
 
@@ -87,7 +85,9 @@ class Runner:
         path = self.out_dir / "thermo.csv"
         if path.exists():
             rows = list(csv.reader(io.StringIO(path.read_text())))
-            kept = [rows[0]] + [r for r in rows[1:] if r and int(r[1]) <= step] if rows else []
+            # (a line torn by a crash has too few fields and is dropped)
+            whole = [r for r in rows[1:] if len(r) == len(THERMO_COLUMNS)]
+            kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
             _atomic_text(path, "".join(",".join(r) + "\n" for r in kept))
         if (self.out_dir / "particles.pvd").exists():
             from .vtk import PvdSeries

@@ -179,33 +179,40 @@ class Checker:
         return out
 
 
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def _default_text(key: Key) -> str:
     if key.default is REQUIRED:
         return "required"
-    if key.default is None:
+    if key.default is None or key.default == {}:
         return "unset"
-    if isinstance(key.default, bool):
-        return "true" if key.default else "false"
-    if isinstance(key.default, str):
-        return f'"{key.default}"'
-    return f"{key.default}"
+    return f"`{_toml(key.default)}`"
 
 
-def markdown(title: str, keys: dict[str, Key], level: int = 3) -> str:
-    """A Markdown table of ``keys`` (and of their sub-tables)."""
-    lines = [
-        f"{'#' * level} {title}",
-        "",
-        "| key | type | default | allowed | meaning |",
-        "| --- | --- | --- | --- | --- |",
-    ]
+def markdown(heading: str, doc: str, keys: dict[str, Key], level: int = 3) -> str:
+    """A Markdown section with a table of ``keys`` (and sections for their sub-tables)."""
+    lines = [f"{'#' * level} {heading}", "", doc[0].upper() + doc[1:] + ".", "",
+             "| key | type | default | allowed | meaning |", "| --- " * 5 + "|"]  # fmt: skip
     subs = []
     for name, key in keys.items():
-        allowed = key.allowed() if key.kind in ("float", "int", "str", "vec2", "vec3", "floats", "float_or_vec3",
-                                                "float_or_table", "vec2_or_table") else ""  # fmt: skip
-        if key.kind in ("box",):
+        if key.kind == "box":
             allowed = f"lo < hi ({key.unit or 'm'})"
-        lines.append(f"| `{name}` | {_TYPE_WORDS[key.kind]} | {_default_text(key)} | {allowed} | {key.doc} |")
+        elif key.kind in ("bool", "bools3", "names", "table") or (key.kind == "str" and not key.choices):
+            allowed = ""
+        else:
+            allowed = key.allowed()
+        row = (f"`{name}`", _TYPE_WORDS[key.kind], _default_text(key), allowed, key.doc)
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in row) + " |")
         if key.keys:
-            subs.append(markdown(f"{title}.{name}", key.keys, level + 1))
+            inner = heading.rstrip("`").rstrip("]").lstrip("`").lstrip("[").lstrip("[")
+            subs.append(markdown(f"`{name}` table of `{inner}`", f"the keys of `{name}` when it is a table",
+                                 key.keys, level + 1))  # fmt: skip
     return "\n".join(lines + [""] + subs)

@@ -3,7 +3,7 @@
 Hertz normal force (restitution 0.5) with Mindlin friction (0.5): the bed settles.
 Prints energy, contacts and detection statistics every 1000 steps.
 
-    python examples/settling.py [--steps N] [--out DIR]
+    python examples/settling_api.py [--steps N] [--out DIR]
 """
 
 import argparse
