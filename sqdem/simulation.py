@@ -369,14 +369,14 @@ class Simulation:
         if steps < 0:
             raise ValueError(f"steps = {steps!r} is out of range: it must be >= 0")
         end = self.step + steps
-        while True:
+        while True:  # segments between pour events; run(0) only brings forces and contacts up to date
             for job in self.pours:
                 if job.last_step != self.step and job.is_event(self.step, self.dt):
                     self._pour(job)
-            if self.step >= end:
-                break
             upcoming = [job.next_event(self.step + 1, self.dt) for job in self.pours]
             self._advance(min([end] + [s for s in upcoming if s is not None]) - self.step)
+            if self.step >= end:
+                break
 
     def _advance(self, steps: int) -> None:
         """The step loop proper."""
@@ -682,8 +682,12 @@ class Simulation:
         order = np.argsort(s.array("id"), kind="stable")
         st = self.state()
         out = {name: st[name] for name in ("ids", "positions", "orientations", "velocities", "angular_velocities")}
-        for name, field in (("types", "type"), ("forces", "f"), ("semi_axes", "semi_axes"),
-                            ("blockiness", "blockiness")):
+        for name, field in (
+            ("types", "type"),
+            ("forces", "f"),
+            ("semi_axes", "semi_axes"),
+            ("blockiness", "blockiness"),
+        ):
             out[name] = s.array(field)[order].copy()
         return out
 

@@ -45,7 +45,7 @@ def test_output_files_open_in_vtk(uninterrupted):
     assert tuple(rows[0]) == THERMO_COLUMNS
     assert [int(r["step"]) for r in rows] == list(range(0, 401, 50))
     final = sqdem.load_state(out)
-    assert int(rows[-1]["particles"]) == final.n_particles == 130  # 30 packed + 5 pours of 20
+    assert int(rows[-1]["particles"]) == final.n_particles == 110  # 30 packed + pours of 20 at steps 0, 100, 200, 300
     series = ET.parse(out / "particles.pvd").getroot().find("Collection")
     files = [d.get("file") for d in series]
     assert [float(d.get("timestep")) for d in series] == pytest.approx([0, 1e-3, 2e-3, 3e-3, 4e-3])
@@ -54,8 +54,8 @@ def test_output_files_open_in_vtk(uninterrupted):
     reader.Update()
     poly = reader.GetOutput()
     res = 6  # the default resolution: 6 r^2 + 2 vertices and 12 r^2 triangles per particle
-    assert poly.GetNumberOfPoints() == 130 * (6 * res * res + 2)
-    assert poly.GetNumberOfPolys() == 130 * 12 * res * res
+    assert poly.GetNumberOfPoints() == 110 * (6 * res * res + 2)
+    assert poly.GetNumberOfPolys() == 110 * 12 * res * res
     pd = poly.GetPointData()
     for name, comps in (("id", 1), ("velocity", 3), ("angular_velocity", 3), ("force", 3), ("shape", 3),
                         ("blockiness", 2), ("type", 1)):  # fmt: skip
@@ -67,8 +67,8 @@ def test_output_files_open_in_vtk(uninterrupted):
     ugrid.SetFileName(str(out / files[-1].replace("particles", "centres").replace(".vtp", ".vtu")))
     ugrid.Update()
     grid = ugrid.GetOutput()
-    assert grid.GetNumberOfPoints() == grid.GetNumberOfCells() == 130
-    pts = np.array([grid.GetPoint(k) for k in range(130)])
+    assert grid.GetNumberOfPoints() == grid.GetNumberOfCells() == 110
+    pts = np.array([grid.GetPoint(k) for k in range(110)])
     np.testing.assert_allclose(pts, final.positions, rtol=0, atol=1e-12)
 
 
@@ -137,3 +137,15 @@ def test_load_state_equals_sim_state(tmp_path):
     torn.write_bytes(path.read_bytes()[:1000])
     with pytest.raises(ValueError, match="cannot be read"):
         sqdem.load_state(torn)
+
+
+def test_pours_are_independent_of_how_the_run_is_chunked():
+    """A pour inserts at its event steps whatever the chunks of sim.run are: 7 x 50 steps
+    and 350 steps end bit-identical, with 20 particles per event (rate 2e4/s x 1 ms)."""
+    a, b = sqdem.Simulation.from_case(CASE), sqdem.Simulation.from_case(CASE)
+    for _ in range(7):
+        a.run(50)
+    b.run(350)
+    _same_state(a.state(), b.state())
+    assert a.n_particles == 30 + 20 * 4  # events at steps 0, 100, 200, 300
+    assert a.pours[0].pour.inserted == 80
