@@ -354,17 +354,13 @@ def test_pack_avoids_existing():
     assert not np.array_equal(res.positions, pack(box, MIXED, 50, np.random.default_rng(2)).positions)
 
 
-def test_pack_dense_monodisperse_speed():
-    """Many particles at a solid fraction random sequential insertion reaches quickly."""
-    import time
-
+def test_pack_dense_monodisperse():
+    """1000 cubes at a solid fraction of 0.15 (no timing asserted: see benchmarks)."""
     n = 1000
     side = (n * CUBE.volume / 0.15) ** (1 / 3)
     box = Box((0, 0, 0), (side,) * 3)
-    pack(box, [CUBE], 10, np.random.default_rng(0))  # compile / load the kernels
-    t0 = time.perf_counter()
     res = pack(box, [CUBE], n, np.random.default_rng(0))
-    assert len(res) == n and time.perf_counter() - t0 < 10.0
+    assert len(res) == n
     # spot-check overlaps among close pairs
     from scipy.spatial import cKDTree
 
