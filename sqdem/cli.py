@@ -1,4 +1,4 @@
-"""Command line: ``sqdem run | shape | render | plot``.
+"""Command line: ``sqdem run | shape | render | plot | bench``.
 
 Errors in the user's input (bad arguments, an invalid case file, a missing output
 folder) print one line on stderr and exit with status 2, never a traceback.
@@ -98,6 +98,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_plot = sub.add_parser("plot", help="plot the thermo curves of an output folder to PNG")
     p_plot.add_argument("dir", help="output folder of `sqdem run`")
     p_plot.add_argument("-o", "--output", help="PNG file (default DIR/thermo.png)")
+
+    p_bench = sub.add_parser("bench", help="benchmarks (docs/performance.md)")
+    bench_sub = p_bench.add_subparsers(dest="bench", required=True, parser_class=_OneLineParser)
+    p_bed = bench_sub.add_parser("bed", help="a settled bed in an open box of plane walls, timed")
+    p_bed.add_argument("--shape", default="e4", choices=("sphere", "e2", "e4", "e8", "ellipsoid"))
+    p_bed.add_argument("--side", type=int, default=32, help="lattice sites along x and y (default 32)")
+    p_bed.add_argument("--layers", type=int, default=10, help="lattice layers (default 10)")
+    p_bed.add_argument("--threads", type=int, help="Numba threads (default: all)")
+    p_bed.add_argument("--settle", type=int, default=12_000, help="settling steps before timing (default 12000)")
+    p_bed.add_argument("--warmup", type=int, default=100, help="steps after settling, not timed (default 100)")
+    p_bed.add_argument("--steps", type=int, default=2000, help="timed steps (default 2000)")
+    p_bed.add_argument("--no-second-process", action="store_true", help="skip timing a second process's start")
+    p_bed.add_argument("--json", action="store_true", help="print one JSON object")
+    p_bed.add_argument("--quiet", action="store_true", help="no settling progress on stderr")
     args = parser.parse_args(argv)
 
     try:
@@ -109,6 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _print_shape(rep)
         elif args.command == "run":
             return _run(args)
+        elif args.command == "bench":
+            from .bench import main_bed
+
+            return main_bed(args)
         elif args.command == "render":
             from .io.render import render_frame
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -121,6 +122,9 @@ STAT_NAMES = (
     "radius_refreshes",
 )
 
+#: Phases of the step loop timed in ``Simulation.timing`` (s, summed over steps).
+TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communication")
+
 log = logging.getLogger("sqdem")
 
 _RADIUS_MODES = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
@@ -203,6 +207,8 @@ class Simulation:
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
+        #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
+        self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
         if contact_radius not in _RADIUS_MODES:
             raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(_RADIUS_MODES)}")
@@ -386,15 +392,22 @@ class Simulation:
             self._forces_current = False
         if not self._forces_current:
             self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched
+        clock, t = time.perf_counter, self.timing
         for _ in range(steps):
+            t0 = clock()
             integrate.first_half(self.store, self.dt, self._scheme)
+            t1 = clock()
             if self.neighbor.needs_rebuild(self.store):
                 self._reneighbor()
+                t["neighbor"] += clock() - t1
             else:
                 self.comm.forward(self.store)
+                t["communication"] += clock() - t1
             self.time = (self.step + 1) * self.dt  # forces at the new time level
             self._compute_forces()
+            t2 = clock()
             integrate.second_half(self.store, self.dt)
+            t["integration"] += clock() - t2 + t1 - t0
             self.step += 1
             self.stats["steps"] += 1
 
@@ -446,13 +459,21 @@ class Simulation:
         self._ready = True
 
     def _compute_forces(self, spring_dt: float | None = None) -> None:
+        clock, t = time.perf_counter, self.timing
+        t0 = clock()
         self._spring_dt = self.dt if spring_dt is None else spring_dt
         forces.reset_with_gravity(self.store, self.gravity)
         for ext in self._external:
             ext.apply(self.store, self.time)
+        t1 = clock()
         self._detect_contacts()
+        t2 = clock()
         self._contact_forces()
+        t3 = clock()
         self.comm.reverse(self.store)
+        t["communication"] += clock() - t3
+        t["detection"] += t2 - t1
+        t["forces"] += t3 - t2 + t1 - t0
         self._forces_current = True
 
     def _contact_forces(self) -> None:

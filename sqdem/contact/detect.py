@@ -452,6 +452,8 @@ def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
     normal (particle -> wall, = -n), contact point, deepest point P_i, its projection on
     the plane) and returns TOUCHING or APART."""
     dist = (x[0] - px) * nx + (x[1] - py) * ny + (x[2] - pz) * nz
+    if dist > 0.0 and dist * dist > s[0] * s[0] + s[1] * s[1] + s[2] * s[2]:
+        return APART  # farther than the corner of the bounding box: no support point needed
     if is_sphere(s):
         overlap = s[0] - dist
         dix, diy, diz = -s[0] * nx, -s[0] * ny, -s[0] * nz
