@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 import sqdem
-from sqdem.contact.detect import FLAG_FALLBACK, detect_pairs
+from sqdem.contact.detect import DETECT_CHUNKS, FLAG_FALLBACK, N_COUNTS, detect_pairs
 from sqdem.neighbor import NeighborList
 from sqdem.particles import ParticleStore
 from sqdem.rotation import axis_angle_to_quat, quat_multiply, random_quaternions
@@ -57,18 +57,19 @@ def run_pairs(store, pi, pj, warm, valid):
     touching = np.empty(m, dtype=np.bool_)
     iters = np.empty(m, dtype=np.int32)
     flags = np.empty(m, dtype=np.int8)
+    counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
 
-    def kernel(*a):  # the same dispatch as the step loop (threaded variant from 256 pairs)
-        detect_pairs(m, *a)
+    def kernel():  # the same dispatch as the step loop (threaded variant from 256 pairs); the
+        # kernel overwrites the warm starts with its solutions, so each call gets fresh copies
+        history, ok = warm.copy(), valid.copy()
+        t0 = time.perf_counter()
+        detect_pairs(m, pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
+                     store.full("bounding_radius"), history, ok, out, touching, iters, flags, counts)  # fmt: skip
+        return time.perf_counter() - t0
 
-    args = (pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
-            store.full("bounding_radius"), warm, valid, out, touching, iters, flags)  # fmt: skip
-    kernel(*args)  # compile / warm caches
+    kernel()  # compile / warm caches
     reps = 3
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        kernel(*args)
-    dt = (time.perf_counter() - t0) / reps / m
+    dt = sum(kernel() for _ in range(reps)) / reps / m
     return dt, out, touching, iters, flags
 
 

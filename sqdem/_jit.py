@@ -20,14 +20,14 @@ class Kernel:
     """A per-row kernel with serial and parallel variants; call ``k(n, *args)``."""
 
     def __init__(self, func) -> None:
-        self.serial = njit(cache=True)(func)
+        self.serial = njit(cache=True, error_model="numpy")(func)
         # a distinct function object (and qualname) so the two variants get separate
         # on-disk cache entries
         twin = types.FunctionType(
             func.__code__, func.__globals__, func.__name__ + "_parallel", func.__defaults__, func.__closure__
         )
         twin.__qualname__ = func.__qualname__ + "_parallel"
-        self.parallel = njit(cache=True, parallel=True)(twin)
+        self.parallel = njit(cache=True, error_model="numpy", parallel=True)(twin)
         self.__doc__ = func.__doc__
         self.__name__ = func.__name__
 

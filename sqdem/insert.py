@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .contact.detect import detect_pairs
+from .contact.detect import DETECT_CHUNKS, N_COUNTS, detect_pairs
 from .rotation import random_quaternions
 from .shape import Superquadric
 
@@ -466,7 +466,7 @@ _MAX_CANDIDATES_PER_PARTICLE = 64  # per batch
 _TARGET_SURVIVORS = 2.0  # candidates per particle per batch aim at this many that fit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _kill_cells(alive, lo, h, x, rho):
     """alive[i, j, k] = False for every cell whose centre is within rho[p] of x[p]."""
     nx, ny, nz = alive.shape
@@ -607,7 +607,7 @@ class _Placer:
         detect_pairs(
             m, rows_i.astype(np.int64), rows_j.astype(np.int64), self.x, self.q, self.semi, self.blk, self.rad,
             np.zeros((m, 3)), np.zeros(m, dtype=np.bool_), np.empty((m, 13)), touching, np.empty(m, dtype=np.int32),
-            np.empty(m, dtype=np.int8),
+            np.empty(m, dtype=np.int8), np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64),
         )  # fmt: skip
         return touching
 

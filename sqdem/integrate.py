@@ -41,7 +41,7 @@ DEFAULT_ROTATION = "no_squish"
 
 
 # --- scalar pieces ----------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _body_angmom(q0, q1, q2, q3, lx, ly, lz):
     """R(q)^T L: world angular momentum in the body frame."""
     return (
@@ -51,7 +51,7 @@ def _body_angmom(q0, q1, q2, q3, lx, ly, lz):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _explicit_quat_step(q0, q1, q2, q3, wx, wy, wz, h):
     """q + h/2 q ⊗ (0, w_body), renormalised (eqs. 13-14)."""
     a0 = q0 + 0.5 * h * (-q1 * wx - q2 * wy - q3 * wz)
@@ -62,13 +62,13 @@ def _explicit_quat_step(q0, q1, q2, q3, wx, wy, wz, h):
     return a0 * s, a1 * s, a2 * s, a3 * s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _omega_body(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz):
     bx, by, bz = _body_angmom(q0, q1, q2, q3, lx, ly, lz)
     return bx / ixx, by / iyy, bz / izz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _half_angle_cos_sin(angle):
     """cos(angle/2), sin(angle/2). For small half-angles x (every DEM step in practice)
     Taylor polynomials replace libm at a fraction of its cost: to x^6 / x^7 below
@@ -102,7 +102,7 @@ def _half_angle_cos_sin(angle):
     return math.cos(x), math.sin(x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotate_about_body_axis(q0, q1, q2, q3, axis, c, s):
     """q ⊗ (c, s e_axis), with c = cos(angle/2), s = sin(angle/2)."""
     if axis == 0:
@@ -112,7 +112,7 @@ def _rotate_about_body_axis(q0, q1, q2, q3, axis, c, s):
     return q0 * c - q3 * s, q1 * c + q2 * s, q2 * c - q1 * s, q3 * c + q0 * s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sub_rotation(q0, q1, q2, q3, p0, p1, p2, axis, h_over_inertia):
     """Exact free rotation about body axis ``axis`` for time h: q <- q ⊗ (c, s e_axis),
     and the body angular momentum p <- R_axis(angle)^T p (what R(q')^T L gives)."""
@@ -127,7 +127,7 @@ def _sub_rotation(q0, q1, q2, q3, p0, p1, p2, axis, h_over_inertia):
     return q0, q1, q2, q3, cf * p0 + sf * p1, -sf * p0 + cf * p1, p2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _free_rotor_splitting(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt):
     """NO_SQUISH / DLM: R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2), L world fixed."""
     p0, p1, p2 = _body_angmom(q0, q1, q2, q3, lx, ly, lz)
@@ -141,7 +141,7 @@ def _free_rotor_splitting(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt):
     return q0 * r, q1 * r, q2 * r, q3 * r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _richardson(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt):
     wx, wy, wz = _omega_body(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz)
     f0, f1, f2, f3 = _explicit_quat_step(q0, q1, q2, q3, wx, wy, wz, dt)
@@ -153,7 +153,7 @@ def _richardson(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt):
     return a0 * s, a1 * s, a2 * s, a3 * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance_orientation(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt, scheme):
     """Orientation after dt at constant world angular momentum L (kg m^2/s)."""
     if scheme == 0:
@@ -189,7 +189,7 @@ def _second_half(n, dt, v, f, mass, q, angmom, torque, inertia, omega):
         _update_omega(i, q, angmom, inertia, omega)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_omega(i, q, angmom, inertia, omega):
     q0, q1, q2, q3 = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
     wx, wy, wz = _omega_body(q0, q1, q2, q3, angmom[i, 0], angmom[i, 1], angmom[i, 2],

@@ -29,7 +29,7 @@ from numba import njit, prange
 MAX_LEVELS = 6
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _max_displacement_sq(n, x, x_build):
     m = 0.0
     for i in range(n):
@@ -42,7 +42,7 @@ def _max_displacement_sq(n, x, x_build):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bin_level(x, members, lo, cell, dims, order_out, start_out):
     """Counting sort of the rows ``members`` into the cells of one level's grid.
     start_out has prod(dims) + 1 entries; order_out the rows sorted by cell."""
@@ -67,7 +67,7 @@ def _bin_level(x, members, lo, cell, dims, order_out, start_out):
         fill[cid[k]] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _scan_pairs(i, x, radius, ids, level, n_local, skin, lo, n_levels, cells, dims_all, starts, start_off, orders,
                 order_off, rmax_level, out_j, write):  # fmt: skip
     """Visit the candidates of row i; write them to out_j when ``write``; return count."""
@@ -112,14 +112,14 @@ def _scan_pairs(i, x, radius, ids, level, n_local, skin, lo, n_levels, cells, di
     return count
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _cell_range(xi, reach, lo, cell, dims):
     c0 = min(max(int(math.floor((xi - reach - lo) / cell)), 0), dims - 1)
     c1 = min(max(int(math.floor((xi + reach - lo) / cell)), 0), dims - 1)
     return c0, c1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _build_pairs(x, radius, ids, level, n_local, n_total, skin, lo, n_levels, cells, dims_all, starts, start_off,
                  orders, order_off, rmax_level):  # fmt: skip
     counts = np.zeros(n_total + 1, dtype=np.int64)

@@ -81,7 +81,7 @@ _BORDER_FIELDS = (
 
 
 # --- hot-path packs (every step): Numba kernels --------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pack_forward_kernel(idx, shift, x, q, v, omega, with_velocity, out):
     for k in range(idx.shape[0]):
         i = idx[k]
@@ -95,7 +95,7 @@ def _pack_forward_kernel(idx, shift, x, q, v, omega, with_velocity, out):
                 out[k, 10 + d] = omega[i, d]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _unpack_forward_kernel(first, buf, x, q, v, omega, with_velocity):
     for k in range(buf.shape[0]):
         i = first + k
@@ -109,7 +109,7 @@ def _unpack_forward_kernel(first, buf, x, q, v, omega, with_velocity):
                 omega[i, d] = buf[k, 10 + d]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _unpack_reverse_kernel(idx, buf, f, torque):
     for k in range(idx.shape[0]):
         i = idx[k]

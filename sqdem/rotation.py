@@ -120,7 +120,7 @@ def random_quaternions(n: int, rng: np.random.Generator | int | None = None) -> 
 
 
 # --- Numba scalar versions --------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def quat_multiply_scalar(p0, p1, p2, p3, q0, q1, q2, q3):
     """Hamilton product p ⊗ q of two quaternions given component-wise."""
     return (
@@ -131,7 +131,7 @@ def quat_multiply_scalar(p0, p1, p2, p3, q0, q1, q2, q3):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotate_scalar(q0, q1, q2, q3, vx, vy, vz):
     """R(q) v: body -> world, for a unit quaternion."""
     return (
@@ -141,7 +141,7 @@ def rotate_scalar(q0, q1, q2, q3, vx, vy, vz):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotate_inverse_scalar(q0, q1, q2, q3, vx, vy, vz):
     """R(q)^T v: world -> body, for a unit quaternion."""
     return rotate_scalar(q0, -q1, -q2, -q3, vx, vy, vz)

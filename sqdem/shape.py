@@ -165,14 +165,14 @@ def _seed_area(a: float, b: float, c: float, e1: float, e2: float) -> float:
 # ---------------------------------------------------------------------------------------
 # Scalar kernels, callable from Numba code (contact detection, walls).
 # ---------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inside_outside_scalar(x: float, y: float, z: float, a: float, b: float, c: float, e1: float, e2: float) -> float:
     """F of eq. 1 at a body-frame point (m): < 1 inside, 1 on the surface, > 1 outside."""
     xy = (abs(x) / a) ** e2 + (abs(y) / b) ** e2
     return xy ** (e1 / e2) + (abs(z) / c) ** e1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _qnorm(x, y, q):
     """||(x, y)||_q for x, y >= 0, overflow-safe; exact sqrt path for q = 2 (no pow)."""
     if q == 2.0:
@@ -183,13 +183,13 @@ def _qnorm(x, y, q):
     return m * ((x / m) ** q + (y / m) ** q) ** (1.0 / q)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _pow_or_identity(t, p):
     """t^p, without pow when p = 1 (ellipsoidal exponents)."""
     return t if p == 1.0 else t**p
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def support_point_scalar(nx: float, ny: float, nz: float, a: float, b: float, c: float, e1: float, e2: float):
     """Support point (m, body frame) of the superquadric in body direction n, and h(n).
 
@@ -393,7 +393,7 @@ def _superquadric_mesh(shape: Superquadric, res: int) -> tuple[np.ndarray, np.nd
 _RATIO_FLOOR = 1e-12  # |v_k|/f below this is clamped in the Hessian's |v_k/f|^(q-2) factor
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _qnorm_parts(v0, v1, q, kink_scaled):
     """f = ||(v0, v1)||_q, its gradient (u0, u1) and Hessian terms (d0, d1): the Hessian is
     (q-1)/f (diag(d0, d1) - u u^T), d_k = (|v_k|/f)^(q-2) (clamped near 0).
@@ -421,7 +421,7 @@ def _qnorm_parts(v0, v1, q, kink_scaled):
     return f, u0, u1, p0, p1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
     """Support value h(n) (m), support point grad h (m) and Hessian of h (m, symmetric,
     as hxx, hyy, hzz, hxy, hxz, hyz), all in the body frame, for any non-zero n.

@@ -25,13 +25,7 @@ import numpy as np
 from . import forces, integrate
 from .comm import SerialComm
 from .contact import models
-from .contact.detect import (
-    FLAG_FALLBACK,
-    FLAG_REJECTED_OBB,
-    FLAG_REJECTED_SPHERE,
-    FLAG_UNCONVERGED,
-    detect_pairs,
-)
+from .contact.detect import DETECT_CHUNKS, N_COUNTS, detect_pairs
 from .contact.history import PairHistory
 from .domain import Domain
 from .material import Material
@@ -207,6 +201,7 @@ class Simulation:
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
+        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 13)),)
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
@@ -504,28 +499,24 @@ class Simulation:
         if n_pairs == 0:
             self.contacts = _NO_CONTACTS
             return
-        out = np.empty((n_pairs, 13))
-        touching = np.empty(n_pairs, dtype=np.bool_)
-        iterations = np.empty(n_pairs, dtype=np.int32)
-        flags = np.empty(n_pairs, dtype=np.int8)
+        if len(self._detect_buffers[0]) < n_pairs:  # reused from step to step (no page faults)
+            m = int(1.25 * n_pairs) + 64
+            self._detect_buffers = (np.empty((m, 13)), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.int32),
+                                    np.empty(m, dtype=np.int8))  # fmt: skip
+        out, touching, iterations, flags = (b[:n_pairs] for b in self._detect_buffers)
+        counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
         detect_pairs(
             n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-            s.full("bounding_radius"), self.history.data[:, :3], self.history.valid, out, touching, iterations, flags,
+            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, iterations, flags, counts,
         )  # fmt: skip
-        self.history.data[touching, :3] = out[touching, 1:4]
-        self.history.data[~touching, 3:] = 0.0  # a pair that separates forgets its spring
-        self.history.valid = touching.copy()
+        contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))
         st = self.stats
-        rej_sphere = int(np.count_nonzero(flags & FLAG_REJECTED_SPHERE))
-        rej_obb = int(np.count_nonzero(flags & FLAG_REJECTED_OBB))
-        fallbacks = int(np.count_nonzero(flags & FLAG_FALLBACK))
         st["pairs_listed"] += n_pairs
         st["rejected_bounding_sphere"] += rej_sphere
         st["rejected_obb"] += rej_obb
         st["narrow_phase_calls"] += n_pairs - rej_sphere - rej_obb
-        st["contacts"] += int(np.count_nonzero(touching))
-        st["newton_iterations"] += int(iterations.sum())
-        unconverged = int(np.count_nonzero(flags & FLAG_UNCONVERGED))
+        st["contacts"] += contacts
+        st["newton_iterations"] += iterations
         if unconverged:
             st["unconverged"] += unconverged
             log.warning("step %d: %d contact(s) did not converge even in the fallback search", self.step, unconverged)
@@ -535,16 +526,10 @@ class Simulation:
                      st["fallbacks"])  # fmt: skip
         ids = s.array("id", ghosts=True)
         k = np.flatnonzero(touching)
-        self.contacts = {
-            "pairs": k,
-            "rows_i": nb.pairs_i[k],
-            "rows_j": nb.pairs_j[k],
-            "ids_i": ids[nb.pairs_i[k]],
-            "ids_j": ids[nb.pairs_j[k]],
-            "overlap": out[k, 0],
-            "normal": out[k, 1:4],
-            "point": out[k, 4:7],
-        }
+        rows_i, rows_j = nb.pairs_i[k], nb.pairs_j[k]
+        hit = out[k]
+        self.contacts = {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids[rows_i], "ids_j": ids[rows_j],
+                         "overlap": hit[:, 0], "normal": hit[:, 1:4], "point": hit[:, 4:7]}  # fmt: skip
 
     def _remove_lost(self) -> None:
         lost = self.domain.enforce(self.store)

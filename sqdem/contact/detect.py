@@ -49,7 +49,7 @@ VALUE_TOL = 1e-14  # relative to the pair's size: a predicted decrease of g this
 ANGLE_TOL = 1e-8  # rad: ... together with a Newton step this small means converged
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
     """g(n) and the world support points relative to x_i (m): P_i - x_i, P_j - x_i."""
     bx, by, bz = rotate_inverse_scalar(qi[0], qi[1], qi[2], qi[3], nx, ny, nz)
@@ -62,13 +62,13 @@ def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
     return g, pix, piy, piz, pjx + dx, pjy + dy, pjz + dz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def is_sphere(s):
     """Whether shape s = (a, b, c, e1, e2) is a sphere (equal axes, e1 = e2 = 2)."""
     return s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tangent_basis(nx, ny, nz):
     """Two unit vectors orthogonal to the unit n and to each other."""
     if abs(nx) < 0.57:
@@ -88,13 +88,13 @@ def _tangent_basis(nx, ny, nz):
     return e1x, e1y, e1z, e2x, e2y, e2z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _normalized(x, y, z):
     s = 1.0 / math.sqrt(x * x + y * y + z * z)
     return x * s, y * s, z * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
     """(e1.H e1, e1.H e2, e2.H e2) of the world-frame Hessian of h at world direction n."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
@@ -112,7 +112,7 @@ def _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_sca
     return u1x * h1x + u1y * h1y + u1z * h1z, u1x * h2x + u1y * h2y + u1z * h2z, u2x * h2x + u2y * h2y + u2z * h2z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
     """Separating-axis test of the two oriented bounding boxes (half extents a, b, c).
 
@@ -169,7 +169,7 @@ def _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
     return separated
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
     """Look for a lower g in 8 tangent directions at 1e-3, 1e-5 and 1e-7 rad around n.
 
@@ -192,7 +192,7 @@ def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
     return False, nx, ny, nz, g, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _compass(k, c):
     """The k-th of 8 unit directions in the tangent plane (axes, then diagonals)."""
     if k < 4:
@@ -201,7 +201,7 @@ def _compass(k, c):
     return (c if k % 2 == 0 else -c), (c if k < 6 else -c)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, kink_scaled):
     """Newton step (tangent coordinates) for g on the sphere: the tangent Hessian is
     T (H_i + H_j) T - g I (the sphere's curvature, since n . grad g = g)."""
@@ -217,7 +217,7 @@ def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G
     return -G1 / scale, -G2 / scale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
     """Newton on the sphere from n. Returns (converged, iterations, g, n, P_i, P_j),
     with converged = 2 when a separating direction was found (g < 0)."""
@@ -328,7 +328,7 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
     return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
     """Derivative-free fallback: compass search with 8 tangent directions, a sufficient
     decrease of 1e-4 step^2 size per move, and halving steps down to FALLBACK_MIN_STEP
@@ -356,7 +356,7 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
     return evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, out):
     """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
     e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is a previous normal (used if use_warm).
@@ -426,7 +426,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
     return TOUCHING, iters, fallback, unconverged, False, False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _fill(out, overlap, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz):
     out[0] = overlap
     out[1] = nx
@@ -443,7 +443,7 @@ def _fill(out, overlap, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz):
     out[12] = xi[2] + pjz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
     """Contact of a superquadric (centre x (m), orientation q, shape s) with the plane
     through p with unit normal n pointing to the side where particles live.
@@ -478,24 +478,90 @@ FLAG_REJECTED_OBB = 4
 FLAG_UNCONVERGED = 8  # even the fallback hit its evaluation cap (never seen in tests)
 
 
-def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, warm, warm_valid, out, touching, iterations,
-                  flags):  # fmt: skip
-    """Narrow phase over a pair list (rows into the store). Per pair: touching (bool),
-    out (13 doubles, see superquadric_pair), Newton iterations and FLAG_* bits."""
-    for k in prange(pairs_i.shape[0]):
-        i = pairs_i[k]
-        j = pairs_j[k]
-        si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-        # spheres never touch the scratch array: skip its allocation
-        scratch = np.empty((0 if is_sphere(si) and is_sphere(sj) else 15, 4))
-        status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
-            x[i], q[i], si, radius[i], x[j], q[j], sj, radius[j], warm[k], warm_valid[k], scratch, out[k]
-        )
-        touching[k] = status == TOUCHING
-        iterations[k] = it
-        flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
-            FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
+@njit(cache=True, error_model="numpy", inline="always")
+def _sphere_pair(x, i, j, ri, rj, out, k):
+    """Spheres of radii ri, rj at rows i, j: fills out[k] as superquadric_pair does when
+    they touch; returns (touching, rejected by the bounding sphere)."""
+    dx, dy, dz = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    reach = ri + rj
+    if d2 >= reach * reach:
+        return False, True
+    dist = math.sqrt(d2)
+    if dist > 0.0:
+        nx, ny, nz = dx / dist, dy / dist, dz / dist
+    else:
+        nx, ny, nz = 0.0, 0.0, 1.0
+    out[k, 0] = reach - dist
+    out[k, 1] = nx
+    out[k, 2] = ny
+    out[k, 3] = nz
+    # deepest points x_i + ri n and x_j - rj n, contact point their midpoint
+    out[k, 7] = x[i, 0] + ri * nx
+    out[k, 8] = x[i, 1] + ri * ny
+    out[k, 9] = x[i, 2] + ri * nz
+    out[k, 10] = x[j, 0] - rj * nx
+    out[k, 11] = x[j, 1] - rj * ny
+    out[k, 12] = x[j, 2] - rj * nz
+    for c in range(3):
+        out[k, 4 + c] = 0.5 * (out[k, 7 + c] + out[k, 10 + c])
+    return True, False
+
+
+#: detect_pairs works in this many chunks of the pair list (one scratch array and one row
+#: of counts each; a fixed number, so the result does not depend on the thread count)
+DETECT_CHUNKS = 16
+# columns of detect_pairs' counts: contacts, Newton iterations, rejected by the bounding
+# sphere, rejected by the boxes, fallbacks, unconverged
+N_COUNTS = 6
+
+
+def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
+                  flags, counts):  # fmt: skip
+    """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
+    out[k] (13 doubles, see superquadric_pair), Newton iterations[k] and FLAG_* bits
+    flags[k]; history[k, :3] is the warm-start normal
+    (read if valid[k], then overwritten by this step's normal) and history[k, 3:] the
+    contact's state, zeroed when the pair is apart; valid[k] = touching[k] afterwards.
+    counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
+    n = pairs_i.shape[0]
+    for c in prange(DETECT_CHUNKS):
+        scratch = np.empty((15, 4))
+        for col in range(N_COUNTS):
+            counts[c, col] = 0
+        for k in range(c * n // DETECT_CHUNKS, (c + 1) * n // DETECT_CHUNKS):
+            i = pairs_i[k]
+            j = pairs_j[k]
+            si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+            sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
+            if is_sphere(si) and is_sphere(sj):
+                # spheres in line, without array views (whose reference counting would cost
+                # more than the test)
+                it, fallback, unconverged, rej_obb = 0, False, False, False
+                hit, rej_sphere = _sphere_pair(x, i, j, si[0], sj[0], out, k)
+            else:
+                status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
+                    x[i], q[i], si, radius[i], x[j], q[j], sj, radius[j], history[k], valid[k], scratch, out[k]
+                )
+                hit = status == TOUCHING
+            touching[k] = hit
+            valid[k] = hit
+            iterations[k] = it
+            flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
+                FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
+            if hit:
+                history[k, 0] = out[k, 1]
+                history[k, 1] = out[k, 2]
+                history[k, 2] = out[k, 3]
+                counts[c, 0] += 1
+            else:
+                for col in range(3, history.shape[1]):
+                    history[k, col] = 0.0  # a pair that separates forgets its contact state
+            counts[c, 1] += it
+            counts[c, 2] += rej_sphere
+            counts[c, 3] += rej_obb
+            counts[c, 4] += fallback
+            counts[c, 5] += unconverged
 
 
 detect_pairs = kernel(_detect_pairs)

@@ -91,7 +91,7 @@ def damping_beta(restitution: float, damping: str = "calibrated", model: str = "
     return -b
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def hertz_normal_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
     """Normal force magnitude (N, >= 0) of the damped Hertz law.
 
@@ -103,7 +103,7 @@ def hertz_normal_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
     return max(elastic + gamma * overlap_rate, 0.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def hooke_stiffness(r_eff, e_eff, m_eff, velocity):
     """Linear normal stiffness k_n (N/m) of LIGGGHTS' hooke model: the spring whose
     maximum overlap at the characteristic impact ``velocity`` (m/s) equals Hertz's,
@@ -112,7 +112,7 @@ def hooke_stiffness(r_eff, e_eff, m_eff, velocity):
     return 16.0 / 15.0 * root_r * e_eff * (15.0 * m_eff * velocity * velocity / (16.0 * root_r * e_eff)) ** 0.2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def normal_force(model, overlap, overlap_rate, r_eff, e_eff, m_eff, beta, hooke_velocity):
     """Normal force magnitude (N, >= 0) and tangential stiffness scale sqrt(R* delta) (m)
     of the normal ``model``: NORMAL_HERTZ (hertz_normal_force) or NORMAL_HOOKE,
@@ -144,7 +144,7 @@ RADIUS_VOLUME_EQUIVALENT = 1
 CURVATURE_RADIUS_LIMITS = (0.01, 10.0)  # x min / max semi-axis: flat faces and sharp edges
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def surface_radius(q, s, nx, ny, nz, r_volume, mode):
     """Radius (m) of body (orientation q, shape s = (a, b, c, e1, e2)) at the surface point
     whose outward normal is the world unit n.
@@ -174,25 +174,25 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
 RADIUS_REFRESH_FACTOR = 2.0
 
 
-@njit(cache=True, inline="always")
-def _held_radius(state, r_now):
+@njit(cache=True, error_model="numpy", inline="always")
+def _held_radius(state, row, r_now):
     """Effective radius (m) a contact uses, and 1 if a held radius was refreshed, else 0.
 
-    The radius is taken when the contact starts and held (state[3]) for its life: Hertz's
+    The radius is taken when the contact starts and held (state[row, 3]) for its life: Hertz's
     law is the gradient of the elastic energy 8/15 E* sqrt(R) delta^(5/2) only for a fixed
     R, so letting R follow the contact point would create or destroy energy (1-5% in
     oblique collisions of blocky particles). Where the geometry has changed materially (a
     contact sliding from an edge onto a face), the current radius r_now differs from the
     held one by more than RADIUS_REFRESH_FACTOR, and it is taken instead."""
-    held = state[3]
+    held = state[row, 3]
     if held > 0.0 and r_now <= RADIUS_REFRESH_FACTOR * held and held <= RADIUS_REFRESH_FACTOR * r_now:
         return held, 0
-    state[3] = r_now
+    state[row, 3] = r_now
     return r_now, 1 if held > 0.0 else 0
 
 
 # --- applying the contact forces ------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _point_velocity(v, omega, i, ax, ay, az):
     """Velocity (m/s) of the material point at lever arm a of row i: v + omega x a."""
     return (v[i, 0] + omega[i, 1] * az - omega[i, 2] * ay,
@@ -200,24 +200,25 @@ def _point_velocity(v, omega, i, ax, ay, az):
             v[i, 2] + omega[i, 0] * ay - omega[i, 1] * ax)  # fmt: skip
 
 
-@njit(cache=True, inline="always")
-def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_eff, beta, mu, spring, dt, model,
+@njit(cache=True, error_model="numpy", inline="always")
+def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_eff, beta, mu, springs, row, dt, model,
                    hooke_velocity):  # fmt: skip
     """Force (N) on body j of one contact: damped normal force (``model``) plus the
     Mindlin tangential spring with damping and Coulomb's limit. (rvx, rvy, rvz) is the
-    velocity of j's contact point relative to i's (m/s); ``spring`` (3,) the tangential
-    spring (m, relative displacement of j), updated in place. Returns (fx, fy, fz, F_normal)."""
+    velocity of j's contact point relative to i's (m/s); springs[row, :3] the tangential
+    spring (m, relative displacement of j), updated in place (rows, not views, keep the
+    loop free of reference counting). Returns (fx, fy, fz, F_normal)."""
     vn = rvx * nx + rvy * ny + rvz * nz
     fn, contact_scale = normal_force(model, overlap, -vn, r_eff, e_eff, m_eff, beta, hooke_velocity)
     fx, fy, fz = fn * nx, fn * ny, fn * nz
     if mu <= 0.0:
-        spring[0] = 0.0
-        spring[1] = 0.0
-        spring[2] = 0.0
+        springs[row, 0] = 0.0
+        springs[row, 1] = 0.0
+        springs[row, 2] = 0.0
         return fx, fy, fz, fn
     tx, ty, tz = rvx - vn * nx, rvy - vn * ny, rvz - vn * nz  # tangential relative velocity
     # the spring, turned into the current tangent plane with its length kept, then stretched
-    sx, sy, sz = spring[0], spring[1], spring[2]
+    sx, sy, sz = springs[row, 0], springs[row, 1], springs[row, 2]
     old = math.sqrt(sx * sx + sy * sy + sz * sz)
     sn = sx * nx + sy * ny + sz * nz
     sx, sy, sz = sx - sn * nx, sy - sn * ny, sz - sn * nz
@@ -235,13 +236,13 @@ def _contact_force(nx, ny, nz, overlap, rvx, rvy, rvz, r_eff, e_eff, g_eff, m_ef
         ftx, fty, ftz = ftx * scale, fty * scale, ftz * scale
         if kt > 0.0:
             sx, sy, sz = -(ftx + gamma_t * tx) / kt, -(fty + gamma_t * ty) / kt, -(ftz + gamma_t * tz) / kt
-    spring[0] = sx
-    spring[1] = sy
-    spring[2] = sz
+    springs[row, 0] = sx
+    springs[row, 1] = sy
+    springs[row, 2] = sz
     return fx + ftx, fy + fty, fz + ftz, fn
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
     f[i, 0] += sign * fx
     f[i, 1] += sign * fy
@@ -251,7 +252,7 @@ def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
     torque[i, 2] += sign * (ax * fy - ay * fx)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
     """Rolling resistance, constant directional torque (LIGGGHTS' rolling_friction cdt):
     a couple of ``magnitude`` = mu_r F_n R* (N m) against the relative angular velocity
@@ -269,7 +270,7 @@ def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
         torque[j, 2] += mz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
                       hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
@@ -286,19 +287,24 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-        ri = surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
-        rj = surface_radius(q[j], sj, -nx, -ny, -nz, r_volume[j], radius_mode)
+        ri = (
+            si[0]
+            if radius_mode == RADIUS_CURVATURE and is_sphere(si)
+            else surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
+        )
+        rj = sj[0] if radius_mode == RADIUS_CURVATURE and is_sphere(sj) else surface_radius(
+            q[j], sj, -nx, -ny, -nz, r_volume[j], radius_mode)  # fmt: skip
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
         mi, mj = material[i], material[j]
-        state = springs[pair[k]]
-        r_eff, refreshed = _held_radius(state, ri * rj / (ri + rj))
+        row = pair[k]
+        r_eff, refreshed = _held_radius(springs, row, ri * rj / (ri + rj))
         refreshes += refreshed
         fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff,
                                         e_star[mi, mj], g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]),
-                                        beta[mi, mj], friction[mi, mj], state, dt, normal_model,
+                                        beta[mi, mj], friction[mi, mj], springs, row, dt, normal_model,
                                         hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
@@ -310,7 +316,7 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
     return refreshes
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
                       radius_mode, normal_model, hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
@@ -323,14 +329,16 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         w = wall[k]
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        r_eff, refreshed = _held_radius(springs[k], surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode))
+        r_now = si[0] if radius_mode == RADIUS_CURVATURE and is_sphere(si) else surface_radius(
+            q[i], si, nx, ny, nz, r_volume[i], radius_mode)  # fmt: skip
+        r_eff, refreshed = _held_radius(springs, k, r_now)
         refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         mi, mw = material[i], wall_material[w]
         fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_velocity[w, 0] - vix, wall_velocity[w, 1] - viy,
                                         wall_velocity[w, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
-                                        beta[mi, mw], friction[mi, mw], springs[k], dt, normal_model,
+                                        beta[mi, mw], friction[mi, mw], springs, k, dt, normal_model,
                                         hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
