@@ -222,6 +222,12 @@ def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
     """Newton on the sphere from n. Returns (converged, iterations, g, n, P_i, P_j),
     with converged = 2 when a separating direction was found (g < 0)."""
     g, pix, piy, piz, pjx, pjy, pjz = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    return _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx, dy, dz, scale, max_iter)
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
+    """_newton with g and the support points at n already evaluated."""
     it = 0
     while it < max_iter:
         if g < 0.0:
@@ -386,7 +392,8 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
         nx, ny, nz = dx / dist, dy / dist, dz / dist
     else:
         nx, ny, nz = 0.0, 0.0, 1.0
-    g0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0]
+    r0 = _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    g0 = r0[0]
     # alternative starts from the boxes' separating axes: all 15 on a cold start; when
     # warm, only the axis of least box overlap (catches a switch of the deepest face)
     best_axis = 0
@@ -396,14 +403,14 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
     for k in range(15):
         if obb_axes[k, 3] == math.inf or (use_warm and k != best_axis):
             continue
-        g = _g_eval(obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2], qi, si, qj, sj, dx, dy, dz)[0]
-        if g < g0:
-            g0 = g
+        r = _g_eval(obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2], qi, si, qj, sj, dx, dy, dz)
+        if r[0] < g0:
+            g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
         return APART, 0, False, False, False, False
-    conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton(
-        nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
+    conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
+        nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
     fallback = False
     unconverged = False
