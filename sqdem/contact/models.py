@@ -170,6 +170,15 @@ def surface_radius(q, s, nx, ny, nz, r_volume, mode):
     return math.sqrt(rho1 * rho2)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _row_radius(q, i, s, nx, ny, nz, r_volume, mode):
+    """surface_radius of row i (a sphere's radius directly; the orientation passed as a
+    tuple, not an array view, to keep reference counting out of the loop)."""
+    if mode == RADIUS_CURVATURE and is_sphere(s):
+        return s[0]
+    return surface_radius((q[i, 0], q[i, 1], q[i, 2], q[i, 3]), s, nx, ny, nz, r_volume[i], mode)
+
+
 #: a held contact radius is re-evaluated when the current one differs from it by more than this factor
 RADIUS_REFRESH_FACTOR = 2.0
 
@@ -287,13 +296,8 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-        ri = (
-            si[0]
-            if radius_mode == RADIUS_CURVATURE and is_sphere(si)
-            else surface_radius(q[i], si, nx, ny, nz, r_volume[i], radius_mode)
-        )
-        rj = sj[0] if radius_mode == RADIUS_CURVATURE and is_sphere(sj) else surface_radius(
-            q[j], sj, -nx, -ny, -nz, r_volume[j], radius_mode)  # fmt: skip
+        ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
+        rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
@@ -329,9 +333,7 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         w = wall[k]
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        r_now = si[0] if radius_mode == RADIUS_CURVATURE and is_sphere(si) else surface_radius(
-            q[i], si, nx, ny, nz, r_volume[i], radius_mode)  # fmt: skip
-        r_eff, refreshed = _held_radius(springs, k, r_now)
+        r_eff, refreshed = _held_radius(springs, k, _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode))
         refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
