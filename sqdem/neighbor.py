@@ -143,6 +143,26 @@ def _build_pairs(x, radius, ids, level, n_local, n_total, skin, lo, n_levels, ce
     return pi, pj
 
 
+@njit(cache=True, error_model="numpy")
+def _incidence(n_rows, pairs_i, pairs_j):
+    """For each row, the pairs it is in: entries[offsets[r]:offsets[r + 1]] = 2 k + side
+    (side 0: the row is pair k's i, 1: its j), in ascending k (a counting sort)."""
+    offsets = np.zeros(n_rows + 1, dtype=np.int64)
+    for k in range(pairs_i.shape[0]):
+        offsets[pairs_i[k] + 1] += 1
+        offsets[pairs_j[k] + 1] += 1
+    for r in range(n_rows):
+        offsets[r + 1] += offsets[r]
+    fill = offsets[:-1].copy()
+    entries = np.empty(2 * pairs_i.shape[0], dtype=np.int64)
+    for k in range(pairs_i.shape[0]):
+        entries[fill[pairs_i[k]]] = 2 * k
+        fill[pairs_i[k]] += 1
+        entries[fill[pairs_j[k]]] = 2 * k + 1
+        fill[pairs_j[k]] += 1
+    return offsets, entries
+
+
 class NeighborList:
     """Verlet pair list over a ParticleStore's locals and ghosts (see module docstring).
 
@@ -158,11 +178,16 @@ class NeighborList:
         self.pairs_j = np.empty(0, dtype=np.int64)
         self._x_build = np.empty((0, 3))
         self.builds = 0
+        # per row (locals and ghosts): the pairs it is in (see _incidence), so that forces
+        # can be gathered per particle in parallel without races
+        self.offsets = np.zeros(1, dtype=np.int64)
+        self.entries = np.empty(0, dtype=np.int64)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The pair list and the positions it was built at (for checkpoints)."""
         return {"skin": np.array([self.skin]), "pairs_i": self.pairs_i.copy(), "pairs_j": self.pairs_j.copy(),
-                "x_build": self._x_build.copy(), "builds": np.array([self.builds], dtype=np.int64)}  # fmt: skip
+                "x_build": self._x_build.copy(), "builds": np.array([self.builds], dtype=np.int64),
+                "rows": np.array([len(self.offsets) - 1], dtype=np.int64)}  # fmt: skip
 
     @classmethod
     def from_snapshot(cls, snap: dict[str, np.ndarray]) -> NeighborList:
@@ -170,6 +195,7 @@ class NeighborList:
         nb.pairs_i, nb.pairs_j = snap["pairs_i"].astype(np.int64), snap["pairs_j"].astype(np.int64)
         nb._x_build = snap["x_build"].copy()
         nb.builds = int(snap["builds"][0])
+        nb.offsets, nb.entries = _incidence(int(snap["rows"][0]), nb.pairs_i, nb.pairs_j)
         return nb
 
     def needs_rebuild(self, store) -> bool:
@@ -185,6 +211,7 @@ class NeighborList:
         self.builds += 1
         if n_total == 0:
             self.pairs_i = self.pairs_j = np.empty(0, dtype=np.int64)
+            self.offsets, self.entries = _incidence(0, self.pairs_i, self.pairs_j)
             return
         x = store.array("x", ghosts=True)
         radius = store.array("bounding_radius", ghosts=True)
@@ -226,3 +253,4 @@ class NeighborList:
             x, radius, store.array("id", ghosts=True), level, n_local, n_total, self.skin, lo, n_levels, cells,
             dims_all, starts, start_off, orders, order_off, rmax_level,
         )  # fmt: skip
+        self.offsets, self.entries = _incidence(n_total, self.pairs_i, self.pairs_j)

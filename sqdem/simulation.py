@@ -201,7 +201,8 @@ class Simulation:
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 13)),)
+        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 13)), np.empty(0, dtype=np.bool_))
+        self._force_buffer = np.empty((0, 9))  # per listed pair: force and the two torques
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
@@ -481,11 +482,17 @@ class Simulation:
                   s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
         law = (*tables, self._radius_mode, models.NORMAL_MODELS[self.normal_model], self.hooke_velocity)
         if len(c["overlap"]):  # (the shared empty record is never written)
-            force = np.empty(len(c["overlap"]))
-            self.stats["radius_refreshes"] += models.apply_pair_forces(
-                c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
-                self.history.data[:, 3:], self._spring_dt, s.full("f"), s.full("torque"), force,
+            m, nb = len(c["overlap"]), self.neighbor
+            force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
+            if len(self._force_buffer) < len(nb.pairs_i):
+                self._force_buffer = np.empty((int(1.25 * len(nb.pairs_i)) + 64, 9))
+            models.pair_forces(
+                m, c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
+                self.history.data[:, 3:], self._spring_dt, self._force_buffer, force, refreshed,
             )  # fmt: skip
+            models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, self._detect_buffers[1],
+                                 self._force_buffer, s.full("f"), s.full("torque"))  # fmt: skip
+            self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:
             contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt)

@@ -21,9 +21,10 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
-from numba import njit
+from numba import njit, prange
 from scipy import integrate, optimize
 
+from .._jit import kernel
 from .detect import _body_hessian_forms, _tangent_basis, is_sphere
 
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
@@ -279,18 +280,13 @@ def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
         torque[j, 2] += mz
 
 
-@njit(cache=True, error_model="numpy")
-def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                      hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
-    """Add the contact force of each particle-particle contact to f and torque of both
-    rows (ghost rows too; reverse communication returns those to their owners).
-    e_star, g_star (Pa), beta, friction, rolling: (materials x materials) tables; springs[pair[k]]
-    is the contact's state: tangential spring (m, columns 0-2) and held effective radius
-    (m, column 3; 0 = not yet set). force_out[k] = normal force (N). Returns the number
-    of held radii refreshed (see _held_radius)."""
-    refreshes = 0
-    for k in range(rows_i.shape[0]):
+def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
+                 material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity, springs,
+                 dt, buf, force_out, refreshed):  # fmt: skip
+    """Contact force of each particle-particle contact k (in parallel: each writes only its
+    own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
+    normal force (N); refreshed[k] = 1 where the held radius was refreshed."""
+    for k in prange(rows_i.shape[0]):
         i = rows_i[k]
         j = rows_j[k]
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
@@ -304,20 +300,61 @@ def apply_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega,
         vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
         mi, mj = material[i], material[j]
         row = pair[k]
-        r_eff, refreshed = _held_radius(springs, row, ri * rj / (ri + rj))
-        refreshes += refreshed
+        r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
+        refreshed[k] = refresh
         fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff,
                                         e_star[mi, mj], g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]),
                                         beta[mi, mj], friction[mi, mj], springs, row, dt, normal_model,
                                         hooke_velocity)  # fmt: skip
         force_out[k] = fn
-        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
-        _add_force_and_torque(f, torque, j, 1.0, fx, fy, fz, ajx, ajy, ajz)
+        # rolling resistance: a couple m against omega_i - omega_j, -m on i and +m on j
+        mx, my, mz = 0.0, 0.0, 0.0
         mu_r = rolling[mi, mj]
         if mu_r > 0.0:
-            _rolling_torque(torque, i, j, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
-                            omega[i, 2] - omega[j, 2], mu_r * fn * r_eff)  # fmt: skip
-    return refreshes
+            wx, wy, wz = omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1], omega[i, 2] - omega[j, 2]
+            w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            if w > 0.0:
+                scale = mu_r * fn * r_eff / w
+                mx, my, mz = scale * wx, scale * wy, scale * wz
+        buf[row, 0] = fx
+        buf[row, 1] = fy
+        buf[row, 2] = fz
+        buf[row, 3] = -(aiy * fz - aiz * fy) - mx
+        buf[row, 4] = -(aiz * fx - aix * fz) - my
+        buf[row, 5] = -(aix * fy - aiy * fx) - mz
+        buf[row, 6] = ajy * fz - ajz * fy + mx
+        buf[row, 7] = ajz * fx - ajx * fz + my
+        buf[row, 8] = ajx * fy - ajy * fx + mz
+
+
+pair_forces = kernel(_pair_forces)
+
+
+def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
+    """Add each row's contact forces and torques (buf, per listed pair, see _pair_forces)
+    in ascending pair order: a row is pair k's i (entry 2k: -F) or j (2k + 1: +F)."""
+    for r in prange(n_rows):
+        for e in range(offsets[r], offsets[r + 1]):
+            k = entries[e] >> 1
+            if not touching[k]:
+                continue
+            if entries[e] & 1:
+                f[r, 0] += buf[k, 0]
+                f[r, 1] += buf[k, 1]
+                f[r, 2] += buf[k, 2]
+                torque[r, 0] += buf[k, 6]
+                torque[r, 1] += buf[k, 7]
+                torque[r, 2] += buf[k, 8]
+            else:
+                f[r, 0] -= buf[k, 0]
+                f[r, 1] -= buf[k, 1]
+                f[r, 2] -= buf[k, 2]
+                torque[r, 0] += buf[k, 3]
+                torque[r, 1] += buf[k, 4]
+                torque[r, 2] += buf[k, 5]
+
+
+gather_forces = kernel(_gather_forces)
 
 
 @njit(cache=True, error_model="numpy")
@@ -326,7 +363,7 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
                       radius_mode, normal_model, hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
     """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
     rigid, flat (infinite radius) and moves at wall_velocity). springs[k] is contact k's
-    state, as in apply_pair_forces; returns the number of held radii refreshed."""
+    state, as in _pair_forces; returns the number of held radii refreshed."""
     refreshes = 0
     for k in range(particle.shape[0]):
         i = particle[k]
@@ -364,7 +401,8 @@ def effective_shear_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) ->
 
 
 __all__ = [
-    "apply_pair_forces",
+    "pair_forces",
+    "gather_forces",
     "effective_shear_modulus",
     "apply_wall_forces",
     "damping_beta",
