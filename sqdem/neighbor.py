@@ -186,16 +186,16 @@ class NeighborList:
     def snapshot(self) -> dict[str, np.ndarray]:
         """The pair list and the positions it was built at (for checkpoints)."""
         return {"skin": np.array([self.skin]), "pairs_i": self.pairs_i.copy(), "pairs_j": self.pairs_j.copy(),
-                "x_build": self._x_build.copy(), "builds": np.array([self.builds], dtype=np.int64),
-                "rows": np.array([len(self.offsets) - 1], dtype=np.int64)}  # fmt: skip
+                "x_build": self._x_build.copy(), "builds": np.array([self.builds], dtype=np.int64)}  # fmt: skip
 
     @classmethod
-    def from_snapshot(cls, snap: dict[str, np.ndarray]) -> NeighborList:
+    def from_snapshot(cls, snap: dict[str, np.ndarray], n_rows: int) -> NeighborList:
+        """The list a snapshot holds, over a store of n_rows rows (locals and ghosts)."""
         nb = cls(float(snap["skin"][0]))
         nb.pairs_i, nb.pairs_j = snap["pairs_i"].astype(np.int64), snap["pairs_j"].astype(np.int64)
         nb._x_build = snap["x_build"].copy()
         nb.builds = int(snap["builds"][0])
-        nb.offsets, nb.entries = _incidence(int(snap["rows"][0]), nb.pairs_i, nb.pairs_j)
+        nb.offsets, nb.entries = _incidence(int(n_rows), nb.pairs_i, nb.pairs_j)
         return nb
 
     def needs_rebuild(self, store) -> bool:

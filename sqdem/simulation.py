@@ -643,7 +643,7 @@ class Simulation:
         self.comm.restore(get("comm"))
         self.history.restore(get("history"))
         nb = get("neighbor")
-        self.neighbor = NeighborList.from_snapshot(nb) if nb else None
+        self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
         step, lost, forces_current, ready, _ = (int(v) for v in snap["sim.counters"])
         self.step, self.lost_particles = step, lost
         self._forces_current, self._ready = bool(forces_current), bool(ready)

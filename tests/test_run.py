@@ -149,3 +149,23 @@ def test_pours_are_independent_of_how_the_run_is_chunked():
     _same_state(a.state(), b.state())
     assert a.n_particles == 30 + 20 * 4  # events at steps 0, 100, 200, 300
     assert a.pours[0].pour.inserted == 80
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """Above the parallel threshold, 1 and 2 Numba threads give bit-identical runs (forces
+    are gathered per particle in a fixed order, detection counts per fixed chunk)."""
+    import numba
+
+    from sqdem.bench import build_bed
+
+    states = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        try:
+            sim = build_bed("e4", 7, 6)  # 294 particles, above the 256-row threshold
+            sim.run(300)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        assert sim.stats["contacts"] > 100
+        states.append(sim.state())
+    _same_state(*states)
