@@ -280,51 +280,93 @@ def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
         torque[j, 2] += mz
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                 r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
+                 hooke_velocity, springs, dt):  # fmt: skip
+    """Contact k: (force on j (N), torque on i, torque on j (N m), normal force (N),
+    1 if the held radius was refreshed). Updates the contact's spring and radius."""
+    i = rows_i[k]
+    j = rows_j[k]
+    nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
+    si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+    sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
+    ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
+    rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
+    aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
+    ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
+    vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+    vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
+    mi, mj = material[i], material[j]
+    row = pair[k]
+    r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
+    fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff, e_star[mi, mj],
+                                    g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]), beta[mi, mj],
+                                    friction[mi, mj], springs, row, dt, normal_model, hooke_velocity)  # fmt: skip
+    # rolling resistance: a couple m against omega_i - omega_j, -m on i and +m on j
+    mx, my, mz = 0.0, 0.0, 0.0
+    mu_r = rolling[mi, mj]
+    if mu_r > 0.0:
+        wx, wy, wz = omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1], omega[i, 2] - omega[j, 2]
+        w = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if w > 0.0:
+            scale = mu_r * fn * r_eff / w
+            mx, my, mz = scale * wx, scale * wy, scale * wz
+    return (fx, fy, fz, -(aiy * fz - aiz * fy) - mx, -(aiz * fx - aix * fz) - my, -(aix * fy - aiy * fx) - mz,
+            ajy * fz - ajz * fy + mx, ajz * fx - ajx * fz + my, ajx * fy - ajy * fx + mz, fn, refresh)  # fmt: skip
+
+
 def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
                  material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity, springs,
                  dt, buf, force_out, refreshed):  # fmt: skip
     """Contact force of each particle-particle contact k (in parallel: each writes only its
     own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
-    normal force (N); refreshed[k] = 1 where the held radius was refreshed."""
+    normal force (N); refreshed[k] = 1 where the held radius was refreshed. Then
+    gather_forces adds them to the particles."""
     for k in prange(rows_i.shape[0]):
-        i = rows_i[k]
-        j = rows_j[k]
-        nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
-        si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-        ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
-        rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
-        aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
-        ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
-        vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
-        vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
-        mi, mj = material[i], material[j]
+        r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                         r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
+                         hooke_velocity, springs, dt)  # fmt: skip
         row = pair[k]
-        r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
-        refreshed[k] = refresh
-        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff,
-                                        e_star[mi, mj], g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]),
-                                        beta[mi, mj], friction[mi, mj], springs, row, dt, normal_model,
-                                        hooke_velocity)  # fmt: skip
-        force_out[k] = fn
-        # rolling resistance: a couple m against omega_i - omega_j, -m on i and +m on j
-        mx, my, mz = 0.0, 0.0, 0.0
-        mu_r = rolling[mi, mj]
-        if mu_r > 0.0:
-            wx, wy, wz = omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1], omega[i, 2] - omega[j, 2]
-            w = math.sqrt(wx * wx + wy * wy + wz * wz)
-            if w > 0.0:
-                scale = mu_r * fn * r_eff / w
-                mx, my, mz = scale * wx, scale * wy, scale * wz
-        buf[row, 0] = fx
-        buf[row, 1] = fy
-        buf[row, 2] = fz
-        buf[row, 3] = -(aiy * fz - aiz * fy) - mx
-        buf[row, 4] = -(aiz * fx - aix * fz) - my
-        buf[row, 5] = -(aix * fy - aiy * fx) - mz
-        buf[row, 6] = ajy * fz - ajz * fy + mx
-        buf[row, 7] = ajz * fx - ajx * fz + my
-        buf[row, 8] = ajx * fy - ajy * fx + mz
+        buf[row, 0] = r[0]
+        buf[row, 1] = r[1]
+        buf[row, 2] = r[2]
+        buf[row, 3] = r[3]
+        buf[row, 4] = r[4]
+        buf[row, 5] = r[5]
+        buf[row, 6] = r[6]
+        buf[row, 7] = r[7]
+        buf[row, 8] = r[8]
+        force_out[k] = r[9]
+        refreshed[k] = r[10]
+
+
+@njit(cache=True, error_model="numpy")
+def add_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
+                    material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity,
+                    springs, dt, f, torque, force_out, refreshed):  # fmt: skip
+    """Serial twin of _pair_forces + gather_forces (one pass, for one thread): adds each
+    contact's force and torques to its two rows at once, in the same order and with the
+    same operations, so that both give bit-identical results."""
+    for k in range(rows_i.shape[0]):
+        r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
+                         r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
+                         hooke_velocity, springs, dt)  # fmt: skip
+        i, j = rows_i[k], rows_j[k]
+        f[i, 0] -= r[0]
+        f[i, 1] -= r[1]
+        f[i, 2] -= r[2]
+        torque[i, 0] += r[3]
+        torque[i, 1] += r[4]
+        torque[i, 2] += r[5]
+        f[j, 0] += r[0]
+        f[j, 1] += r[1]
+        f[j, 2] += r[2]
+        torque[j, 0] += r[6]
+        torque[j, 1] += r[7]
+        torque[j, 2] += r[8]
+        force_out[k] = r[9]
+        refreshed[k] = r[10]
 
 
 pair_forces = kernel(_pair_forces)
