@@ -263,6 +263,17 @@ class ParticleStore:
         self.n_local = n_keep
         return removed
 
+    def permute(self, order) -> None:
+        """Reorder the local particles: row k becomes the old row order[k] (a permutation
+        of range(n_local); ghosts must be cleared)."""
+        if self.n_ghost:
+            raise RuntimeError("clear ghosts before reordering local particles")
+        order = np.asarray(order, dtype=np.int64)
+        if order.shape != (self.n_local,):
+            raise ValueError(f"order has shape {order.shape}; expected ({self.n_local},)")
+        for arr in self._data.values():
+            arr[: self.n_local] = arr[: self.n_local][order]
+
     def clear_ghosts(self) -> None:
         self.n_ghost = 0
 

@@ -439,6 +439,8 @@ class Simulation:
         self._remove_lost()
         radius = self.store.array("bounding_radius")
         r_max = float(radius.max()) if len(radius) else 0.0
+        if r_max > 0.0 and self.store.n_local > self.SORT_MIN_PARTICLES:
+            self._sort_by_cell(2.0 * r_max)
         if r_max > 0.0 and (self.neighbor is None or self._skin_from_particles is None):
             # the skin is fixed by the first particles (0.3 x their largest bounding radius)
             self._skin_from_particles = self._skin if self._skin is not None else 0.3 * r_max
@@ -455,6 +457,22 @@ class Simulation:
         self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
         self.stats["neighbor_builds"] += 1
         self._ready = True
+
+    #: from this many particles the store is sorted by cell at each re-neighbouring
+    SORT_MIN_PARTICLES = 2048
+
+    def _sort_by_cell(self, cell: float) -> None:
+        """Reorder the local particles by cell (z, then y, then x; cells of ``cell`` m) so
+        that neighbours lie close in memory: the pair loops then read mostly cached rows.
+        Contact histories are keyed by particle id and follow."""
+        x = self.store.array("x")
+        lo = x.min(axis=0)
+        idx = np.floor((x - lo) / cell).astype(np.int64)
+        dims = idx.max(axis=0) + 1
+        key = (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0]
+        order = np.argsort(key, kind="stable")
+        if np.any(order != np.arange(len(order))):
+            self.store.permute(order)
 
     def _compute_forces(self, spring_dt: float | None = None) -> None:
         clock, t = time.perf_counter, self.timing

@@ -169,3 +169,24 @@ def test_results_do_not_depend_on_the_thread_count():
         assert sim.stats["contacts"] > 100
         states.append(sim.state())
     _same_state(*states)
+
+
+def test_sorting_particles_by_cell_changes_only_round_off():
+    """Above SORT_MIN_PARTICLES the store is reordered by cell at each re-neighbouring;
+    states (by id) agree with an unsorted run to round-off, contacts are the same."""
+    from sqdem.bench import build_bed
+
+    runs = []
+    for sort in (True, False):
+        sim = build_bed("sphere", 15, 10)  # 2250 particles
+        if not sort:
+            sim.SORT_MIN_PARTICLES = 10**9
+        sim.run(150)
+        runs.append(sim)
+    a, b = runs
+    assert not np.array_equal(a.store.array("id"), np.sort(a.store.array("id")))  # it did reorder
+    assert a.stats["contacts"] == b.stats["contacts"] and a.stats["neighbor_builds"] > 1
+    sa, sb = a.state(), b.state()
+    np.testing.assert_array_equal(sa.ids, sb.ids)
+    np.testing.assert_allclose(sa.positions, sb.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sa.velocities, sb.velocities, rtol=0, atol=1e-9)
