@@ -20,11 +20,9 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import forces, integrate
-from ._jit import PARALLEL_THRESHOLD
 from .comm import SerialComm
 from .contact import models
 from .contact.detect import DETECT_CHUNKS, N_COUNTS, detect_pairs
@@ -506,14 +504,13 @@ class Simulation:
             force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
             args = (c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
                     self.history.data[:, 3:], self._spring_dt)  # fmt: skip
-            if m < PARALLEL_THRESHOLD or numba.get_num_threads() == 1:  # one pass
-                models.add_pair_forces(*args, s.full("f"), s.full("torque"), force, refreshed)
-            else:  # in parallel, race-free: per-pair results, then gathered per particle
-                if len(self._force_buffer) < len(nb.pairs_i):
-                    self._force_buffer = np.empty((int(1.25 * len(nb.pairs_i)) + 64, 9))
-                models.pair_forces(m, *args, self._force_buffer, force, refreshed)
-                models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, self._detect_buffers[1],
-                                     self._force_buffer, s.full("f"), s.full("torque"))  # fmt: skip
+            # race-free in parallel: per-pair results, then gathered per particle in pair order
+            # (a one-pass serial loop measured slower under Numba than this two-pass one)
+            if len(self._force_buffer) < len(nb.pairs_i):
+                self._force_buffer = np.empty((int(1.25 * len(nb.pairs_i)) + 64, 9))
+            models.pair_forces(m, *args, self._force_buffer, force, refreshed)
+            models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, self._detect_buffers[1],
+                                 self._force_buffer, s.full("f"), s.full("torque"))  # fmt: skip
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:

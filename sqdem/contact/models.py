@@ -341,34 +341,6 @@ def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, s
         refreshed[k] = r[10]
 
 
-@njit(cache=True, error_model="numpy")
-def add_pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
-                    material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity,
-                    springs, dt, f, torque, force_out, refreshed):  # fmt: skip
-    """Serial twin of _pair_forces + gather_forces (one pass, for one thread): adds each
-    contact's force and torques to its two rows at once, in the same order and with the
-    same operations, so that both give bit-identical results."""
-    for k in range(rows_i.shape[0]):
-        r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                         r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                         hooke_velocity, springs, dt)  # fmt: skip
-        i, j = rows_i[k], rows_j[k]
-        f[i, 0] -= r[0]
-        f[i, 1] -= r[1]
-        f[i, 2] -= r[2]
-        torque[i, 0] += r[3]
-        torque[i, 1] += r[4]
-        torque[i, 2] += r[5]
-        f[j, 0] += r[0]
-        f[j, 1] += r[1]
-        f[j, 2] += r[2]
-        torque[j, 0] += r[6]
-        torque[j, 1] += r[7]
-        torque[j, 2] += r[8]
-        force_out[k] = r[9]
-        refreshed[k] = r[10]
-
-
 pair_forces = kernel(_pair_forces)
 
 
