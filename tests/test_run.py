@@ -190,3 +190,18 @@ def test_sorting_particles_by_cell_changes_only_round_off():
     np.testing.assert_array_equal(sa.ids, sb.ids)
     np.testing.assert_allclose(sa.positions, sb.positions, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sa.velocities, sb.velocities, rtol=0, atol=1e-9)
+
+
+def test_progress_bar_and_plain_lines(tmp_path, capsys):
+    """On a terminal (progress=True) a tqdm bar with the thermo lines written through it;
+    otherwise plain thermo lines on stdout."""
+    from sqdem.io.case import load_case
+    from sqdem.io.runner import Runner
+
+    Runner(load_case(CASE), tmp_path / "bar", stop_step=100, progress=True).run()
+    out, err = capsys.readouterr()
+    assert "100/100" in err and ("step/s" in err or "s/step" in err)
+    Runner(load_case(CASE), tmp_path / "plain", stop_step=100, progress=False).run()
+    out, err = capsys.readouterr()
+    assert "100/100" not in err
+    assert [line.split()[1] for line in out.splitlines()] == ["0", "50", "100"]
