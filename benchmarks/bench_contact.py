@@ -79,7 +79,7 @@ def narrow_phase(threads, m, rng):
     for name, shape in SHAPES.items():
         store, pi, pj = make_pairs(shape, m, rng)
         cold = np.zeros((m, 3))
-        dt, out, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.bool_))
+        dt, out, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.int8))
         print(f"| {name} | cold | {dt * 1e9:.0f} | {iters[touching].mean():.2f} | "
               f"{np.mean(flags[touching] & FLAG_FALLBACK > 0):.4f} | {touching.sum()} |")  # fmt: skip
         # next step: small rotation and motion, warm start from the solution
@@ -88,7 +88,7 @@ def narrow_phase(threads, m, rng):
         q[:] = quat_multiply(q, turn)
         store.array("x")[:] += rng.uniform(-1e-6, 1e-6, (2 * m, 3))
         warm = out[:, 1:4].copy()
-        dt, out, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.copy())
+        dt, out, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.astype(np.int8))
         both = touching & touching2
         print(f"| {name} | warm | {dt * 1e9:.0f} | {iters[both].mean():.2f} | "
               f"{np.mean(flags[both] & FLAG_FALLBACK > 0):.4f} | {touching2.sum()} |")  # fmt: skip

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..rotation import quat_normalize
 from ..shape import Superquadric
-from .detect import TOUCHING, plane_contact, superquadric_pair
+from .detect import TOUCHING, WARM_NONE, WARM_NORMAL, plane_contact, superquadric_pair
 
 __all__ = ["Contact", "detect_contact", "detect_wall_contact"]
 
@@ -68,7 +68,8 @@ def detect_contact(shape_i: Superquadric, x_i, q_i, shape_j: Superquadric, x_j, 
     out = np.empty(13)
     ri, rj = (shape_j, shape_i) if flip else (shape_i, shape_j)
     status, iters, fallback, _, _, _ = superquadric_pair(
-        xi, qi, si, ri.bounding_radius, xj, qj, sj, rj.bounding_radius, warm, warm_normal is not None,
+        xi, qi, si, ri.bounding_radius, xj, qj, sj, rj.bounding_radius, warm,
+        WARM_NORMAL if warm_normal is not None else WARM_NONE,
         np.empty((15, 4)), out,
     )  # fmt: skip
     if status != TOUCHING:

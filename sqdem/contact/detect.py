@@ -39,6 +39,12 @@ from ..shape import support_hessian_scalar, support_point_scalar
 # status codes
 APART = 0
 TOUCHING = 1
+SEPARATED = 2  # apart, and out[1:4] holds a direction that separates the two (g < 0)
+
+# kinds of warm start
+WARM_NONE = 0
+WARM_NORMAL = 1  # last step's contact normal
+WARM_SEPARATING = 2  # last step's separating direction
 
 NEWTON_MAX_ITER = 50
 FALLBACK_MIN_STEP = 1e-13  # rad
@@ -363,13 +369,15 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
 
 
 @njit(cache=True, error_model="numpy")
-def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, out):
+def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes, out):
     """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
-    e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is a previous normal (used if use_warm).
-    ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz, px, py, pz,
-    Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points and returns (status, newton
-    iterations, fallback used, fallback still unconverged, rejected by bounding sphere,
-    rejected by OBB)."""
+    e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is last step's
+    normal (warm_kind WARM_NORMAL) or separating direction (WARM_SEPARATING: if it still
+    separates, one evaluation of g proves the pair apart; else a cold start), or unused
+    (WARM_NONE). ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz, px,
+    py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points when touching, out[1:4] = a
+    separating direction when SEPARATED, and returns (status, newton iterations, fallback
+    used, fallback still unconverged, rejected by bounding sphere, rejected by OBB)."""
     dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist >= ri + rj:
@@ -385,6 +393,11 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
     if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
         return APART, 0, False, False, False, True
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
+    if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are
+        nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
+        if _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
+            return _separated(out, nx, ny, nz), 0, False, False, False, False
+    use_warm = warm_kind == WARM_NORMAL
     # starting direction
     if use_warm:
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
@@ -408,7 +421,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
             g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
-        return APART, 0, False, False, False, False
+        return _separated(out, nx, ny, nz), 0, False, False, False, False
     conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
         nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
@@ -428,9 +441,17 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, use_warm, obb_axes, 
         if g2 <= g:
             g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
     if g <= 0.0:
-        return APART, iters, fallback, unconverged, False, False
+        return _separated(out, nx, ny, nz), iters, fallback, unconverged, False, False
     _fill(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
     return TOUCHING, iters, fallback, unconverged, False, False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _separated(out, nx, ny, nz):
+    out[1] = nx
+    out[2] = ny
+    out[3] = nz
+    return SEPARATED
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -527,9 +548,9 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                   flags, counts):  # fmt: skip
     """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
     out[k] (13 doubles, see superquadric_pair), Newton iterations[k] and FLAG_* bits
-    flags[k]; history[k, :3] is the warm-start normal
-    (read if valid[k], then overwritten by this step's normal) and history[k, 3:] the
-    contact's state, zeroed when the pair is apart; valid[k] = touching[k] afterwards.
+    flags[k]; history[k, :3] is the warm start of kind valid[k] (WARM_*), overwritten by
+    this step's normal or separating direction (and valid[k] by its kind), and
+    history[k, 3:] the contact's state, zeroed when the pair is apart.
     counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
     n = pairs_i.shape[0]
     for c in prange(DETECT_CHUNKS):
@@ -546,6 +567,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 # more than the test)
                 it, fallback, unconverged, rej_obb = 0, False, False, False
                 hit, rej_sphere = _sphere_pair(x, i, j, si[0], sj[0], out, k)
+                status = TOUCHING if hit else APART
             else:
                 # positions, orientations and the warm start as tuples, not array views: the
                 # support functions are called many times per pair, and a view argument costs
@@ -557,14 +579,15 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 )  # fmt: skip
                 hit = status == TOUCHING
             touching[k] = hit
-            valid[k] = hit
+            valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)
             iterations[k] = it
             flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
                 FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
-            if hit:
+            if hit or status == SEPARATED:  # next step's warm start
                 history[k, 0] = out[k, 1]
                 history[k, 1] = out[k, 2]
                 history[k, 2] = out[k, 3]
+            if hit:
                 counts[c, 0] += 1
             else:
                 for col in range(3, history.shape[1]):

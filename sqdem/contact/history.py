@@ -38,7 +38,7 @@ class PairHistory:
         self._flips[list(scalar_columns)] = 0.0
         self.keys = np.empty(0, dtype=np.int64)
         self.data = np.empty((0, width))
-        self.valid = np.empty(0, dtype=np.bool_)
+        self.valid = np.empty(0, dtype=np.int8)  # kind of warm start (contact.detect.WARM_*)
         self.sign = np.empty(0)
 
     def rebuild(self, ids_i: np.ndarray, ids_j: np.ndarray) -> None:
@@ -46,7 +46,7 @@ class PairHistory:
         keys = pair_keys(ids_i, ids_j)
         sign = np.where(ids_i < ids_j, 1.0, -1.0)
         data = np.zeros((len(keys), self.width))
-        valid = np.zeros(len(keys), dtype=np.bool_)
+        valid = np.zeros(len(keys), dtype=np.int8)
         hit, src = match_keys(self.keys, keys)
         # stored in the old listing's orientation: undo the old sign, apply the new one
         flip = (self.sign[src] * sign[hit])[:, None]
@@ -61,4 +61,4 @@ class PairHistory:
         if snap["data"].shape[1:] != (self.width,):
             raise ValueError(f"checkpoint pair history has width {snap['data'].shape[1:]}; expected {self.width}")
         self.keys, self.data = snap["keys"].astype(np.int64), snap["data"].copy()
-        self.valid, self.sign = snap["valid"].astype(np.bool_), snap["sign"].copy()
+        self.valid, self.sign = snap["valid"].astype(np.int8), snap["sign"].copy()
