@@ -24,3 +24,14 @@ def test_example_case_runs(path, tmp_path):
                            "--quiet"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "thermo.csv").exists() and (tmp_path / "particles.pvd").exists()
+
+
+def test_readme_python_block_runs():
+    """The README's Python example runs as written."""
+    import re
+
+    text = (EXAMPLES.parent / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), {})
