@@ -451,10 +451,15 @@ class Simulation:
         ids = self.store.array("id", ghosts=True)
         self.history.rebuild(ids[self.neighbor.pairs_i], ids[self.neighbor.pairs_j])
         # volume-equivalent radii of locals and ghosts (m): rows change only here
-        mass, density = self.store.array("mass", ghosts=True), self.store.array("density", ghosts=True)
-        self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
+        self._update_volume_radii()
         self.stats["neighbor_builds"] += 1
         self._ready = True
+
+    def _update_volume_radii(self) -> None:
+        """Volume-equivalent radii (m) of locals and ghosts; rows change only when the
+        neighbour list is rebuilt (or restored)."""
+        mass, density = self.store.array("mass", ghosts=True), self.store.array("density", ghosts=True)
+        self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
 
     #: from this many particles the store is sorted by cell at each re-neighbouring
     SORT_MIN_PARTICLES = 2048
@@ -630,8 +635,8 @@ class Simulation:
                                       *(w.bounds[1] if w.bounds is not None else [np.nan] * 3)]
                                      for w in self.walls.walls]).reshape(-1, 16)  # fmt: skip
         out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
-        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current), int(self._ready),
-                                        self.stats["steps"]], dtype=np.int64)  # fmt: skip
+        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current), int(self._ready)],
+                                       dtype=np.int64)  # fmt: skip
         out["sim.time"] = np.array([self.time, self._skin_from_particles or 0.0])
         out["sim.stats"] = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
         out["sim.lost_ids"] = np.array(self.lost_ids, dtype=np.int64)
@@ -663,7 +668,7 @@ class Simulation:
         self.history.restore(get("history"))
         nb = get("neighbor")
         self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
-        step, lost, forces_current, ready, _ = (int(v) for v in snap["sim.counters"])
+        step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
         self.step, self.lost_particles = step, lost
         self._forces_current, self._ready = bool(forces_current), bool(ready)
         self.time = float(snap["sim.time"][0])
@@ -678,8 +683,7 @@ class Simulation:
             raise ValueError(f"the checkpoint has {len(pours)} pour(s); this simulation has {len(self.pours)}")
         for job, (inserted, last_step) in zip(self.pours, pours, strict=True):
             job.pour.inserted, job.last_step = int(inserted), int(last_step)
-        mass, density = self.store.array("mass", ghosts=True), self.store.array("density", ghosts=True)
-        self._r_volume = np.cbrt(3.0 * mass / (4.0 * math.pi * density))
+        self._update_volume_radii()
         self.contacts = _NO_CONTACTS
 
     # -- observables -----------------------------------------------------------------------------
@@ -689,8 +693,11 @@ class Simulation:
 
     def state(self) -> State:
         """Per-particle state (see State): copies, all at the same whole step."""
+        return self._state(np.argsort(self.store.array("id"), kind="stable"))
+
+    def _state(self, order: np.ndarray) -> State:
+        """The State of the local rows in ``order`` (rows sorted by id)."""
         s = self.store
-        order = np.argsort(s.array("id"), kind="stable")
         x = s.array("x")[order].copy()
         dom = self.domain
         for d in np.flatnonzero(dom.periodic):  # between re-neighbourings x may be past a face
@@ -712,7 +719,7 @@ class Simulation:
         forces (N, of the last step), semi_axes (m), blockiness."""
         s = self.store
         order = np.argsort(s.array("id"), kind="stable")
-        st = self.state()
+        st = self._state(order)
         out = {name: st[name] for name in ("ids", "positions", "orientations", "velocities", "angular_velocities")}
         for name, field in (
             ("types", "type"),

@@ -202,8 +202,8 @@ def test_oblique_collision_conserves_momenta(rng):
 def test_damping_beta():
     assert models.damping_beta(1.0) == 0.0
     # LIGGGHTS' closed form under-damps Hertz with the no-tension clip: 0.5 requested gives 0.55
-    assert models._hertz_restitution(-models.damping_beta(0.5, "liggghts")) == pytest.approx(0.5503, abs=1e-3)
-    assert models._hertz_restitution(-models.damping_beta(0.5)) == pytest.approx(0.5, abs=1e-9)
+    assert models._restitution(-models.damping_beta(0.5, "liggghts"), "hertz") == pytest.approx(0.5503, abs=1e-3)
+    assert models._restitution(-models.damping_beta(0.5), "hertz") == pytest.approx(0.5, abs=1e-9)
     # a linear spring-dashpot whose force may turn tensile: e = exp(-pi z / sqrt(1 - z^2)) for
     # damping ratio z; LIGGGHTS' form is that, inverted. The no-tension clip removes the
     # dashpot's pull at the end of the contact, so it needs more damping for the same e.

@@ -383,13 +383,8 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     if dist >= ri + rj:
         return APART, 0, False, False, True, False
     if is_sphere(si) and is_sphere(sj):
-        overlap = si[0] + sj[0] - dist
-        if overlap <= 0.0:
-            return APART, 0, False, False, False, False
-        nx, ny, nz = (dx / dist, dy / dist, dz / dist) if dist > 0.0 else (0.0, 0.0, 1.0)
-        _fill(out, overlap, nx, ny, nz, xi, si[0] * nx, si[0] * ny, si[0] * nz,
-              dx - sj[0] * nx, dy - sj[0] * ny, dz - sj[0] * nz)  # fmt: skip
-        return TOUCHING, 0, False, False, False, False
+        hit, rejected = _sphere_contact(xi, xj, si[0], sj[0], out)
+        return (TOUCHING if hit else APART), 0, False, False, rejected, False
     if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
         return APART, 0, False, False, False, True
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
@@ -507,32 +502,18 @@ FLAG_UNCONVERGED = 8  # even the fallback hit its evaluation cap (never seen in 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _sphere_pair(x, i, j, ri, rj, out, k):
-    """Spheres of radii ri, rj at rows i, j: fills out[k] as superquadric_pair does when
-    they touch; returns (touching, rejected by the bounding sphere)."""
-    dx, dy, dz = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
+def _sphere_contact(xi, xj, ri, rj, out):
+    """Spheres of radii ri, rj (m) centred at xi, xj: fills out as superquadric_pair does
+    when they touch; returns (touching, rejected by the bounding sphere)."""
+    dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
     d2 = dx * dx + dy * dy + dz * dz
     reach = ri + rj
     if d2 >= reach * reach:
         return False, True
     dist = math.sqrt(d2)
-    if dist > 0.0:
-        nx, ny, nz = dx / dist, dy / dist, dz / dist
-    else:
-        nx, ny, nz = 0.0, 0.0, 1.0
-    out[k, 0] = reach - dist
-    out[k, 1] = nx
-    out[k, 2] = ny
-    out[k, 3] = nz
-    # deepest points x_i + ri n and x_j - rj n, contact point their midpoint
-    out[k, 7] = x[i, 0] + ri * nx
-    out[k, 8] = x[i, 1] + ri * ny
-    out[k, 9] = x[i, 2] + ri * nz
-    out[k, 10] = x[j, 0] - rj * nx
-    out[k, 11] = x[j, 1] - rj * ny
-    out[k, 12] = x[j, 2] - rj * nz
-    for c in range(3):
-        out[k, 4 + c] = 0.5 * (out[k, 7 + c] + out[k, 10 + c])
+    nx, ny, nz = (dx / dist, dy / dist, dz / dist) if dist > 0.0 else (0.0, 0.0, 1.0)
+    # deepest points x_i + ri n and x_j - rj n (relative to x_i), the contact point their midpoint
+    _fill(out, reach - dist, nx, ny, nz, xi, ri * nx, ri * ny, ri * nz, dx - rj * nx, dy - rj * ny, dz - rj * nz)
     return True, False
 
 
@@ -563,10 +544,10 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
             si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
             sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
             if is_sphere(si) and is_sphere(sj):
-                # spheres in line, without array views (whose reference counting would cost
-                # more than the test)
+                # spheres without the general routine (tuples, not array views: see below)
                 it, fallback, unconverged, rej_obb = 0, False, False, False
-                hit, rej_sphere = _sphere_pair(x, i, j, si[0], sj[0], out, k)
+                hit, rej_sphere = _sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0],
+                                                  sj[0], out[k])  # fmt: skip
                 status = TOUCHING if hit else APART
             else:
                 # positions, orientations and the warm start as tuples, not array views: the

@@ -65,10 +65,6 @@ def _restitution(b: float, model: str = "hertz") -> float:
     return float(-sol.y_events[0][0][1]) if sol.t_events[0].size else float(-sol.y[1, -1])
 
 
-def _hertz_restitution(b: float) -> float:
-    return _restitution(b, "hertz")
-
-
 @lru_cache(maxsize=256)
 def damping_beta(restitution: float, damping: str = "calibrated", model: str = "hertz") -> float:
     """beta (< 0, dimensionless) for the requested normal restitution in (0, 1].
@@ -263,21 +259,14 @@ def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _rolling_torque(torque, i, j, wx, wy, wz, magnitude):
+def _rolling_couple(wx, wy, wz, magnitude):
     """Rolling resistance, constant directional torque (LIGGGHTS' rolling_friction cdt):
-    a couple of ``magnitude`` = mu_r F_n R* (N m) against the relative angular velocity
-    w = omega_i - omega_j, on i, and its opposite on j (j < 0: a wall)."""
+    the couple (N m) of ``magnitude`` = mu_r F_n R* along the relative angular velocity
+    w = omega_i - omega_j (zero when w = 0); it acts as -m on i and +m on j."""
     w = math.sqrt(wx * wx + wy * wy + wz * wz)
     if w == 0.0:
-        return
-    mx, my, mz = magnitude * wx / w, magnitude * wy / w, magnitude * wz / w
-    torque[i, 0] -= mx
-    torque[i, 1] -= my
-    torque[i, 2] -= mz
-    if j >= 0:
-        torque[j, 0] += mx
-        torque[j, 1] += my
-        torque[j, 2] += mz
+        return 0.0, 0.0, 0.0
+    return magnitude * wx / w, magnitude * wy / w, magnitude * wz / w
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -303,15 +292,10 @@ def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q
     fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff, e_star[mi, mj],
                                     g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]), beta[mi, mj],
                                     friction[mi, mj], springs, row, dt, normal_model, hooke_velocity)  # fmt: skip
-    # rolling resistance: a couple m against omega_i - omega_j, -m on i and +m on j
     mx, my, mz = 0.0, 0.0, 0.0
-    mu_r = rolling[mi, mj]
-    if mu_r > 0.0:
-        wx, wy, wz = omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1], omega[i, 2] - omega[j, 2]
-        w = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if w > 0.0:
-            scale = mu_r * fn * r_eff / w
-            mx, my, mz = scale * wx, scale * wy, scale * wz
+    if rolling[mi, mj] > 0.0:
+        mx, my, mz = _rolling_couple(omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1], omega[i, 2] - omega[j, 2],
+                                     rolling[mi, mj] * fn * r_eff)  # fmt: skip
     return (fx, fy, fz, -(aiy * fz - aiz * fy) - mx, -(aiz * fx - aix * fz) - my, -(aix * fy - aiy * fx) - mz,
             ajy * fz - ajz * fy + mx, ajz * fx - ajx * fz + my, ajx * fy - ajy * fx + mz, fn, refresh)  # fmt: skip
 
@@ -396,7 +380,10 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         if rolling[mi, mw] > 0.0:
-            _rolling_torque(torque, i, -1, omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
+            mx, my, mz = _rolling_couple(omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
+            torque[i, 0] -= mx
+            torque[i, 1] -= my
+            torque[i, 2] -= mz
     return refreshes
 
 
