@@ -15,11 +15,12 @@ left by a crash are ignored and cleaned up.
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_file
 
 FORMAT = "sqdem-checkpoint"
 VERSION = 1
@@ -36,26 +37,13 @@ def checkpoint_path(folder: str | Path, step: int) -> Path:
 def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path`` atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f"sim/{k}": v for k, v in sim.snapshot().items()}
     arrays.update({f"extra/{k}": np.asarray(v) for k, v in (extra or {}).items()})
     arrays["format"] = np.array(FORMAT)
     arrays["version"] = np.array(VERSION)
     arrays["config"] = np.array(json.dumps(sim.config()))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_file(path, "wb", durable=True) as fh:
         np.savez(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    try:  # make the rename itself durable
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - file systems without directory fsync
-        pass
     return path
 
 

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import shutil
 import sys
 import time
 from pathlib import Path
 
 from . import checkpoint
+from .atomic import atomic_file
 from .case import Case, build
 from .plot import THERMO_COLUMNS
 
@@ -88,7 +88,8 @@ class Runner:
             # (a line torn by a crash has too few fields and is dropped)
             whole = [r for r in rows[1:] if len(r) == len(THERMO_COLUMNS)]
             kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
-            _atomic_text(path, "".join(",".join(r) + "\n" for r in kept))
+            with atomic_file(path, "w") as fh:
+                fh.write("".join(",".join(r) + "\n" for r in kept))
         if (self.out_dir / "particles.pvd").exists():
             from .vtk import PvdSeries
 
@@ -167,9 +168,3 @@ class Runner:
                 self._checkpoint()
         if bar is not None:
             bar.close()
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

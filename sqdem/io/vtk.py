@@ -32,6 +32,7 @@ import numpy as np
 
 from ..rotation import rotation_matrix
 from ..shape import Superquadric
+from .atomic import atomic_file, atomic_path
 
 __all__ = [
     "CENTRES_PVD",
@@ -167,10 +168,7 @@ def _tmp_name(path: Path) -> Path:
 
 def _write_atomic(writer, dataset, path: str | os.PathLike) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
     writer.SetInputData(dataset)
-    writer.SetFileName(str(tmp))
     writer.SetDataModeToAppended()
     writer.EncodeAppendedDataOff()  # raw binary, not base64
     writer.SetCompressorTypeToZLib()
@@ -178,13 +176,10 @@ def _write_atomic(writer, dataset, path: str | os.PathLike) -> Path:
     writer.SetHeaderTypeToUInt64()
     if dataset.GetNumberOfPoints() < 2**31 - 1:
         writer.SetIdTypeToInt32()  # connectivity as Int32: a third smaller files
-    try:
+    with atomic_path(path, _tmp_name(path)) as tmp:
+        writer.SetFileName(str(tmp))
         if writer.Write() != 1:
             raise OSError(f"VTK could not write {tmp}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -349,10 +344,8 @@ class PvdSeries:
         for t, f in self.entries:
             ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=f)
         ET.indent(root)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-        os.replace(tmp, self.path)
+        with atomic_file(self.path, "wb") as fh:
+            ET.ElementTree(root).write(fh, encoding="utf-8", xml_declaration=True)
         return self.path
 
 
