@@ -68,7 +68,6 @@ class Runner:
         else:
             self._clear_outputs()
             self.sim = build(case)
-        self.sim_start_step = self.sim.step
 
     # -- files ------------------------------------------------------------------------------
     def _clear_outputs(self) -> None:
