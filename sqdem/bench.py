@@ -88,23 +88,36 @@ def _second_process_start(shape: str) -> float:
 
 
 def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | None = None, settle: int = 12_000,
-            warmup: int = 100, steps: int = 2000, second_process: bool = True, progress=None) -> dict:  # fmt: skip
-    """Build, settle and time the bed; returns the report (see ``sqdem bench bed``)."""
+            warmup: int = 100, steps: int = 2000, second_process: bool = True, progress=None,
+            settled: str | None = None) -> dict:  # fmt: skip
+    """Build, settle and time the bed; returns the report (see ``sqdem bench bed``).
+
+    ``settled``: a checkpoint file of the settled bed, loaded when it exists and holds this
+    bed (shape, size, settling steps), else written after settling (settling the e = 4 bed
+    of 10240 particles takes many minutes; the timed steps are the same either way)."""
     import numba
+
+    from .io.checkpoint import read_checkpoint, write_checkpoint
 
     if threads is not None:
         numba.set_num_threads(int(threads))
+    tag = f"bed {shape} {side} {layers} {settle}"
     t_start = time.perf_counter()
     sim = build_bed(shape, side, layers)
     sim.run(1)
     first_step = time.perf_counter() - t_start
-    done = 1
-    while done < settle:
-        k = min(1000, settle - done)
-        sim.run(k)
-        done += k
-        if progress is not None:
-            progress(done, settle, sim)
+    if settled is not None and os.path.exists(settled) and str(read_checkpoint(settled)[2].get("bench")) == tag:
+        sim = Simulation.from_checkpoint(settled)
+    else:
+        done = 1
+        while done < settle:
+            k = min(1000, settle - done)
+            sim.run(k)
+            done += k
+            if progress is not None:
+                progress(done, settle, sim)
+        if settled is not None:
+            write_checkpoint(settled, sim, extra={"bench": np.array(tag)})
     sim.run(warmup)
     stats0, timing0 = dict(sim.stats), dict(sim.timing)
     t0 = time.perf_counter()
@@ -184,7 +197,8 @@ def main_bed(args) -> int:
                   file=sys.stderr)  # fmt: skip
 
     rep = run_bed(args.shape, args.side, args.layers, args.threads, settle=args.settle, steps=args.steps,
-                  warmup=args.warmup, second_process=not args.no_second_process, progress=progress)  # fmt: skip
+                  warmup=args.warmup, second_process=not args.no_second_process, progress=progress,
+                  settled=args.settled)  # fmt: skip
     if args.json:
         print(json.dumps(rep))
     else:

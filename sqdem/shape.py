@@ -189,14 +189,52 @@ def _pow_or_identity(t, p):
     return t if p == 1.0 else t**p
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _root(s, e):
+    """s^(1/e) for s >= 0, by square roots for e = 2, 4 and 8 (no pow)."""
+    if e == 2.0:
+        return math.sqrt(s)
+    if e == 4.0:
+        return math.sqrt(math.sqrt(s))
+    if e == 8.0:
+        return math.sqrt(math.sqrt(math.sqrt(s)))
+    return s ** (1.0 / e)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _single_parts(mx, my, mz, e):
+    """For e1 = e2 = e, where h = ||m||_q, q = e/(e-1), m = (a nx, b ny, c nz): returns
+    (h, (|m_k|/h)^(q-1) for k = x, y, z, h/max|m_k|). Three pow calls (none for e = 2)
+    instead of the nested norms' ten: with r_k = |m_k|/max|m|, t_k = r_k^(1/(e-1)) and
+    S = sum r_k t_k (= sum r_k^q, in [1, 3]), h = max|m| S^(1-1/e) and
+    (|m_k|/h)^(q-1) = t_k / S^(1/e)."""
+    ax, ay, az = abs(mx), abs(my), abs(mz)
+    big = max(ax, ay, az)
+    if big == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 1.0
+    rx, ry, rz = ax / big, ay / big, az / big
+    if e == 2.0:
+        tx, ty, tz = rx, ry, rz
+    else:
+        p = 1.0 / (e - 1.0)
+        tx, ty, tz = rx**p, ry**p, rz**p
+    total = rx * tx + ry * ty + rz * tz
+    root = _root(total, e)
+    return big * total / root, tx / root, ty / root, tz / root, total / root
+
+
 @njit(cache=True, error_model="numpy")
 def support_point_scalar(nx: float, ny: float, nz: float, a: float, b: float, c: float, e1: float, e2: float):
     """Support point (m, body frame) of the superquadric in body direction n, and h(n).
 
     h(n) = || (|| (a nx, b ny) ||_q2, c nz) ||_q1 with q = e/(e-1) (the dual norm of the
     shape's gauge); the support point is the gradient of h. n need not be unit; h is
-    then scaled by |n| and the point is unchanged.
+    then scaled by |n| and the point is unchanged. For e1 = e2 the single q-norm
+    (:func:`_single_parts`) is used.
     """
+    if e1 == e2:
+        h, ux, uy, uz, _ = _single_parts(a * nx, b * ny, c * nz, e1)
+        return a * math.copysign(ux, nx), b * math.copysign(uy, ny), c * math.copysign(uz, nz), h
     q1 = e1 / (e1 - 1.0)
     q2 = e2 / (e2 - 1.0)
     ax, by, cz = abs(a * nx), abs(b * ny), abs(c * nz)
@@ -430,6 +468,8 @@ def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
     eigenvalues are the principal radii of curvature of the surface at the support point
     (times 1/|n|); it is singular along n (h is 1-homogeneous). ``kink_scaled`` returns
     the preconditioned Hessian of :func:`_qnorm_parts` instead (for Newton steps)."""
+    if e1 == e2:
+        return _single_hessian(nx, ny, nz, a, b, c, e1, kink_scaled)
     q1 = e1 / (e1 - 1.0)
     q2 = e2 / (e2 - 1.0)
     w, ux, uy, px, py = _qnorm_parts(a * nx, b * ny, q2, kink_scaled)
@@ -465,3 +505,32 @@ def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
     hyz = f1_wz * dwy * c
     hzz = f1_zz * c * c
     return h, gx, gy, gz, hxx, hyy, hzz, hxy, hxz, hyz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _single_hessian(nx, ny, nz, a, b, c, e, kink_scaled):
+    """support_hessian_scalar for e1 = e2 = e: h = ||m||_q, m = (a nx, b ny, c nz), whose
+    Hessian in m is (q-1)/h (diag(d) - u u^T), u_k = sign(m_k) (|m_k|/h)^(q-1),
+    d_k = (|m_k|/h)^(q-2) (ratios clamped at _RATIO_FLOOR, and scaled towards
+    d_k/(q-1) for ``kink_scaled`` as in :func:`_qnorm_parts`); H = A Hm A, A = diag(a, b, c)."""
+    h, ux, uy, uz, _ = _single_parts(a * nx, b * ny, c * nz, e)
+    if h == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    ux, uy, uz = math.copysign(ux, nx), math.copysign(uy, ny), math.copysign(uz, nz)
+    q = e / (e - 1.0)
+    k = (q - 1.0) / h
+    if q == 2.0:
+        dx = dy = dz = 1.0
+    else:
+        # (|m_k|/h)^(q-2) = |u_k| / (|m_k|/h), the ratio floored like the nested form's
+        rho_x, rho_y, rho_z = abs(a * nx) / h, abs(b * ny) / h, abs(c * nz) / h
+        dx = abs(ux) / rho_x if rho_x >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
+        dy = abs(uy) / rho_y if rho_y >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
+        dz = abs(uz) / rho_z if rho_z >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
+        if kink_scaled and q < 2.0:
+            boost = 1.0 / (q - 1.0) - 1.0
+            dx *= 1.0 + boost * (1.0 - max(rho_x, _RATIO_FLOOR)) ** 8
+            dy *= 1.0 + boost * (1.0 - max(rho_y, _RATIO_FLOOR)) ** 8
+            dz *= 1.0 + boost * (1.0 - max(rho_z, _RATIO_FLOOR)) ** 8
+    return (h, a * ux, b * uy, c * uz, k * (dx - ux * ux) * a * a, k * (dy - uy * uy) * b * b,
+            k * (dz - uz * uz) * c * c, -k * ux * uy * a * b, -k * ux * uz * a * c, -k * uy * uz * b * c)  # fmt: skip

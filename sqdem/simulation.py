@@ -508,7 +508,7 @@ class Simulation:
             m, nb = len(c["overlap"]), self.neighbor
             force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
             args = (c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
-                    self.history.data[:, 3:], self._spring_dt)  # fmt: skip
+                    self.history.data[:, 3:], self._spring_dt, self.step)  # fmt: skip
             # race-free in parallel: per-pair results, then gathered per particle in pair order
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
             if len(self._force_buffer) < len(nb.pairs_i):
@@ -519,7 +519,7 @@ class Simulation:
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:
-            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt)
+            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt, self.step)
             self.stats["wall_contacts"] += contacts
             self.stats["radius_refreshes"] += refreshes
 
@@ -539,6 +539,7 @@ class Simulation:
         detect_pairs(
             n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
             s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, iterations, flags, counts,
+            self.step,
         )  # fmt: skip
         contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))
         st = self.stats

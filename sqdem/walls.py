@@ -84,10 +84,11 @@ class WallSet:
         self.walls.append(wall)
         return len(self.walls) - 1
 
-    def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float) -> tuple[int, int]:
+    def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int) -> tuple[int, int]:
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
         forces and torques to the store. ``common`` and ``law`` are the per-particle arrays
-        and the contact law's tables of models.apply_wall_forces. Returns (contacts,
+        and the contact law's tables of models.apply_wall_forces; ``step`` staggers the radius
+        checks (models._radius_due). Returns (contacts,
         held radii refreshed)."""
         n, m = store.n_local, len(self.walls)
         planes = np.array([np.concatenate([w.point + w.velocity * time, w.normal]) for w in self.walls])
@@ -117,7 +118,7 @@ class WallSet:
         force = np.empty(len(k))
         refreshes = models.apply_wall_forces(
             particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material, *law, state,
-            spring_dt, store.full("f"), store.full("torque"), force,
+            spring_dt, step, store.full("f"), store.full("torque"), force,
         )  # fmt: skip
         self._keys, self._state = keys, state
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],

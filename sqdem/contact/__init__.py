@@ -67,7 +67,7 @@ def detect_contact(shape_i: Superquadric, x_i, q_i, shape_j: Superquadric, x_j, 
     warm = np.zeros(3) if warm_normal is None else _vec("warm_normal", warm_normal, 3) * (-1.0 if flip else 1.0)
     out = np.empty(13)
     ri, rj = (shape_j, shape_i) if flip else (shape_i, shape_j)
-    status, iters, fallback, _, _, _ = superquadric_pair(
+    status, iters, fallback, *_ = superquadric_pair(
         xi, qi, si, ri.bounding_radius, xj, qj, sj, rj.bounding_radius, warm,
         WARM_NORMAL if warm_normal is not None else WARM_NONE,
         np.empty((15, 4)), out,

@@ -69,6 +69,25 @@ def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z):
+    """h(n) (m), the world support point relative to the centre (m) and the tangent
+    Hessian forms (e1.H e1, e1.H e2, e2.H e2) (m) of one body at world direction n."""
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
+    u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e1x, e1y, e1z)
+    u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e2x, e2y, e2z)
+    h, sx, sy, sz, hxx, hyy, hzz, hxy, hxz, hyz = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
+    px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
+    h1x = hxx * u1x + hxy * u1y + hxz * u1z
+    h1y = hxy * u1x + hyy * u1y + hyz * u1z
+    h1z = hxz * u1x + hyz * u1y + hzz * u1z
+    h2x = hxx * u2x + hxy * u2y + hxz * u2z
+    h2y = hxy * u2x + hyy * u2y + hyz * u2z
+    h2z = hxz * u2x + hyz * u2y + hzz * u2z
+    return (h, px, py, pz, u1x * h1x + u1y * h1y + u1z * h1z, u1x * h2x + u1y * h2y + u1z * h2z,
+            u2x * h2x + u2y * h2y + u2z * h2z)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def is_sphere(s):
     """Whether shape s = (a, b, c, e1, e2) is a sphere (equal axes, e1 = e2 = 2)."""
     return s[0] == s[1] == s[2] and s[3] == 2.0 and s[4] == 2.0
@@ -368,30 +387,103 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
     return evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
 
 
+#: a touching pair is updated by one Newton step from last step's normal n (its g, support
+#: points and Hessians evaluated once, the values at the new normal predicted by the
+#: quadratic model: g + G.s/2, P + H s) when that step is below PERSIST_STEP (rad) and the
+#: decrease of g it predicts below PERSIST_VALUE_TOL x the pair's size. The prediction's
+#: error is of higher order (below 1e-14 x size at these bounds); a pair whose pose
+#: changed more gets the full solve.
+PERSIST_STEP = 1e-4
+PERSIST_VALUE_TOL = 1e-9
+#: ... taking up to this many plain Newton steps, each below PERSIST_MAX_STEP (rad)
+PERSIST_ITERATIONS = 3
+PERSIST_MAX_STEP = 1e-2
+#: every this many steps (staggered over the pairs) a touching pair takes the full path:
+#: box test, the alternative start along the boxes' axis of least overlap, Newton
+VERIFY_INTERVAL = 8
+
+
 @njit(cache=True, error_model="numpy")
-def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes, out):
+def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale):
+    """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
+    evaluation of g, the support points and the Hessians). Returns (status, Newton
+    evaluations, g, P_i, P_j relative to x_i, normal): TOUCHING with the values predicted
+    after the last step once a step is accepted (see PERSIST_STEP), SEPARATED (g(n) < 0:
+    a certificate), else APART (the caller solves from scratch)."""
+    last_step2 = math.inf
+    for it in range(PERSIST_ITERATIONS):
+        e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
+        hi, pix, piy, piz, a11, a12, a22 = _body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z)
+        hj, pjx, pjy, pjz, b11, b12, b22 = _body_eval(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z)
+        g = hi + hj - (nx * dx + ny * dy + nz * dz)
+        pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
+        if g < 0.0:
+            return SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz
+        gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
+        G1 = e1x * gx + e1y * gy + e1z * gz
+        G2 = e2x * gx + e2y * gy + e2z * gz
+        H11 = a11 + b11 - g
+        H12 = a12 + b12
+        H22 = a22 + b22 - g
+        det = H11 * H22 - H12 * H12
+        if not (H11 > 0.0 and det > 1e-300):
+            break
+        s1 = -(H22 * G1 - H12 * G2) / det
+        s2 = -(-H12 * G1 + H11 * G2) / det
+        step2 = s1 * s1 + s2 * s2
+        mx, my, mz = _normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+        decrease = -0.5 * (G1 * s1 + G2 * s2)
+        if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= PERSIST_VALUE_TOL * scale:
+            # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
+            ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
+            cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
+            return (TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
+                    piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
+                    pjz - cj1 * e1z - cj2 * e2z, mx, my, mz)  # fmt: skip
+        if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
+            # far from the last solution, or diverging (the overshoot of the true Hessian at
+            # the face-normal kinks of blocky shapes): the full solve
+            break
+        last_step2 = step2
+        nx, ny, nz = mx, my, mz
+    return APART, PERSIST_ITERATIONS, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz
+
+
+@njit(cache=True, error_model="numpy")
+def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes, out, verify=True):
     """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
     e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is last step's
     normal (warm_kind WARM_NORMAL) or separating direction (WARM_SEPARATING: if it still
     separates, one evaluation of g proves the pair apart; else a cold start), or unused
-    (WARM_NONE). ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz, px,
-    py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points when touching, out[1:4] = a
-    separating direction when SEPARATED, and returns (status, newton iterations, fallback
-    used, fallback still unconverged, rejected by bounding sphere, rejected by OBB)."""
+    (WARM_NONE). With a normal and ``verify`` False, one Newton step from it gives the
+    contact when the step is small (PERSIST_STEP); else, or with ``verify``, the full
+    solve runs. ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz,
+    px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points when touching, out[1:4] =
+    a separating direction when SEPARATED, and returns (status, newton iterations,
+    fallback used, fallback still unconverged, rejected by bounding sphere, rejected by
+    OBB, next step's warm start (3 floats))."""
     dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist >= ri + rj:
-        return APART, 0, False, False, True, False
+        return APART, 0, False, False, True, False, 0.0, 0.0, 0.0
     if is_sphere(si) and is_sphere(sj):
         hit, rejected = _sphere_contact(xi, xj, si[0], sj[0], out)
-        return (TOUCHING if hit else APART), 0, False, False, rejected, False
-    if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
-        return APART, 0, False, False, False, True
+        return (TOUCHING if hit else APART), 0, False, False, rejected, False, out[1], out[2], out[3]
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
-    if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are
+    if warm_kind == WARM_NORMAL and not verify:  # touching last step: most pairs have barely moved
+        nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
+        p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale)
+        if p[0] == SEPARATED:
+            return _separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
+        if p[0] == TOUCHING:
+            _fill(out, p[2], p[9], p[10], p[11], xi, p[3], p[4], p[5], p[6], p[7], p[8])
+            return TOUCHING, p[1], False, False, False, False, p[9], p[10], p[11]
+    if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
         if _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
-            return _separated(out, nx, ny, nz), 0, False, False, False, False
+            return _separated(out, nx, ny, nz), 0, False, False, False, False, nx, ny, nz
+    if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
+        return APART, 0, False, False, False, True, 0.0, 0.0, 0.0
     use_warm = warm_kind == WARM_NORMAL
     # starting direction
     if use_warm:
@@ -416,7 +508,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
             g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
-        return _separated(out, nx, ny, nz), 0, False, False, False, False
+        return _separated(out, nx, ny, nz), 0, False, False, False, False, nx, ny, nz
     conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
         nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
@@ -436,9 +528,9 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
         if g2 <= g:
             g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
     if g <= 0.0:
-        return _separated(out, nx, ny, nz), iters, fallback, unconverged, False, False
+        return _separated(out, nx, ny, nz), iters, fallback, unconverged, False, False, nx, ny, nz
     _fill(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
-    return TOUCHING, iters, fallback, unconverged, False, False
+    return TOUCHING, iters, fallback, unconverged, False, False, nx, ny, nz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -526,12 +618,13 @@ N_COUNTS = 6
 
 
 def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
-                  flags, counts):  # fmt: skip
+                  flags, counts, step):  # fmt: skip
     """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
     out[k] (13 doubles, see superquadric_pair), Newton iterations[k] and FLAG_* bits
     flags[k]; history[k, :3] is the warm start of kind valid[k] (WARM_*), overwritten by
     this step's normal or separating direction (and valid[k] by its kind), and
-    history[k, 3:] the contact's state, zeroed when the pair is apart.
+    history[k, 3:] the contact's state, zeroed when the pair is apart. ``step`` staggers
+    the full verification of persisting contacts (VERIFY_INTERVAL).
     counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
     n = pairs_i.shape[0]
     for c in prange(DETECT_CHUNKS):
@@ -549,25 +642,30 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 hit, rej_sphere = _sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0],
                                                   sj[0], out[k])  # fmt: skip
                 status = TOUCHING if hit else APART
+                if hit:
+                    history[k, 0] = out[k, 1]
+                    history[k, 1] = out[k, 2]
+                    history[k, 2] = out[k, 3]
             else:
                 # positions, orientations and the warm start as tuples, not array views: the
                 # support functions are called many times per pair, and a view argument costs
                 # reference counting at every call (measured: 725 vs 411 ns per g evaluation)
-                status, it, fallback, unconverged, rej_sphere, rej_obb = superquadric_pair(
+                status, it, fallback, unconverged, rej_sphere, rej_obb, wx, wy, wz = superquadric_pair(
                     (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), si, radius[i],
                     (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), sj, radius[j],
                     (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, out[k],
+                    (k + step) % VERIFY_INTERVAL == 0,
                 )  # fmt: skip
                 hit = status == TOUCHING
+                if hit or status == SEPARATED:  # next step's warm start
+                    history[k, 0] = wx
+                    history[k, 1] = wy
+                    history[k, 2] = wz
             touching[k] = hit
             valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)
             iterations[k] = it
             flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
                 FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
-            if hit or status == SEPARATED:  # next step's warm start
-                history[k, 0] = out[k, 1]
-                history[k, 1] = out[k, 2]
-                history[k, 2] = out[k, 3]
             if hit:
                 counts[c, 0] += 1
             else:

@@ -25,7 +25,7 @@ from numba import njit, prange
 from scipy import integrate, optimize
 
 from .._jit import kernel
-from .detect import _body_hessian_forms, _tangent_basis, is_sphere
+from .detect import VERIFY_INTERVAL, _body_hessian_forms, _tangent_basis, is_sphere
 
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
 
@@ -181,6 +181,14 @@ RADIUS_REFRESH_FACTOR = 2.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _radius_due(state, row, step):
+    """Whether contact ``row`` needs its current radius this step (for _held_radius): when
+    it starts, and every VERIFY_INTERVAL steps (staggered by row) to catch a material
+    change; the curvature's Hessian costs more than the force itself."""
+    return state[row, 3] <= 0.0 or (row + step) % VERIFY_INTERVAL == 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _held_radius(state, row, r_now):
     """Effective radius (m) a contact uses, and 1 if a held radius was refreshed, else 0.
 
@@ -272,7 +280,7 @@ def _rolling_couple(wx, wy, wz, magnitude):
 @njit(cache=True, error_model="numpy", inline="always")
 def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                  r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                 hooke_velocity, springs, dt):  # fmt: skip
+                 hooke_velocity, springs, dt, step):  # fmt: skip
     """Contact k: (force on j (N), torque on i, torque on j (N m), normal force (N),
     1 if the held radius was refreshed). Updates the contact's spring and radius."""
     i = rows_i[k]
@@ -280,15 +288,17 @@ def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q
     nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
     si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
     sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
-    ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
-    rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
     aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
     ajx, ajy, ajz = point[k, 0] - x[j, 0], point[k, 1] - x[j, 1], point[k, 2] - x[j, 2]
     vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
     vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
     mi, mj = material[i], material[j]
     row = pair[k]
-    r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
+    r_eff, refresh = springs[row, 3], 0
+    if _radius_due(springs, row, step):
+        ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
+        rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
+        r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
     fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], vjx - vix, vjy - viy, vjz - viz, r_eff, e_star[mi, mj],
                                     g_star[mi, mj], mass[i] * mass[j] / (mass[i] + mass[j]), beta[mi, mj],
                                     friction[mi, mj], springs, row, dt, normal_model, hooke_velocity)  # fmt: skip
@@ -302,7 +312,7 @@ def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q
 
 def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
                  material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity, springs,
-                 dt, buf, force_out, refreshed):  # fmt: skip
+                 dt, step, buf, force_out, refreshed):  # fmt: skip
     """Contact force of each particle-particle contact k (in parallel: each writes only its
     own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
     normal force (N); refreshed[k] = 1 where the held radius was refreshed. Then
@@ -310,7 +320,7 @@ def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, s
     for k in prange(rows_i.shape[0]):
         r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                          r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                         hooke_velocity, springs, dt)  # fmt: skip
+                         hooke_velocity, springs, dt, step)  # fmt: skip
         row = pair[k]
         buf[row, 0] = r[0]
         buf[row, 1] = r[1]
@@ -358,7 +368,7 @@ gather_forces = kernel(_gather_forces)
 @njit(cache=True, error_model="numpy")
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
-                      radius_mode, normal_model, hooke_velocity, springs, dt, f, torque, force_out):  # fmt: skip
+                      radius_mode, normal_model, hooke_velocity, springs, dt, step, f, torque, force_out):  # fmt: skip
     """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
     rigid, flat (infinite radius) and moves at wall_velocity). springs[k] is contact k's
     state, as in _pair_forces; returns the number of held radii refreshed."""
@@ -368,7 +378,9 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         w = wall[k]
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        r_eff, refreshed = _held_radius(springs, k, _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode))
+        r_eff, refreshed = springs[k, 3], 0
+        if _radius_due(springs, k, step):
+            r_eff, refreshed = _held_radius(springs, k, _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode))
         refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
