@@ -109,8 +109,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_bed.add_argument("--settle", type=int, default=12_000, help="settling steps before timing (default 12000)")
     p_bed.add_argument("--warmup", type=int, default=100, help="steps after settling, not timed (default 100)")
     p_bed.add_argument("--steps", type=int, default=2000, help="timed steps (default 2000)")
-    p_bed.add_argument("--settled", metavar="FILE", help="checkpoint of the settled bed: loaded if it exists (and "
-                       "matches), else written after settling")
+    p_bed.add_argument(
+        "--settled",
+        metavar="FILE",
+        help="checkpoint of the settled bed: loaded if it exists (and matches), else written after settling",
+    )
     p_bed.add_argument("--no-second-process", action="store_true", help="skip timing a second process's start")
     p_bed.add_argument("--json", action="store_true", help="print one JSON object")
     p_bed.add_argument("--quiet", action="store_true", help="no settling progress on stderr")
