@@ -66,15 +66,19 @@ def build_bed(shape: str = "e4", side: int = 32, layers: int = 10, seed: int = 1
 
 
 def memory_bytes(sim: Simulation) -> int:
-    """Bytes held in the simulation's per-particle and per-pair arrays (store at its
-    capacity, neighbour list, pair and wall histories, contact records)."""
+    """Bytes held in the simulation's per-particle and per-pair arrays: the store at its
+    capacity, the neighbour list (pairs, incidence, build positions), pair and wall
+    histories, contact records, and the scratch buffers the step reuses (pair-loop
+    results, per-pair forces, wall-contact buffers)."""
     total = sum(sim.store.full(name).nbytes for name in sim.store.field_names)
     nb = sim.neighbor
     if nb is not None:
-        total += nb.pairs_i.nbytes + nb.pairs_j.nbytes + nb._x_build.nbytes
+        total += sum(a.nbytes for a in (nb.pairs_i, nb.pairs_j, nb._x_build, nb.offsets, nb.entries))
     h = sim.history
     total += h.keys.nbytes + h.data.nbytes + h.valid.nbytes + h.sign.nbytes
     total += sum(v.nbytes for v in sim.contacts.values()) + sum(v.nbytes for v in sim.wall_contacts.values())
+    total += sum(b.nbytes for b in sim._detect_buffers) + sim._force_buffer.nbytes
+    total += sum(b.nbytes for b in sim.walls._buffers) + sim.walls._keys.nbytes + sim.walls._state.nbytes
     return int(total)
 
 

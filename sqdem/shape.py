@@ -212,15 +212,16 @@ def _single_parts(mx, my, mz, e):
     big = max(ax, ay, az)
     if big == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 1.0
-    rx, ry, rz = ax / big, ay / big, az / big
+    inv = 1.0 / big
+    rx, ry, rz = ax * inv, ay * inv, az * inv
     if e == 2.0:
         tx, ty, tz = rx, ry, rz
     else:
         p = 1.0 / (e - 1.0)
         tx, ty, tz = rx**p, ry**p, rz**p
     total = rx * tx + ry * ty + rz * tz
-    root = _root(total, e)
-    return big * total / root, tx / root, ty / root, tz / root, total / root
+    inv_root = 1.0 / _root(total, e)
+    return big * total * inv_root, tx * inv_root, ty * inv_root, tz * inv_root, total * inv_root
 
 
 @njit(cache=True, error_model="numpy")
@@ -523,7 +524,8 @@ def _single_hessian(nx, ny, nz, a, b, c, e, kink_scaled):
         dx = dy = dz = 1.0
     else:
         # (|m_k|/h)^(q-2) = |u_k| / (|m_k|/h), the ratio floored like the nested form's
-        rho_x, rho_y, rho_z = abs(a * nx) / h, abs(b * ny) / h, abs(c * nz) / h
+        inv_h = 1.0 / h
+        rho_x, rho_y, rho_z = abs(a * nx) * inv_h, abs(b * ny) * inv_h, abs(c * nz) * inv_h
         dx = abs(ux) / rho_x if rho_x >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
         dy = abs(uy) / rho_y if rho_y >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
         dz = abs(uz) / rho_z if rho_z >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)

@@ -25,7 +25,7 @@ import numpy as np
 from . import forces, integrate
 from .comm import SerialComm
 from .contact import models
-from .contact.detect import DETECT_CHUNKS, N_COUNTS, detect_pairs
+from .contact.detect import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
 from .contact.history import PairHistory
 from .domain import Domain
 from .material import Material
@@ -201,7 +201,7 @@ class Simulation:
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 13)), np.empty(0, dtype=np.bool_))
+        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 7)), np.empty(0, dtype=np.bool_))
         self._force_buffer = np.empty((0, 9))  # per listed pair: force and the two torques
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
@@ -532,7 +532,7 @@ class Simulation:
             return
         if len(self._detect_buffers[0]) < n_pairs:  # reused from step to step (no page faults)
             m = int(1.25 * n_pairs) + 64
-            self._detect_buffers = (np.empty((m, 13)), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.int32),
+            self._detect_buffers = (np.empty((m, 7)), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.int32),
                                     np.empty(m, dtype=np.int8))  # fmt: skip
         out, touching, iterations, flags = (b[:n_pairs] for b in self._detect_buffers)
         counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
@@ -556,11 +556,9 @@ class Simulation:
             st["fallbacks"] += fallbacks
             log.info("step %d: %d contact(s) needed the fallback search (%d so far)", self.step, fallbacks,
                      st["fallbacks"])  # fmt: skip
-        ids = s.array("id", ghosts=True)
-        k = np.flatnonzero(touching)
-        rows_i, rows_j = nb.pairs_i[k], nb.pairs_j[k]
-        hit = out[k]
-        self.contacts = {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids[rows_i], "ids_j": ids[rows_j],
+        k, rows_i, rows_j, ids_i, ids_j, hit = compact_contacts(touching, nb.pairs_i, nb.pairs_j,
+                                                               s.array("id", ghosts=True), out)  # fmt: skip
+        self.contacts = {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids_i, "ids_j": ids_j,
                          "overlap": hit[:, 0], "normal": hit[:, 1:4], "point": hit[:, 4:7]}  # fmt: skip
 
     def _remove_lost(self) -> None:

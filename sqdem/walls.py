@@ -76,6 +76,8 @@ class WallSet:
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
         self._state = np.empty((0, 4))  # per contact: tangential spring (m), held radius (m)
         self.contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
+        # detection output, reused from step to step: particle rows, walls, records
+        self._buffers = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty((0, 7)))
 
     def __len__(self) -> int:
         return len(self.walls)
@@ -94,36 +96,38 @@ class WallSet:
         planes = np.array([np.concatenate([w.point + w.velocity * time, w.normal]) for w in self.walls])
         velocity = np.array([w.velocity for w in self.walls])
         wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
-        out = np.empty((n * m, 13))
-        touching = np.empty(n * m, dtype=np.bool_)
-        detect_planes(n * m, n, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
-                      planes, out, touching)  # fmt: skip
-        k = np.flatnonzero(touching)
-        particle, wall = (k // m).astype(np.int64), (k % m).astype(np.int64)
+        rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
+        count = detect_planes(n, *rows, planes, *self._buffers)
+        if count > len(self._buffers[0]):  # more contacts than ever: grow the buffers, detect again
+            m_new = int(1.25 * count) + 64
+            self._buffers = (np.empty(m_new, dtype=np.int64), np.empty(m_new, dtype=np.int64), np.empty((m_new, 7)))
+            detect_planes(n, *rows, planes, *self._buffers)
+        particle, wall, record = (b[:count].copy() for b in self._buffers)
         bounded = [w for w, wl in enumerate(self.walls) if wl.bounds is not None]
-        if bounded and len(k):
+        if bounded and len(particle):
             lo = np.full((m, 3), -np.inf)
             hi = np.full((m, 3), np.inf)
             for w in bounded:
                 shift = self.walls[w].velocity * time
                 lo[w], hi[w] = self.walls[w].bounds[0] + shift, self.walls[w].bounds[1] + shift
-            point = out[k, 4:7]
+            point = record[:, 4:7]
             inside = np.all((point >= lo[wall]) & (point <= hi[wall]), axis=1)
-            k, particle, wall = k[inside], particle[inside], wall[inside]
+            particle, wall, record = particle[inside], wall[inside], record[inside]
         ids = store.array("id")[particle]
         keys = (ids.astype(np.int64) << 32) | wall
-        state = np.zeros((len(k), 4))
+        state = np.zeros((len(particle), 4))
         hit, src = match_keys(self._keys, keys)
         state[hit] = self._state[src]
-        force = np.empty(len(k))
+        force = np.empty(len(particle))
+        overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
         refreshes = models.apply_wall_forces(
-            particle, wall, out[k, 0], out[k, 1:4], out[k, 4:7], *common, velocity, wall_material, *law, state,
-            spring_dt, step, store.full("f"), store.full("torque"), force,
+            particle, wall, overlap, normal, point, *common, velocity, wall_material, *law, state, spring_dt, step,
+            store.full("f"), store.full("torque"), force,
         )  # fmt: skip
         self._keys, self._state = keys, state
-        self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": out[k, 0], "normal": out[k, 1:4],
-                         "point": out[k, 4:7], "force": force}  # fmt: skip
-        return len(k), refreshes
+        self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
+                         "point": point, "force": force}  # fmt: skip
+        return len(particle), refreshes
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The per-contact state carried between steps (for checkpoints)."""

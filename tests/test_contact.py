@@ -191,3 +191,42 @@ def test_bad_input():
         sqdem.detect_contact(s, [0, 0, 0], [1, 0, 0, 0], s, [0, 0], [1, 0, 0, 0])
     with pytest.raises(ValueError, match="shape"):
         sqdem.detect_contact("ball", [0, 0, 0], [1, 0, 0, 0], s, [0, 0, 1], [1, 0, 0, 0])
+
+
+@pytest.mark.parametrize("blockiness", [(4.0, 4.0), (8.0, 8.0), (6.0, 3.0), (2.0, 2.0)])
+def test_persisting_contact_matches_full_solve(rng, blockiness):
+    """A contact followed step by step from its last normal (a few Newton steps with the
+    quadratic model's prediction, detect.PERSIST_*) agrees with a cold full solve, and
+    that one with the independent reference, while the pair slides and turns slowly."""
+    from sqdem.contact import detect
+
+    si = sqdem.Superquadric((1.0, 0.8, 0.6), blockiness)
+    sj = sqdem.Superquadric((0.7, 0.9, 0.8), blockiness[::-1])
+    row_i, row_j = np.r_[si.semi_axes, si.blockiness], np.r_[sj.semi_axes, sj.blockiness]
+    qi, qj = random_quaternions(2, rng)
+    u = rng.standard_normal(3)
+    u /= np.linalg.norm(u)
+    lo, hi = 0.0, si.bounding_radius + sj.bounding_radius
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+    xj = u * (hi - 1e-3)  # 1e-3 of the size deep
+    velocity, spin = rng.standard_normal(3) * 1e-5, rng.standard_normal(3) * 1e-5  # per step: m, rad
+    warm, kind = np.zeros(3), detect.WARM_NONE
+    persisted = 0
+    for step in range(40):
+        xj = xj + velocity
+        turn = axis_angle_to_quat(spin, np.linalg.norm(spin))
+        qj = sqdem.rotation.quat_normalize(sqdem.rotation.quat_multiply(turn, qj))
+        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
+        fast, full = np.empty(13), np.empty(13)
+        status, iters, *_, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast, False)
+        assert detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0] == status
+        assert status == detect.TOUCHING
+        assert abs(fast[0] - full[0]) <= 1e-9 * 1.0, step
+        assert np.degrees(np.arccos(min(1.0, fast[1:4] @ full[1:4]))) < 1e-4, step
+        persisted += kind == detect.WARM_NORMAL and iters <= detect.PERSIST_ITERATIONS
+        warm, kind = np.array([wx, wy, wz]), detect.WARM_NORMAL
+    depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
+    assert fast[0] == pytest.approx(depth, rel=1e-6)
+    assert persisted >= 30

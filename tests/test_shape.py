@@ -260,3 +260,25 @@ def test_bad_density_and_immutability():
     with pytest.raises(AttributeError):
         s.semi_axes = (2, 2, 2)
     assert s == Superquadric((1.0, 1.0, 1.0), (4.0, 4.0)) and hash(s) == hash(Superquadric((1, 1, 1), (4, 4)))
+
+
+@pytest.mark.parametrize("e", [2.0, 3.0, 4.0, 5.5, 8.0, 20.0])
+def test_single_exponent_support_matches_nested_norms(e):
+    """e1 = e2 takes the single q-norm path (3 pow, roots for e = 2, 4, 8); it must agree
+    with the general nested-norm path, reached by an exponent 1e-13 away, and the support
+    point must be the maximiser of n . x over the surface (sampled)."""
+    from sqdem.shape import support_hessian_scalar
+
+    rng = np.random.default_rng(int(e * 10))
+    shape = Superquadric((1.3, 0.7, 1.1), (e, e))
+    verts, _ = shape.mesh(48)
+    for _ in range(200):
+        n = rng.standard_normal(3)
+        n /= np.linalg.norm(n)
+        single = np.array(support_hessian_scalar(*n, 1.3, 0.7, 1.1, e, e))
+        nested = np.array(support_hessian_scalar(*n, 1.3, 0.7, 1.1, e, e * (1 + 1e-13)))
+        assert np.allclose(single, nested, rtol=1e-9, atol=1e-9 * np.abs(nested).max())
+        px, py, pz, h = support_point_scalar(*n, 1.3, 0.7, 1.1, e, e)
+        assert np.allclose([px, py, pz, h], single[[1, 2, 3, 0]], rtol=1e-12, atol=1e-14)
+        assert h >= (verts @ n).max() - 1e-12
+        assert h <= (verts @ n).max() + 0.02  # the mesh is a fine sampling of the surface

@@ -450,16 +450,30 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale):
 
 
 @njit(cache=True, error_model="numpy")
+def _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, g, scale):
+    """Whether the separating axis of least overlap of the two oriented boxes gives a g
+    below ``g`` (m): then the contact is solved afresh from the best start."""
+    if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
+        return True
+    best = 0
+    for k in range(15):
+        if obb_axes[k, 3] < obb_axes[best, 3]:
+            best = k
+    r = _g_eval(obb_axes[best, 0], obb_axes[best, 1], obb_axes[best, 2], qi, si, qj, sj, dx, dy, dz)
+    return r[0] < g - VALUE_TOL * scale
+
+
+@njit(cache=True, error_model="numpy")
 def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes, out, verify=True):
     """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
     e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is last step's
     normal (warm_kind WARM_NORMAL) or separating direction (WARM_SEPARATING: if it still
     separates, one evaluation of g proves the pair apart; else a cold start), or unused
-    (WARM_NONE). With a normal and ``verify`` False, one Newton step from it gives the
-    contact when the step is small (PERSIST_STEP); else, or with ``verify``, the full
-    solve runs. ``obb_axes`` (15, 4) is scratch. Fills out = (overlap, nx, ny, nz,
-    px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world points when touching, out[1:4] =
-    a separating direction when SEPARATED, and returns (status, newton iterations,
+    (WARM_NONE). With a normal, up to three Newton steps from it give the contact when
+    they converge (PERSIST_STEP); with ``verify`` the boxes' axis of least overlap is
+    tried too (_better_axis); else the full solve runs. ``obb_axes`` (15, 4) is scratch.
+    Fills out = (overlap, nx, ny, nz, px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world
+    points when touching, out[1:4] = a separating direction when SEPARATED, and returns (status, newton iterations,
     fallback used, fallback still unconverged, rejected by bounding sphere, rejected by
     OBB, next step's warm start (3 floats))."""
     dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
@@ -470,12 +484,14 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
         hit, rejected = _sphere_contact(xi, xj, si[0], sj[0], out)
         return (TOUCHING if hit else APART), 0, False, False, rejected, False, out[1], out[2], out[3]
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
-    if warm_kind == WARM_NORMAL and not verify:  # touching last step: most pairs have barely moved
+    if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
         p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale)
         if p[0] == SEPARATED:
             return _separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
-        if p[0] == TOUCHING:
+        # verification: the boxes' axis of least overlap must not give a lower g (a switch
+        # of the deepest face or edge, which Newton from last step's normal cannot see)
+        if p[0] == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p[2], scale)):
             _fill(out, p[2], p[9], p[10], p[11], xi, p[3], p[4], p[5], p[6], p[7], p[8])
             return TOUCHING, p[1], False, False, False, False, p[9], p[10], p[11]
     if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
@@ -620,7 +636,8 @@ N_COUNTS = 6
 def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
                   flags, counts, step):  # fmt: skip
     """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
-    out[k] (13 doubles, see superquadric_pair), Newton iterations[k] and FLAG_* bits
+    out[k] (7 doubles: overlap, normal, point, as superquadric_pair's first 7; written
+    only where touching), Newton iterations[k] and FLAG_* bits
     flags[k]; history[k, :3] is the warm start of kind valid[k] (WARM_*), overwritten by
     this step's normal or separating direction (and valid[k] by its kind), and
     history[k, 3:] the contact's state, zeroed when the pair is apart. ``step`` staggers
@@ -629,6 +646,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
     n = pairs_i.shape[0]
     for c in prange(DETECT_CHUNKS):
         scratch = np.empty((15, 4))
+        record = np.empty(13)
         for col in range(N_COUNTS):
             counts[c, col] = 0
         for k in range(c * n // DETECT_CHUNKS, (c + 1) * n // DETECT_CHUNKS):
@@ -640,12 +658,12 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 # spheres without the general routine (tuples, not array views: see below)
                 it, fallback, unconverged, rej_obb = 0, False, False, False
                 hit, rej_sphere = _sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0],
-                                                  sj[0], out[k])  # fmt: skip
+                                                  sj[0], record)  # fmt: skip
                 status = TOUCHING if hit else APART
                 if hit:
-                    history[k, 0] = out[k, 1]
-                    history[k, 1] = out[k, 2]
-                    history[k, 2] = out[k, 3]
+                    history[k, 0] = record[1]
+                    history[k, 1] = record[2]
+                    history[k, 2] = record[3]
             else:
                 # positions, orientations and the warm start as tuples, not array views: the
                 # support functions are called many times per pair, and a view argument costs
@@ -653,7 +671,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 status, it, fallback, unconverged, rej_sphere, rej_obb, wx, wy, wz = superquadric_pair(
                     (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), si, radius[i],
                     (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), sj, radius[j],
-                    (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, out[k],
+                    (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, record,
                     (k + step) % VERIFY_INTERVAL == 0,
                 )  # fmt: skip
                 hit = status == TOUCHING
@@ -668,6 +686,8 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
             if hit:
                 counts[c, 0] += 1
+                for col in range(7):
+                    out[k, col] = record[col]
             else:
                 for col in range(3, history.shape[1]):
                     history[k, col] = 0.0  # a pair that separates forgets its contact state
@@ -681,15 +701,58 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
 detect_pairs = kernel(_detect_pairs)
 
 
-def _detect_planes(n, x, q, semi_axes, blockiness, planes, out, touching):
-    """Every particle row against every plane (planes: (m, 6) point, unit normal)."""
+@njit(cache=True, error_model="numpy")
+def detect_planes(n, x, q, semi_axes, blockiness, planes, rows, walls, records):
+    """Rows 0..n-1 against every plane (planes: (m, 6) point, unit normal), one serial
+    pass that writes only the contacts: contact c is row rows[c] on plane walls[c] with
+    records[c] = (overlap, normal, point) as plane_contact's out[:7]. Returns the number
+    of contacts; where it exceeds len(rows), only that many were written (call again
+    with larger arrays). Most particles are rejected by plane_contact's first test, so
+    a serial pass with no per-pair storage beats a parallel one over all pairs."""
     m = planes.shape[0]
-    for k in prange(n * m):
-        i = k // m
-        w = k % m
-        s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
-        touching[k] = plane_contact(x[i], q[i], s, planes[w, 0], planes[w, 1], planes[w, 2], planes[w, 3],
-                                    planes[w, 4], planes[w, 5], out[k]) == TOUCHING  # fmt: skip
+    cap = rows.shape[0]
+    scratch = np.empty(13)
+    c = 0
+    for i in range(n):
+        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+        reach2 = semi_axes[i, 0] ** 2 + semi_axes[i, 1] ** 2 + semi_axes[i, 2] ** 2
+        for w in range(m):
+            # plane_contact's first test, hoisted: most particles are far from most planes
+            # (3x faster than entering plane_contact, measured)
+            px, py, pz, nx, ny, nz = planes[w, 0], planes[w, 1], planes[w, 2], planes[w, 3], planes[w, 4], planes[w, 5]
+            dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
+            if dist > 0.0 and dist * dist > reach2:
+                continue
+            s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+            qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+            if plane_contact((x0, x1, x2), qi, s, px, py, pz, nx, ny, nz, scratch) == TOUCHING:
+                if c < cap:
+                    rows[c], walls[c] = i, w
+                    for col in range(7):
+                        records[c, col] = scratch[col]
+                c += 1
+    return c
 
 
-detect_planes = kernel(_detect_planes)
+@njit(cache=True, error_model="numpy")
+def compact_contacts(touching, pairs_i, pairs_j, ids, out):
+    """The touching entries of a pair loop's results, in one pass: (pair indices k, rows
+    i and j, ids i and j, records (m, 7) = overlap, normal, point from out[k, :7])."""
+    m = 0
+    for k in range(touching.shape[0]):
+        m += touching[k]
+    index = np.empty(m, dtype=np.int64)
+    rows_i = np.empty(m, dtype=np.int64)
+    rows_j = np.empty(m, dtype=np.int64)
+    ids_i = np.empty(m, dtype=ids.dtype)
+    ids_j = np.empty(m, dtype=ids.dtype)
+    records = np.empty((m, 7))
+    c = 0
+    for k in range(touching.shape[0]):
+        if touching[k]:
+            i, j = pairs_i[k], pairs_j[k]
+            index[c], rows_i[c], rows_j[c], ids_i[c], ids_j[c] = k, i, j, ids[i], ids[j]
+            for col in range(7):
+                records[c, col] = out[k, col]
+            c += 1
+    return index, rows_i, rows_j, ids_i, ids_j, records
