@@ -153,10 +153,35 @@ def _richardson(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt):
     return a0 * s, a1 * s, a2 * s, a3 * s
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _isotropic_rotation(q0, q1, q2, q3, lx, ly, lz, inertia, dt):
+    """Exact free rotation of a body with three equal principal moments (kg m^2): omega =
+    L / I is constant, so the body turns by theta = |omega| dt about it:
+    q <- (cos(theta/2), sin(theta/2) omega / |omega|) (x) q."""
+    h = dt / inertia
+    ax, ay, az = lx * h, ly * h, lz * h  # rotation vector (rad, world)
+    theta = math.sqrt(ax * ax + ay * ay + az * az)
+    if theta == 0.0:
+        return q0, q1, q2, q3
+    c, s = _half_angle_cos_sin(theta)
+    k = s / theta
+    r1, r2, r3 = k * ax, k * ay, k * az
+    a0 = c * q0 - r1 * q1 - r2 * q2 - r3 * q3
+    a1 = c * q1 + r1 * q0 + r2 * q3 - r3 * q2
+    a2 = c * q2 + r2 * q0 + r3 * q1 - r1 * q3
+    a3 = c * q3 + r3 * q0 + r1 * q2 - r2 * q1
+    r = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+    return a0 * r, a1 * r, a2 * r, a3 * r
+
+
 @njit(cache=True, error_model="numpy")
 def advance_orientation(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt, scheme):
-    """Orientation after dt at constant world angular momentum L (kg m^2/s)."""
+    """Orientation after dt at constant world angular momentum L (kg m^2/s). Bodies with
+    three equal moments (spheres, cubes) take the exact rotation about L under the
+    default scheme (0), which its splitting approximates."""
     if scheme == 0:
+        if ixx == iyy == izz:
+            return _isotropic_rotation(q0, q1, q2, q3, lx, ly, lz, ixx, dt)
         return _free_rotor_splitting(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt)
     if scheme == 1:
         return _richardson(q0, q1, q2, q3, lx, ly, lz, ixx, iyy, izz, dt)

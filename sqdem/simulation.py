@@ -20,6 +20,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import forces, integrate
@@ -201,8 +202,10 @@ class Simulation:
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        self._detect_buffers: tuple[np.ndarray, ...] = (np.empty((0, 7)), np.empty(0, dtype=np.bool_))
-        self._force_buffer = np.empty((0, 9))  # per listed pair: force and the two torques
+        # per listed pair, reused from step to step: the pair loop's results (overlap, normal,
+        # point), then, once compacted into self.contacts, the force and the two torques
+        # (gathered per particle), and whether the pair touches
+        self._pair_buffers: tuple[np.ndarray, np.ndarray] = (np.empty((0, 9)), np.empty(0, dtype=np.bool_))
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
@@ -511,11 +514,13 @@ class Simulation:
                     self.history.data[:, 3:], self._spring_dt, self.step)  # fmt: skip
             # race-free in parallel: per-pair results, then gathered per particle in pair order
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
-            if len(self._force_buffer) < len(nb.pairs_i):
-                self._force_buffer = np.empty((int(1.25 * len(nb.pairs_i)) + 64, 9))
-            models.pair_forces(m, *args, self._force_buffer, force, refreshed)
-            models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, self._detect_buffers[1],
-                                 self._force_buffer, s.full("f"), s.full("torque"))  # fmt: skip
+            if numba.get_num_threads() == 1:  # the same sums in one pass (models.pair_forces_direct)
+                models.pair_forces_direct(*args, s.full("f"), s.full("torque"), force, refreshed)
+            else:
+                buf, touching = self._pair_buffers
+                models.pair_forces(m, *args, buf, force, refreshed)
+                models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"),
+                                     s.full("torque"))  # fmt: skip
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:
@@ -530,15 +535,15 @@ class Simulation:
         if n_pairs == 0:
             self.contacts = _NO_CONTACTS
             return
-        if len(self._detect_buffers[0]) < n_pairs:  # reused from step to step (no page faults)
+        if len(self._pair_buffers[0]) < n_pairs:  # reused from step to step (no page faults)
             m = int(1.25 * n_pairs) + 64
-            self._detect_buffers = (np.empty((m, 7)), np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.int32),
-                                    np.empty(m, dtype=np.int8))  # fmt: skip
-        out, touching, iterations, flags = (b[:n_pairs] for b in self._detect_buffers)
+            self._pair_buffers = (np.empty((m, 9)), np.empty(m, dtype=np.bool_))
+        out, touching = (b[:n_pairs] for b in self._pair_buffers)
         counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
+        no_per_pair = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int8)  # statistics come in counts
         detect_pairs(
             n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, iterations, flags, counts,
+            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, *no_per_pair, counts,
             self.step,
         )  # fmt: skip
         contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))

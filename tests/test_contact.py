@@ -230,3 +230,46 @@ def test_persisting_contact_matches_full_solve(rng, blockiness):
     depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
     assert fast[0] == pytest.approx(depth, rel=1e-6)
     assert persisted >= 30
+    # then the pair parts: the followed contact never reports a non-positive overlap, and
+    # stops touching when the full solve does (within one step: 1e-5 of the size)
+    fast_status = detect.TOUCHING
+    for step in range(400):
+        xj = xj + 1e-5 * normal
+        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
+        fast, full = np.empty(13), np.empty(13)
+        fast_status, _, *_, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast, False)
+        full_status = detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0]
+        assert (fast_status == detect.TOUCHING) == (full_status == detect.TOUCHING), step
+        if fast_status != detect.TOUCHING:
+            break
+        assert 0.0 < fast[0] and abs(fast[0] - full[0]) <= 1e-9, step
+        warm = np.array([wx, wy, wz])
+    assert fast_status != detect.TOUCHING
+
+
+def test_persisting_grazing_contact_never_reports_negative_overlap(rng):
+    """A pair touching by 1e-12 of its size, followed from a normal 1e-5 rad off: the
+    quadratic model predicts a minimum below zero, so the persisting path must hand the
+    pair to the full solve rather than report a non-positive overlap (a NaN force)."""
+    from sqdem.contact import detect
+
+    for trial in range(20):
+        si = sqdem.Superquadric((1.0, 0.8, 0.6), (4.0, 4.0))
+        sj = sqdem.Superquadric((0.7, 0.9, 0.8), (3.0, 5.0))
+        qi, qj = random_quaternions(2, rng)
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        lo, hi = 0.0, 3.0
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+        xj = u * (lo - 1e-12)
+        c = sqdem.detect_contact(si, np.zeros(3), qi, sj, xj, qj)
+        assert c is not None and 0 < c.overlap < 1e-10
+        off = np.cross(c.normal, rng.standard_normal(3))
+        warm = c.normal + 1e-5 * off / np.linalg.norm(off)
+        out = np.empty(13)
+        row_i, row_j = np.r_[si.semi_axes, si.blockiness], np.r_[sj.semi_axes, sj.blockiness]
+        status = detect.superquadric_pair(np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius,
+                                          warm, detect.WARM_NORMAL, np.empty((15, 4)), out, False)[0]  # fmt: skip
+        assert status != detect.TOUCHING or out[0] > 0.0, trial

@@ -69,13 +69,15 @@ def _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z):
+def _body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
     """h(n) (m), the world support point relative to the centre (m) and the tangent
-    Hessian forms (e1.H e1, e1.H e2, e2.H e2) (m) of one body at world direction n."""
+    Hessian forms (e1.H e1, e1.H e2, e2.H e2) (m) of one body at world direction n (of
+    the kink-preconditioned Hessian with ``kink_scaled``, see shape._qnorm_parts)."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
     u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e1x, e1y, e1z)
     u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e2x, e2y, e2z)
-    h, sx, sy, sz, hxx, hyy, hzz, hxy, hxz, hyz = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
+    h, sx, sy, sz, hxx, hyy, hzz, hxy, hxz, hyz = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4],
+                                                                         kink_scaled)  # fmt: skip
     px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
     h1x = hxx * u1x + hxy * u1y + hxz * u1z
     h1y = hxy * u1x + hyy * u1y + hyz * u1z
@@ -395,6 +397,9 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
 #: changed more gets the full solve.
 PERSIST_STEP = 1e-4
 PERSIST_VALUE_TOL = 1e-9
+#: ... and, where the plain steps diverge at a kink, PERSIST_KINK_VALUE_TOL for the steps
+#: with the kink-preconditioned Hessian (whose values are reported unextrapolated)
+PERSIST_KINK_VALUE_TOL = 1e-12
 #: ... taking up to this many plain Newton steps, each below PERSIST_MAX_STEP (rad)
 PERSIST_ITERATIONS = 3
 PERSIST_MAX_STEP = 1e-2
@@ -404,17 +409,22 @@ VERIFY_INTERVAL = 8
 
 
 @njit(cache=True, error_model="numpy")
-def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale):
+def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
     """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
     evaluation of g, the support points and the Hessians). Returns (status, Newton
     evaluations, g, P_i, P_j relative to x_i, normal): TOUCHING with the values predicted
     after the last step once a step is accepted (see PERSIST_STEP), SEPARATED (g(n) < 0:
-    a certificate), else APART (the caller solves from scratch)."""
+    a certificate), else APART (the caller solves from scratch). With ``kink_scaled``
+    the steps use the kink-preconditioned Hessian (they converge where the true one
+    overshoots, at the face normals of blocky shapes, but its quadratic model predicts
+    less well): an accepted step then reports the values evaluated before it, exact at
+    that normal and above the minimum by about the predicted decrease."""
     last_step2 = math.inf
     for it in range(PERSIST_ITERATIONS):
         e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
-        hi, pix, piy, piz, a11, a12, a22 = _body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z)
-        hj, pjx, pjy, pjz, b11, b12, b22 = _body_eval(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z)
+        hi, pix, piy, piz, a11, a12, a22 = _body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+        hj, pjx, pjy, pjz, b11, b12, b22 = _body_eval(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z,
+                                                      kink_scaled)  # fmt: skip
         g = hi + hj - (nx * dx + ny * dy + nz * dz)
         pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
         if g < 0.0:
@@ -433,7 +443,12 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale):
         step2 = s1 * s1 + s2 * s2
         mx, my, mz = _normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
         decrease = -0.5 * (G1 * s1 + G2 * s2)
-        if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= PERSIST_VALUE_TOL * scale:
+        # accepted when small, and not predicting a minimum at or below zero (a pair about
+        # to part: the full solve decides, with a certificate)
+        tol = (PERSIST_KINK_VALUE_TOL if kink_scaled else PERSIST_VALUE_TOL) * scale
+        if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g:
+            if kink_scaled:
+                return TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, mx, my, mz
             # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
             ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
             cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
@@ -486,7 +501,10 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
-        p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale)
+        p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, False)
+        if p[0] == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
+            k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, True)
+            p = (k[0], p[1] + k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11])
         if p[0] == SEPARATED:
             return _separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
         # verification: the boxes' axis of least overlap must not give a lower g (a switch
@@ -636,14 +654,16 @@ N_COUNTS = 6
 def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
                   flags, counts, step):  # fmt: skip
     """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
-    out[k] (7 doubles: overlap, normal, point, as superquadric_pair's first 7; written
-    only where touching), Newton iterations[k] and FLAG_* bits
-    flags[k]; history[k, :3] is the warm start of kind valid[k] (WARM_*), overwritten by
-    this step's normal or separating direction (and valid[k] by its kind), and
+    out[k, :7] (overlap, normal, point, as superquadric_pair's first 7; written only
+    where touching), Newton iterations[k] and FLAG_* bits flags[k] (skipped when these
+    two arrays are empty, as in the step loop); history[k, :3] is the warm start of kind
+    valid[k] (WARM_*), overwritten by this step's normal or separating direction (and
+    valid[k] by its kind), and
     history[k, 3:] the contact's state, zeroed when the pair is apart. ``step`` staggers
     the full verification of persisting contacts (VERIFY_INTERVAL).
     counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
     n = pairs_i.shape[0]
+    per_pair = iterations.shape[0] > 0
     for c in prange(DETECT_CHUNKS):
         scratch = np.empty((15, 4))
         record = np.empty(13)
@@ -681,9 +701,10 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     history[k, 2] = wz
             touching[k] = hit
             valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)
-            iterations[k] = it
-            flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
-                FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
+            if per_pair:
+                iterations[k] = it
+                flags[k] = (FLAG_FALLBACK if fallback else 0) | (FLAG_REJECTED_SPHERE if rej_sphere else 0) | (
+                    FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
             if hit:
                 counts[c, 0] += 1
                 for col in range(7):

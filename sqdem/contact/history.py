@@ -39,12 +39,12 @@ class PairHistory:
         self.keys = np.empty(0, dtype=np.int64)
         self.data = np.empty((0, width))
         self.valid = np.empty(0, dtype=np.int8)  # kind of warm start (contact.detect.WARM_*)
-        self.sign = np.empty(0)
+        self.sign = np.empty(0, dtype=np.int8)  # +1 where the pair is listed lower id first, else -1
 
     def rebuild(self, ids_i: np.ndarray, ids_j: np.ndarray) -> None:
         """Map the stored rows onto a new pair list (ids of each pair's two rows)."""
         keys = pair_keys(ids_i, ids_j)
-        sign = np.where(ids_i < ids_j, 1.0, -1.0)
+        sign = np.where(ids_i < ids_j, 1, -1).astype(np.int8)
         data = np.zeros((len(keys), self.width))
         valid = np.zeros(len(keys), dtype=np.int8)
         hit, src = match_keys(self.keys, keys)
@@ -61,4 +61,4 @@ class PairHistory:
         if snap["data"].shape[1:] != (self.width,):
             raise ValueError(f"checkpoint pair history has width {snap['data'].shape[1:]}; expected {self.width}")
         self.keys, self.data = snap["keys"].astype(np.int64), snap["data"].copy()
-        self.valid, self.sign = snap["valid"].astype(np.int8), snap["sign"].copy()
+        self.valid, self.sign = snap["valid"].astype(np.int8), snap["sign"].astype(np.int8)
