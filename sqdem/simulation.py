@@ -20,7 +20,6 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import forces, integrate
@@ -514,13 +513,10 @@ class Simulation:
                     self.history.data[:, 3:], self._spring_dt, self.step)  # fmt: skip
             # race-free in parallel: per-pair results, then gathered per particle in pair order
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
-            if numba.get_num_threads() == 1:  # the same sums in one pass (models.pair_forces_direct)
-                models.pair_forces_direct(*args, s.full("f"), s.full("torque"), force, refreshed)
-            else:
-                buf, touching = self._pair_buffers
-                models.pair_forces(m, *args, buf, force, refreshed)
-                models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"),
-                                     s.full("torque"))  # fmt: skip
+            buf, touching = self._pair_buffers
+            models.pair_forces(m, *args, buf, force, refreshed)
+            models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"),
+                                 s.full("torque"))  # fmt: skip
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:

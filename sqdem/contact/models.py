@@ -338,34 +338,6 @@ def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, s
 pair_forces = kernel(_pair_forces)
 
 
-@njit(cache=True, error_model="numpy")
-def pair_forces_direct(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                       r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                       hooke_velocity, springs, dt, step, f, torque, force_out, refreshed):  # fmt: skip
-    """_pair_forces and _gather_forces in one serial pass (for one thread: no per-pair
-    buffer). Contacts come in ascending pair order, so each particle receives its terms
-    in the gather's order and the sums are bit-identical to it."""
-    for k in range(rows_i.shape[0]):
-        r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                         r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                         hooke_velocity, springs, dt, step)  # fmt: skip
-        i, j = rows_i[k], rows_j[k]
-        f[i, 0] -= r[0]
-        f[i, 1] -= r[1]
-        f[i, 2] -= r[2]
-        f[j, 0] += r[0]
-        f[j, 1] += r[1]
-        f[j, 2] += r[2]
-        torque[i, 0] += r[3]
-        torque[i, 1] += r[4]
-        torque[i, 2] += r[5]
-        torque[j, 0] += r[6]
-        torque[j, 1] += r[7]
-        torque[j, 2] += r[8]
-        force_out[k] = r[9]
-        refreshed[k] = r[10]
-
-
 def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
     """Add each row's contact forces and torques (buf, per listed pair, see _pair_forces)
     in ascending pair order: a row is pair k's i (entry 2k: -F) or j (2k + 1: +F)."""
