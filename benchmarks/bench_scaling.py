@@ -1,11 +1,12 @@
 """Scaling of the bed benchmark with N: µs per particle-step and bytes per particle.
 
-    python benchmarks/bench_scaling.py --shape sphere --sides 32 100 316 --settle 3000 --steps 500
+    python benchmarks/bench_scaling.py --shape sphere --tiles 1 3 10 --settled bed_sphere.npz
 
-runs ``sqdem bench bed`` (one fresh process per size, so each has its own peak RSS) and
-writes benchmarks/scaling_SHAPE.json and docs/img/scaling_SHAPE.png. The beds are not
-settled for 12 000 steps at 10^5 and 10^6 particles (hours here); every size gets the same
-shorter settling so that the sizes compare like with like.
+settles the 32 x 32 x 10 bed once (or loads it from --settled), then times 1 x 1, 3 x 3
+and 10 x 10 copies of it side by side (N = 10240, 92160, 1024000; ``sqdem bench bed
+--tile``), one fresh process per size so that each has its own peak RSS, and writes
+benchmarks/scaling_SHAPE.json and docs/img/scaling_SHAPE.png. Tiling the settled bed
+gives dense static beds of 10^5 and 10^6 particles without settling each for hours.
 """
 
 from __future__ import annotations
@@ -23,17 +24,20 @@ CLI = "import sys; from sqdem.cli import main; sys.exit(main())"
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", default="sphere")
-    parser.add_argument("--sides", type=int, nargs="+", default=[32, 100, 316])
+    parser.add_argument("--tiles", type=int, nargs="+", default=[1, 3, 10])
+    parser.add_argument("--side", type=int, default=32)
     parser.add_argument("--layers", type=int, default=10)
-    parser.add_argument("--settle", type=int, default=3000)
+    parser.add_argument("--settled", help="checkpoint of the settled bed (written on the first run)")
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     rows = []
-    for side in args.sides:
-        cmd = [sys.executable, "-c", CLI, "bench", "bed", "--shape", args.shape, "--side", str(side), "--layers",
-               str(args.layers), "--settle", str(args.settle), "--steps", str(args.steps), "--warmup", "50",
+    for tile in args.tiles:
+        cmd = [sys.executable, "-c", CLI, "bench", "bed", "--shape", args.shape, "--side", str(args.side), "--layers",
+               str(args.layers), "--tile", str(tile), "--steps", str(args.steps), "--warmup", "100",
                "--threads", str(args.threads), "--json", "--no-second-process"]  # fmt: skip
+        if args.settled:
+            cmd += ["--settled", args.settled]
         rep = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
         rows.append(rep)
         rss = rep["peak_rss_bytes"] / 2**20
@@ -50,7 +54,7 @@ def main() -> int:
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
     ax[0].plot(n, [r["us_per_particle_step"] for r in rows], "o-")
     ax[0].set(xscale="log", xlabel="particles", ylabel="µs per particle-step", ylim=(0, None),
-              title=f"bed, {args.shape}, {args.threads} thread(s)")  # fmt: skip
+              title=f"settled bed, {args.shape}, {args.threads} thread(s)")  # fmt: skip
     ax[1].plot(n, [r["memory_bytes_per_particle"] for r in rows], "o-", label="arrays")
     ax[1].plot(n, [r["peak_rss_bytes"] / r["n_particles"] for r in rows], "s--", label="peak RSS / N")
     ax[1].axhline(1024, color="gray", lw=0.8, ls=":", label="1 KiB")

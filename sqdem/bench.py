@@ -65,6 +65,34 @@ def build_bed(shape: str = "e4", side: int = 32, layers: int = 10, seed: int = 1
     return sim
 
 
+def tile_bed(sim: Simulation, shape: str, side: int, copies: int) -> Simulation:
+    """copies x copies side by side copies of a (settled) bed in one box, for the scaling
+    runs (N = 10^5, 10^6 without settling them for hours). Each copy keeps its particles'
+    positions, orientations and velocities; the copies stand 1 mm apart where their side
+    walls were, and only the floor and the four outer side walls remain. Contact springs
+    start afresh (the first steps after tiling are not timed)."""
+    if copies < 1:
+        raise ValueError(f"copies = {copies} must be >= 1")
+    st = sim.state()
+    hw = half_width(shape, side)
+    pitch = 2.0 * hw + 1e-3
+    centres = (np.arange(copies) - (copies - 1) / 2) * pitch
+    outer = centres[-1] + hw
+    lo, hi = sim.domain.lo, sim.domain.hi
+    big = Simulation(box=((-outer - 0.005, -outer - 0.005, lo[2]), (outer + 0.005, outer + 0.005, hi[2])), dt=sim.dt,
+                     gravity=tuple(sim.gravity), neighbor_skin=sim.neighbor.skin)  # fmt: skip
+    for point, normal in (((0, 0, 0), (0, 0, 1)), ((-outer, 0, 0), (1, 0, 0)), ((outer, 0, 0), (-1, 0, 0)),
+                          ((0, -outer, 0), (0, 1, 0)), ((0, outer, 0), (0, -1, 0))):  # fmt: skip
+        big.add_wall(point, normal, MATERIAL)
+    shift = np.array([(cx, cy, 0.0) for cx in centres for cy in centres])
+    n = len(st.positions)
+    big.add_particles(SHAPES[shape], MATERIAL, (st.positions[None] + shift[:, None]).reshape(-1, 3),
+                      np.tile(st.orientations, (len(shift), 1)), np.tile(st.velocities, (len(shift), 1)),
+                      np.tile(st.angular_velocities, (len(shift), 1)))  # fmt: skip
+    assert big.n_particles == n * copies * copies
+    return big
+
+
 def memory_bytes(sim: Simulation) -> int:
     """Bytes held in the simulation's per-particle and per-pair arrays: the store at its
     capacity, the neighbour list (pairs, incidence, build positions), pair and wall
@@ -93,12 +121,13 @@ def _second_process_start(shape: str) -> float:
 
 def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | None = None, settle: int = 12_000,
             warmup: int = 100, steps: int = 2000, second_process: bool = True, progress=None,
-            settled: str | None = None) -> dict:  # fmt: skip
+            settled: str | None = None, tile: int = 1) -> dict:  # fmt: skip
     """Build, settle and time the bed; returns the report (see ``sqdem bench bed``).
 
     ``settled``: a checkpoint file of the settled bed, loaded when it exists and holds this
     bed (shape, size, settling steps), else written after settling (settling the e = 4 bed
-    of 10240 particles takes many minutes; the timed steps are the same either way)."""
+    of 10240 particles takes many minutes; the timed steps are the same either way).
+    ``tile`` > 1 times tile x tile copies of the settled bed side by side (tile_bed)."""
     import numba
 
     from .io.checkpoint import read_checkpoint, write_checkpoint
@@ -122,6 +151,8 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
                 progress(done, settle, sim)
         if settled is not None:
             write_checkpoint(settled, sim, extra={"bench": np.array(tag)})
+    if tile > 1:
+        sim = tile_bed(sim, shape, side, tile)
     sim.run(warmup)
     stats0, timing0 = dict(sim.stats), dict(sim.timing)
     t0 = time.perf_counter()
@@ -157,6 +188,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "first_step_s": first_step,
         "settle_steps": settle,
+        "tile": tile,
         "kinetic_energy_J": sum(sim.kinetic_energy()),
         "lost_particles": sim.lost_particles,
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
@@ -202,7 +234,7 @@ def main_bed(args) -> int:
 
     rep = run_bed(args.shape, args.side, args.layers, args.threads, settle=args.settle, steps=args.steps,
                   warmup=args.warmup, second_process=not args.no_second_process, progress=progress,
-                  settled=args.settled)  # fmt: skip
+                  settled=args.settled, tile=args.tile)  # fmt: skip
     if args.json:
         print(json.dumps(rep))
     else:

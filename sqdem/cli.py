@@ -114,6 +114,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="FILE",
         help="checkpoint of the settled bed: loaded if it exists (and matches), else written after settling",
     )
+    p_bed.add_argument(
+        "--tile",
+        type=int,
+        default=1,
+        help="time TILE x TILE copies of the settled bed side by side (scaling runs; default 1)",
+    )
     p_bed.add_argument("--no-second-process", action="store_true", help="skip timing a second process's start")
     p_bed.add_argument("--json", action="store_true", help="print one JSON object")
     p_bed.add_argument("--quiet", action="store_true", help="no settling progress on stderr")

@@ -216,6 +216,10 @@ def _second_half(n, dt, v, f, mass, q, angmom, torque, inertia, omega):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _update_omega(i, q, angmom, inertia, omega):
+    if inertia[i, 0] == inertia[i, 1] == inertia[i, 2]:  # equal moments: omega = L / I, no rotation needed
+        for d in range(3):
+            omega[i, d] = angmom[i, d] / inertia[i, 0]
+        return
     q0, q1, q2, q3 = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
     wx, wy, wz = _omega_body(q0, q1, q2, q3, angmom[i, 0], angmom[i, 1], angmom[i, 2],
                              inertia[i, 0], inertia[i, 1], inertia[i, 2])  # fmt: skip
