@@ -115,9 +115,12 @@ class WallSet:
             particle, wall, record = particle[inside], wall[inside], record[inside]
         ids = store.array("id")[particle]
         keys = (ids.astype(np.int64) << 32) | wall
-        state = np.zeros((len(particle), 4))
-        hit, src = match_keys(self._keys, keys)
-        state[hit] = self._state[src]
+        if np.array_equal(keys, self._keys):  # the same contacts as last step (a resting bed): no matching
+            state = self._state
+        else:
+            state = np.zeros((len(particle), 4))
+            hit, src = match_keys(self._keys, keys)
+            state[hit] = self._state[src]
         force = np.empty(len(particle))
         overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
         refreshes = models.apply_wall_forces(
