@@ -38,6 +38,7 @@ def processor_grid(lengths, nprocs: int) -> tuple[int, int, int]:
     ties go to more cuts along x, then along y."""
     if int(nprocs) != nprocs or nprocs < 1:
         raise ValueError(f"nprocs = {nprocs!r} must be an integer >= 1")
+    nprocs = int(nprocs)
     lx, ly, lz = (float(v) for v in lengths)
     if not min(lx, ly, lz) > 0.0:
         raise ValueError(f"box lengths = {tuple(lengths)!r} must all be > 0")
@@ -50,7 +51,7 @@ def processor_grid(lengths, nprocs: int) -> tuple[int, int, int]:
                 continue
             pz = nprocs // (px * py)
             area = lx / px * ly / py + ly / py * lz / pz + lx / px * lz / pz
-            key = (round(area, 12), -px, -py)  # ties: cut x first, then y
+            key = (round(area / (lx * ly + ly * lz + lx * lz), 12), -px, -py)  # ties: cut x first, then y
             if best_key is None or key < best_key:
                 best, best_key = (px, py, pz), key
     return best
@@ -109,8 +110,9 @@ class _Swap:
 
 class MPIComm:
     """Ghost communication between the subdomains of ``decomposition`` over the
-    communicator ``comm`` (mpi4py); the interface of comm.SerialComm. ``bytes_sent``
-    counts the payload of the forward, reverse and border messages (tests read it)."""
+    communicator ``comm`` (mpi4py); borders/forward/reverse as comm.SerialComm (its
+    snapshot/restore are not here yet), plus exchange. ``bytes_sent`` counts the payload
+    of the border, forward, reverse and exchange messages (tests read it)."""
 
     def __init__(self, decomposition: Decomposition, comm) -> None:
         self.dec = decomposition
@@ -142,8 +144,9 @@ class MPIComm:
         self.swaps = []
         dec = self.dec
         for axis in range(3):
-            sub_len = dec.sub_hi[axis] - dec.sub_lo[axis]
-            if cutoff > sub_len and (dec.grid[axis] > 1 or dec.periodic[axis]):
+            # the same value on every rank (edges differ by ulps), so all ranks agree to raise
+            sub_len = dec.length[axis] / dec.grid[axis]
+            if cutoff > sub_len * (1.0 + 1e-12) and (dec.grid[axis] > 1 or dec.periodic[axis]):
                 raise ValueError(f"subdomain length along {'xyz'[axis]} = {sub_len:g} m is shorter than the ghost "
                                  f"cut-off {cutoff:g} m: use fewer processes along {'xyz'[axis]}")  # fmt: skip
             # rows selected before this axis's messages arrive (ghosts of earlier axes included)
@@ -201,6 +204,7 @@ class MPIComm:
         there (along an axis with one subdomain the domain's wrap does it, as serially).
         Particles must have moved less than one subdomain since the last exchange."""
         store.clear_ghosts()
+        self.swaps = []  # rows are renumbered below: the old swaps no longer apply
         dec = self.dec
         left = []
         for axis in range(3):

@@ -204,10 +204,10 @@ def _root(s, e):
 @njit(cache=True, error_model="numpy", inline="always")
 def _single_parts(mx, my, mz, e):
     """For e1 = e2 = e, where h = ||m||_q, q = e/(e-1), m = (a nx, b ny, c nz): returns
-    (h, (|m_k|/h)^(q-1) for k = x, y, z, h/max|m_k|). Three pow calls (none for e = 2)
-    instead of the nested norms' ten: with r_k = |m_k|/max|m|, t_k = r_k^(1/(e-1)) and
-    S = sum r_k t_k (= sum r_k^q, in [1, 3]), h = max|m| S^(1-1/e) and
-    (|m_k|/h)^(q-1) = t_k / S^(1/e)."""
+    (h, (|m_k|/h)^(q-1) for k = x, y, z, h/max|m_k|). Three pow calls (none for e = 2;
+    a fourth for S^(1/e) unless e is 2, 4 or 8) instead of the nested norms' ten: with
+    r_k = |m_k|/max|m|, t_k = r_k^(1/(e-1)) and S = sum r_k t_k (= sum r_k^q, in [1, 3]),
+    h = max|m| S^(1-1/e) and (|m_k|/h)^(q-1) = t_k / S^(1/e)."""
     ax, ay, az = abs(mx), abs(my), abs(mz)
     big = max(ax, ay, az)
     if big == 0.0:

@@ -403,8 +403,9 @@ PERSIST_KINK_VALUE_TOL = 1e-12
 #: ... taking up to this many plain Newton steps, each below PERSIST_MAX_STEP (rad)
 PERSIST_ITERATIONS = 3
 PERSIST_MAX_STEP = 1e-2
-#: every this many steps (staggered over the pairs) a touching pair takes the full path:
-#: box test, the alternative start along the boxes' axis of least overlap, Newton
+#: every this many steps (staggered over the pairs) a followed contact is also checked
+#: against the boxes' axis of least overlap (_better_axis: the box test and one g); where
+#: that axis gives a lower g (a switch of the deepest face or edge) the full solve runs
 VERIFY_INTERVAL = 8
 
 
@@ -412,14 +413,16 @@ VERIFY_INTERVAL = 8
 def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
     """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
     evaluation of g, the support points and the Hessians). Returns (status, Newton
-    evaluations, g, P_i, P_j relative to x_i, normal): TOUCHING with the values predicted
-    after the last step once a step is accepted (see PERSIST_STEP), SEPARATED (g(n) < 0:
-    a certificate), else APART (the caller solves from scratch). With ``kink_scaled``
-    the steps use the kink-preconditioned Hessian (they converge where the true one
-    overshoots, at the face normals of blocky shapes, but its quadratic model predicts
-    less well): an accepted step then reports the values evaluated before it, exact at
-    that normal and above the minimum by about the predicted decrease."""
+    evaluations, g, P_i, P_j relative to x_i, contact normal, next warm start): TOUCHING
+    with the values predicted after the last step once a step is accepted (see
+    PERSIST_STEP), SEPARATED (g(n) < 0: a certificate), else APART (the caller solves
+    from scratch). With ``kink_scaled`` the steps use the kink-preconditioned Hessian
+    (they converge where the true one overshoots, at the face normals of blocky shapes,
+    but its quadratic model predicts less well): an accepted step then reports the values
+    evaluated at the normal before it (exact there, above the minimum by about the
+    predicted decrease) and that normal, with the stepped one as the next warm start."""
     last_step2 = math.inf
+    it = 0
     for it in range(PERSIST_ITERATIONS):
         e1x, e1y, e1z, e2x, e2y, e2z = _tangent_basis(nx, ny, nz)
         hi, pix, piy, piz, a11, a12, a22 = _body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
@@ -428,7 +431,7 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         g = hi + hj - (nx * dx + ny * dy + nz * dz)
         pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
         if g < 0.0:
-            return SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz
+            return SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
         G1 = e1x * gx + e1y * gy + e1z * gz
         G2 = e2x * gx + e2y * gy + e2z * gz
@@ -448,26 +451,26 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         tol = (PERSIST_KINK_VALUE_TOL if kink_scaled else PERSIST_VALUE_TOL) * scale
         if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g:
             if kink_scaled:
-                return TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, mx, my, mz
+                return TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, mx, my, mz
             # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
             ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
             cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
             return (TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
                     piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
-                    pjz - cj1 * e1z - cj2 * e2z, mx, my, mz)  # fmt: skip
+                    pjz - cj1 * e1z - cj2 * e2z, mx, my, mz, mx, my, mz)  # fmt: skip
         if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
             # far from the last solution, or diverging (the overshoot of the true Hessian at
             # the face-normal kinks of blocky shapes): the full solve
             break
         last_step2 = step2
         nx, ny, nz = mx, my, mz
-    return APART, PERSIST_ITERATIONS, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz
+    return APART, it + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz, nx, ny, nz
 
 
 @njit(cache=True, error_model="numpy")
 def _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, g, scale):
     """Whether the separating axis of least overlap of the two oriented boxes gives a g
-    below ``g`` (m): then the contact is solved afresh from the best start."""
+    below ``g`` (m), or the boxes are apart: then the contact is solved afresh."""
     if _obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
         return True
     best = 0
@@ -499,19 +502,22 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
         hit, rejected = _sphere_contact(xi, xj, si[0], sj[0], out)
         return (TOUCHING if hit else APART), 0, False, False, rejected, False, out[1], out[2], out[3]
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
+    persisted = 0  # Newton evaluations spent following the contact before a full solve
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
         p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, False)
         if p[0] == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
             k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, True)
-            p = (k[0], p[1] + k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11])
+            p = (k[0], p[1] + k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13],
+                 k[14])  # fmt: skip
+        persisted = p[1]
         if p[0] == SEPARATED:
             return _separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
         # verification: the boxes' axis of least overlap must not give a lower g (a switch
-        # of the deepest face or edge, which Newton from last step's normal cannot see)
+        # of the deepest face or edge onto that axis, which following one minimum cannot see)
         if p[0] == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p[2], scale)):
             _fill(out, p[2], p[9], p[10], p[11], xi, p[3], p[4], p[5], p[6], p[7], p[8])
-            return TOUCHING, p[1], False, False, False, False, p[9], p[10], p[11]
+            return TOUCHING, p[1], False, False, False, False, p[12], p[13], p[14]
     if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
         nx, ny, nz = _normalized(warm[0], warm[1], warm[2])
         if _g_eval(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
@@ -542,10 +548,11 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
             g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
-        return _separated(out, nx, ny, nz), 0, False, False, False, False, nx, ny, nz
+        return _separated(out, nx, ny, nz), persisted, False, False, False, False, nx, ny, nz
     conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
         nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
+    iters += persisted
     fallback = False
     unconverged = False
     if conv == 0:
@@ -663,7 +670,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
     the full verification of persisting contacts (VERIFY_INTERVAL).
     counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
     n = pairs_i.shape[0]
-    per_pair = iterations.shape[0] > 0
+    per_pair = iterations.shape[0] >= n and flags.shape[0] >= n
     for c in prange(DETECT_CHUNKS):
         scratch = np.empty((15, 4))
         record = np.empty(13)
