@@ -35,6 +35,17 @@ def _check(si, qi, sj, xj, qj, depth, normal, failures, label):
     return None
 
 
+def _touching_bracket(si, qi, sj, qj, u, iterations, hi=None):
+    """(lo, hi) around the distance along the unit u at which j (orientation qj) starts to
+    touch i (at the origin, orientation qi): bisection on detect_contact from [0, hi]
+    (default: the sum of the bounding radii)."""
+    lo, hi = 0.0, si.bounding_radius + sj.bounding_radius if hi is None else hi
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+    return lo, hi
+
+
 @pytest.mark.skipif(not DATA.exists(), reason="run tests/data/make_contact_reference.py")
 def test_against_stored_reference(record_property):
     d = np.load(DATA)
@@ -68,10 +79,7 @@ def test_live_reference_random_pairs(rng):
         u = rng.standard_normal(3)
         u /= np.linalg.norm(u)
         # place j a little inside the touching distance along u
-        lo, hi = 0.0, si.bounding_radius + sj.bounding_radius
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+        _, hi = _touching_bracket(si, qi, sj, qj, u, 50)
         xj = u * (hi - rng.choice([-1, 1]) * 10 ** rng.uniform(-6, -2))
         depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
         _check(si, qi, sj, xj, qj, depth, normal, failures, f"live {k}")
@@ -206,10 +214,7 @@ def test_persisting_contact_matches_full_solve(rng, blockiness):
     qi, qj = random_quaternions(2, rng)
     u = rng.standard_normal(3)
     u /= np.linalg.norm(u)
-    lo, hi = 0.0, si.bounding_radius + sj.bounding_radius
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+    _, hi = _touching_bracket(si, qi, sj, qj, u, 60)
     xj = u * (hi - 1e-3)  # 1e-3 of the size deep
     velocity, spin = rng.standard_normal(3) * 1e-5, rng.standard_normal(3) * 1e-5  # per step: m, rad
     warm, kind = np.zeros(3), detect.WARM_NONE
@@ -259,10 +264,7 @@ def test_persisting_grazing_contact_never_reports_negative_overlap(rng):
         qi, qj = random_quaternions(2, rng)
         u = rng.standard_normal(3)
         u /= np.linalg.norm(u)
-        lo, hi = 0.0, 3.0
-        for _ in range(80):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if sqdem.detect_contact(si, np.zeros(3), qi, sj, u * mid, qj) else (lo, mid)
+        lo, _ = _touching_bracket(si, qi, sj, qj, u, 80, hi=3.0)
         xj = u * (lo - 1e-12)
         c = sqdem.detect_contact(si, np.zeros(3), qi, sj, xj, qj)
         assert c is not None and 0 < c.overlap < 1e-10

@@ -123,20 +123,10 @@ def _normalized(x, y, z):
 
 @njit(cache=True, error_model="numpy")
 def _body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
-    """(e1.H e1, e1.H e2, e2.H e2) of the world-frame Hessian of h at world direction n."""
-    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
-    u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e1x, e1y, e1z)
-    u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e2x, e2y, e2z)
-    r = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4], kink_scaled)
-    hxx, hyy, hzz, hxy, hxz, hyz = r[4], r[5], r[6], r[7], r[8], r[9]
-    # H u for u1, then dot products
-    h1x = hxx * u1x + hxy * u1y + hxz * u1z
-    h1y = hxy * u1x + hyy * u1y + hyz * u1z
-    h1z = hxz * u1x + hyz * u1y + hzz * u1z
-    h2x = hxx * u2x + hxy * u2y + hxz * u2z
-    h2y = hxy * u2x + hyy * u2y + hyz * u2z
-    h2z = hxz * u2x + hyz * u2y + hzz * u2z
-    return u1x * h1x + u1y * h1y + u1z * h1z, u1x * h2x + u1y * h2y + u1z * h2z, u2x * h2x + u2y * h2y + u2z * h2z
+    """(e1.H e1, e1.H e2, e2.H e2) of the world-frame Hessian of h at world direction n
+    (the tangent forms of _body_eval)."""
+    r = _body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    return r[4], r[5], r[6]
 
 
 @njit(cache=True, error_model="numpy")
