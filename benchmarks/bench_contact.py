@@ -64,7 +64,8 @@ def run_pairs(store, pi, pj, warm, valid):
         history, ok = warm.copy(), valid.copy()
         t0 = time.perf_counter()
         detect_pairs(m, pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
-                     store.full("bounding_radius"), history, ok, out, touching, iters, flags, counts, 0)  # fmt: skip
+                     store.full("bounding_radius"), history, ok, out, touching, iters, flags, counts, 0,
+                     np.empty(0, dtype=np.int64))  # fmt: skip
         return time.perf_counter() - t0
 
     kernel()  # compile / warm caches

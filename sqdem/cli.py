@@ -149,7 +149,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             print(plot_thermo(args.dir, args.output or str(Path(args.dir) / "thermo.png")))
     except (ValueError, ImportError) as exc:  # CaseError and InsertionError are ValueErrors
-        print(f"sqdem: error: {exc}", file=sys.stderr)
+        from .mpi import launched_rank
+
+        if launched_rank() == 0:  # under mpiexec every rank meets the same error: one line
+            print(f"sqdem: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sqdem: interrupted (the latest checkpoint is kept; continue with --resume)", file=sys.stderr)
@@ -167,14 +170,18 @@ def _run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     if args.check:
         sim = build(case)
-        print(f"{args.case}: valid; {sim.n_particles} particles inserted, {case.steps} steps of {sim.dt:g} s")
+        n = sim.n_particles
+        if sim.comm.rank == 0:
+            print(f"{args.case}: valid; {n} particles inserted, {case.steps} steps of {sim.dt:g} s")
         return 0
     if args.steps is not None and args.steps < 0:
         raise ValueError(f"--steps = {args.steps} is out of range: it must be >= 0")
     progress = False if args.quiet else None  # None: a bar when attached to a terminal
     runner = Runner(case, args.out, resume=args.resume, stop_step=args.steps, progress=progress, quiet=args.quiet)
     runner.run()
-    print(f"{runner.out_dir}: step {runner.sim.step} of {case.steps}, {runner.sim.n_particles} particles")
+    n = runner.sim.n_particles
+    if runner.rank == 0:
+        print(f"{runner.out_dir}: step {runner.sim.step} of {case.steps}, {n} particles")
     return 0
 
 

@@ -74,6 +74,36 @@ class SerialComm:
             f[sw.ghost_rows] = 0.0
             torque[sw.ghost_rows] = 0.0
 
+    # -- the one-rank collectives of an MPI run (sqdem.mpi.MPIComm) ------------------------------
+    rank, size = 0, 1
+
+    def exchange(self, store, tables=()) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Nothing migrates within one process (the domain wraps periodic positions)."""
+        store.clear_ghosts()
+        self.swaps = []
+        return list(tables)
+
+    def owns(self, x: np.ndarray) -> np.ndarray:
+        return np.ones(len(x), dtype=np.bool_)
+
+    def sum(self, value):
+        return value
+
+    def max(self, value):
+        return value
+
+    def any(self, flag) -> bool:
+        return bool(flag)
+
+    def allgather(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return dict(arrays)
+
+    def gather(self, arrays: dict[str, np.ndarray], root: int = 0) -> dict[str, np.ndarray]:
+        return dict(arrays)
+
+    def counts(self, n_local: int) -> np.ndarray:
+        return np.array([n_local], dtype=np.int64)
+
     def snapshot(self) -> dict[str, np.ndarray]:
         """The ghost swaps (for checkpoints): their source rows, shifts and first rows."""
         sizes = np.array([len(sw.rows) for sw in self.swaps], dtype=np.int64)

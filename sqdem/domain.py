@@ -58,6 +58,13 @@ class Domain:
                 dx[..., d] -= self.length[d] * np.round(dx[..., d] / self.length[d])
         return dx
 
+    def wrapped(self, x: np.ndarray) -> np.ndarray:
+        """A copy of positions (n, 3) m with the periodic coordinates wrapped into the box
+        (the same arithmetic as :meth:`enforce`)."""
+        x = np.array(x, dtype=float, order="C").reshape(-1, 3)
+        _wrap_and_flag(len(x), len(x), x, self.lo, self.length, self.periodic, np.empty(len(x), dtype=np.bool_))
+        return x
+
     def enforce(self, store) -> np.ndarray:
         """Wrap periodic coordinates of local particles into the box; return the local
         indices of particles outside it along a non-periodic axis."""

@@ -608,6 +608,7 @@ class _Placer:
             m, rows_i.astype(np.int64), rows_j.astype(np.int64), self.x, self.q, self.semi, self.blk, self.rad,
             np.zeros((m, 3)), np.zeros(m, dtype=np.int8), np.empty((m, 7)), touching, np.empty(m, dtype=np.int32),
             np.empty(m, dtype=np.int8), np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64), 0,
+            np.empty(0, dtype=np.int64),
         )  # fmt: skip
         return touching
 

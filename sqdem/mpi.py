@@ -27,9 +27,73 @@ docs/algorithms.md.
 
 from __future__ import annotations
 
+import logging
+import os
 from dataclasses import dataclass
 
 import numpy as np
+
+from .comm import SerialComm
+
+#: environment variables in which mpiexec (MPICH / Hydra, Open MPI, PMIx) gives the number of processes
+_SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE")
+
+
+def launched_rank() -> int:
+    """This process's rank as mpiexec gave it (0 outside mpiexec), from the environment."""
+    for name in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        value = os.environ.get(name, "")
+        if value.isdigit():
+            return int(value)
+    return 0
+
+
+def launched_processes() -> int:
+    """The number of processes mpiexec started (1 outside mpiexec), read from the
+    environment, without importing mpi4py (which would initialise MPI)."""
+    for name in _SIZE_VARIABLES:
+        value = os.environ.get(name, "")
+        if value.isdigit():
+            return int(value)
+    return 1
+
+
+class _RankZeroOnly(logging.Filter):
+    """On ranks other than 0, pass errors only (every rank runs the same script: their
+    warnings and progress would repeat rank 0's; the thermo sums every rank's counts)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.ERROR
+
+
+def make_comm(domain, comm=None, grid=None):
+    """The communication layer of a simulation over ``domain``: comm.SerialComm in one
+    process, else an :class:`MPIComm` over ``comm`` (an mpi4py communicator; default
+    MPI.COMM_WORLD when the script runs under ``mpiexec -n P`` with P > 1) on ``grid``
+    (px, py, pz) subdomains (default :func:`processor_grid`)."""
+    if comm is None:
+        if launched_processes() <= 1:
+            if grid is not None and tuple(int(g) for g in grid) != (1, 1, 1):
+                raise ValueError(f"processor_grid = {tuple(grid)!r} needs {int(np.prod(grid))} MPI processes; this "
+                                 "is one process (run it under mpiexec -n P)")  # fmt: skip
+            return SerialComm(domain)
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD
+    size = comm.Get_size()
+    if grid is None:
+        grid = processor_grid(domain.length, size)
+    grid = tuple(int(g) for g in grid)
+    if len(grid) != 3 or min(grid) < 1 or int(np.prod(grid)) != size:
+        raise ValueError(f"processor_grid = {grid!r} must be three integers >= 1 whose product is the number of MPI "
+                         f"processes, {size}")  # fmt: skip
+    if size == 1:
+        return SerialComm(domain)
+    if comm.Get_rank() > 0:
+        log = logging.getLogger("sqdem")
+        if not any(isinstance(f, _RankZeroOnly) for f in log.filters):
+            log.addFilter(_RankZeroOnly())
+    return MPIComm(Decomposition(domain.lo, domain.hi, domain.periodic, grid, comm.Get_rank()), comm)
 
 
 def processor_grid(lengths, nprocs: int) -> tuple[int, int, int]:
@@ -61,7 +125,7 @@ class Decomposition:
     """The subdomain of ``rank`` in a ``grid`` over the box [lo, hi) (m). Ranks are
     numbered with z fastest: rank = (ix py + iy) pz + iz."""
 
-    def __init__(self, lo, hi, periodic, grid, rank: int) -> None:
+    def __init__(self, lo, hi, periodic, grid, rank: int, edges=None) -> None:
         self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         self.periodic = tuple(bool(p) for p in periodic)
         self.grid = tuple(int(g) for g in grid)
@@ -70,11 +134,27 @@ class Decomposition:
         self.rank = int(rank)
         self.coords = np.array(np.unravel_index(self.rank, self.grid))
         self.length = self.hi - self.lo
-        edges = [self.lo[d] + self.length[d] * np.arange(self.grid[d] + 1) / self.grid[d] for d in range(3)]
-        edges = [np.concatenate([e[:-1], [self.hi[d]]]) for d, e in enumerate(edges)]  # exact outer faces
+        if edges is None:  # equal slabs
+            edges = [self.lo[d] + self.length[d] * np.arange(self.grid[d] + 1) / self.grid[d] for d in range(3)]
+        self.set_edges(edges)
+
+    def set_edges(self, edges) -> None:
+        """Slab boundaries (m) along each axis: ``grid[d] + 1`` increasing values from lo to
+        hi (the outer two are set to the box's faces exactly)."""
+        edges = [np.asarray(e, dtype=float).copy() for e in edges]
+        for d, e in enumerate(edges):
+            if e.shape != (self.grid[d] + 1,):
+                raise ValueError(f"edges along {'xyz'[d]} must have {self.grid[d] + 1} values; got {e.shape}")
+            e[0], e[-1] = self.lo[d], self.hi[d]
+            if np.any(np.diff(e) <= 0.0):
+                raise ValueError(f"edges along {'xyz'[d]} = {e.tolist()} must increase")
         self.edges = edges
         self.sub_lo = np.array([edges[d][self.coords[d]] for d in range(3)])
         self.sub_hi = np.array([edges[d][self.coords[d] + 1] for d in range(3)])
+
+    def min_slab(self, axis: int) -> float:
+        """The thinnest slab along ``axis`` (m); the same on every rank."""
+        return float(np.min(np.diff(self.edges[axis])))
 
     def neighbor(self, axis: int, direction: int) -> tuple[int, float]:
         """(rank, shift (m)) of the neighbour below (direction -1) or above (+1) along
@@ -145,8 +225,13 @@ class MPIComm:
         dec = self.dec
         for axis in range(3):
             # the same value on every rank (edges differ by ulps), so all ranks agree to raise
-            sub_len = dec.length[axis] / dec.grid[axis]
-            if cutoff > sub_len * (1.0 + 1e-12) and (dec.grid[axis] > 1 or dec.periodic[axis]):
+            sub_len = dec.min_slab(axis)
+            if dec.grid[axis] == 1 and dec.periodic[axis] and 2.0 * cutoff > sub_len * (1.0 + 1e-12):
+                raise ValueError(
+                    f"box length along {'xyz'[axis]} = {sub_len:g} m is too short for a periodic axis: it must be at "
+                    f"least twice the neighbour cut-off (largest bounding diameter + skin = {cutoff:g} m)"
+                )
+            if cutoff > sub_len * (1.0 + 1e-12) and dec.grid[axis] > 1:
                 raise ValueError(f"subdomain length along {'xyz'[axis]} = {sub_len:g} m is shorter than the ghost "
                                  f"cut-off {cutoff:g} m: use fewer processes along {'xyz'[axis]}")  # fmt: skip
             # rows selected before this axis's messages arrive (ghosts of earlier axes included)
@@ -197,42 +282,161 @@ class MPIComm:
             f[ghost_rows] = 0.0
             torque[ghost_rows] = 0.0
 
-    def exchange(self, store) -> np.ndarray:
-        """Migrate the local particles outside this subdomain to their neighbours, axis by
-        axis; returns the ids that left. Call it before the positions are wrapped into
-        the box: a particle that crosses a periodic face to another rank gets its +-L
-        there (along an axis with one subdomain the domain's wrap does it, as serially).
-        Particles must have moved less than one subdomain since the last exchange."""
+    def exchange(self, store, tables=()) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Migrate the local particles outside this subdomain to the ranks that own them,
+        with every field, hop by hop along x, then y, then z (repeated while any particle
+        is still more than one subdomain away, as after a rebalancing).
+
+        ``tables`` are per-particle rows that travel with their particle: pairs of (keys
+        int64 (k,), rows float64 (k, w)); a row goes with the particle whose id is
+        ``key >> 32`` (contact histories keyed by ``(lower id << 32) | other``). Returns the
+        tables after migration (rows kept, then rows received).
+
+        Call it before the positions are wrapped into the box: a particle that crosses a
+        periodic face to another rank gets its +-L there (along an axis with one subdomain
+        the domain's wrap does it, as serially)."""
         store.clear_ghosts()
         self.swaps = []  # rows are renumbered below: the old swaps no longer apply
         dec = self.dec
-        left = []
+        tables = [(np.asarray(k, dtype=np.int64), np.asarray(r, dtype=np.float64)) for k, r in tables]
+        layout = store._layout(tuple(store._schema))
+        width = sum(comp for _, _, comp in layout)
+        x_column = next(col for name, col, _ in layout if name == "x")
         for axis in range(3):
             if dec.grid[axis] == 1:
                 continue
-            x = store.array("x")[:, axis]
-            layout = store._layout(tuple(store._schema))
-            width = sum(comp for _, _, comp in layout)
-            x_column = next(col for name, col, _ in layout if name == "x")
-            outgoing = []
-            for direction in (-1, 1):
-                rows = np.flatnonzero(x < dec.sub_lo[axis]) if direction < 0 else np.flatnonzero(x >= dec.sub_hi[axis])
-                to_rank, shift = dec.neighbor(axis, direction)
-                if to_rank < 0:
-                    rows = np.empty(0, dtype=np.int64)  # beyond a wall face: the domain removes them
-                outgoing.append((rows, to_rank, shift))
-            packs = []
-            for rows, _to_rank, shift in outgoing:
-                buf = store.pack_exchange(rows)
-                if len(rows):
+            while True:
+                x = store.array("x")[:, axis]
+                moving = []
+                for rows, direction in ((np.flatnonzero(x < dec.sub_lo[axis]), -1),
+                                        (np.flatnonzero(x >= dec.sub_hi[axis]), 1)):  # fmt: skip
+                    to_rank, shift = dec.neighbor(axis, direction)
+                    # beyond a wall face nothing is sent: the domain removes them as lost
+                    moving.append((rows if to_rank >= 0 else rows[:0], to_rank, shift, direction))
+                if not self.any(len(moving[0][0]) + len(moving[1][0])):
+                    break
+                ids = store.array("id")
+                outgoing = []
+                for rows, to_rank, shift, direction in moving:
+                    buf = store.pack_exchange(rows)
                     buf[:, x_column + axis] += shift
-                packs.append(buf)
-            gone = np.concatenate([o[0] for o in outgoing])
-            left.append(store.array("id")[gone].copy())
-            store.remove(gone)
-            for (_, to_rank, _), buf, direction in zip(outgoing, packs, (-1, 1), strict=True):
-                from_rank, _ = dec.neighbor(axis, -direction)
-                recv = self._sendrecv(buf, to_rank, from_rank, width, "exchange")
-                if len(recv):
-                    store.unpack_exchange(recv)
-        return np.concatenate(left) if left else np.empty(0, dtype=np.int64)
+                    attached = []
+                    for keys, data in tables:
+                        go = np.isin(keys >> 32, ids[rows])
+                        attached.append(np.column_stack([keys[go].view(np.float64), data[go]]))
+                    outgoing.append((rows, to_rank, direction, buf, attached))
+                gone = np.concatenate([o[0] for o in outgoing])
+                if len(gone):
+                    for t, (keys, data) in enumerate(tables):
+                        stay = ~np.isin(keys >> 32, ids[gone])
+                        tables[t] = (keys[stay], data[stay])
+                    store.remove(gone)
+                for _, to_rank, direction, buf, attached in outgoing:
+                    from_rank, _ = dec.neighbor(axis, -direction)
+                    recv = self._sendrecv(buf, to_rank, from_rank, width, "exchange")
+                    if len(recv):
+                        store.unpack_exchange(recv)
+                    for t, rows in enumerate(attached):
+                        got = self._sendrecv(rows, to_rank, from_rank, rows.shape[1], "exchange")
+                        if len(got):
+                            keys, data = tables[t]
+                            tables[t] = (np.concatenate([keys, np.ascontiguousarray(got[:, 0]).view(np.int64)]),
+                                         np.concatenate([data, got[:, 1:]]))  # fmt: skip
+        return tables
+
+    def rebalance(self, store, min_width: float, bins: int = 4096) -> bool:
+        """Move the slab boundaries along each cut axis to the quantiles of the particles'
+        coordinates (so that every slab holds an equal share; a 3-d grid of independently
+        balanced slabs), keeping every slab at least ``min_width`` (m) wide (the ghost
+        cut-off). Collective; the particles then migrate at the next :meth:`exchange`.
+        Returns whether any boundary moved."""
+        from mpi4py import MPI
+
+        dec = self.dec
+        x = store.array("x")
+        edges = [e.copy() for e in dec.edges]
+        for d in range(3):
+            p = dec.grid[d]
+            if p == 1:
+                continue
+            lo, hi = dec.lo[d], dec.hi[d]
+            counts = np.histogram(np.clip(x[:, d], lo, hi), bins=bins, range=(lo, hi))[0].astype(np.int64)
+            self.comm.Allreduce(MPI.IN_PLACE, counts, op=MPI.SUM)
+            if hi - lo < p * min_width or counts.sum() == 0:
+                continue  # no room to move them: keep the slabs
+            cumulative = np.concatenate([[0], np.cumsum(counts)]).astype(float)
+            grid_x = np.linspace(lo, hi, bins + 1)
+            keep = np.concatenate([[True], np.diff(cumulative) > 0])  # np.interp wants increasing abscissae
+            e = np.interp(cumulative[-1] * np.arange(p + 1) / p, cumulative[keep], grid_x[keep])
+            e[0], e[-1] = lo, hi
+            for k in range(1, p):  # at least min_width apart: push up, then pull down from the top
+                e[k] = max(e[k], e[k - 1] + min_width)
+            for k in range(p - 1, 0, -1):
+                e[k] = min(e[k], e[k + 1] - min_width)
+            edges[d] = e
+        moved = any(not np.array_equal(a, b) for a, b in zip(edges, dec.edges, strict=True))
+        dec.set_edges(edges)
+        return moved
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """No swaps: an MPI checkpoint holds no ghosts (Simulation.snapshot)."""
+        return {"sizes": np.empty(0, dtype=np.int64), "first": np.empty(0, dtype=np.int64),
+                "rows": np.empty(0, dtype=np.int64), "shift": np.empty((0, 3))}  # fmt: skip
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        self.swaps = []  # rebuilt by the first re-neighbouring
+
+    # -- collectives (SerialComm has the one-rank versions) ------------------------------------
+    @property
+    def rank(self) -> int:
+        return self.dec.rank
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.dec.grid))
+
+    def owns(self, x: np.ndarray) -> np.ndarray:
+        """Whether this rank owns each position (n, 3) m (wrapped into periodic boxes)."""
+        return self.dec.owner(x) == self.dec.rank
+
+    def sum(self, value):
+        from mpi4py import MPI
+
+        return self.comm.allreduce(value, op=MPI.SUM)
+
+    def max(self, value):
+        from mpi4py import MPI
+
+        return self.comm.allreduce(value, op=MPI.MAX)
+
+    def any(self, flag) -> bool:
+        from mpi4py import MPI
+
+        return bool(self.comm.allreduce(bool(flag), op=MPI.LOR))
+
+    def allgather(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Every rank's rows of each array, concatenated in rank order, on every rank."""
+        return {name: self._gatherv(a, root=None) for name, a in arrays.items()}
+
+    def gather(self, arrays: dict[str, np.ndarray], root: int = 0) -> dict[str, np.ndarray] | None:
+        """As allgather, but only ``root`` receives (others get None)."""
+        out = {name: self._gatherv(a, root=root) for name, a in arrays.items()}
+        return out if self.rank == root else None
+
+    def _gatherv(self, a: np.ndarray, root: int | None) -> np.ndarray | None:
+        a = np.ascontiguousarray(a)
+        row = int(np.prod(a.shape[1:])) if a.ndim > 1 else 1
+        counts = np.array(self.comm.allgather(a.shape[0] * row), dtype=np.int64)
+        if root is not None and self.rank != root:
+            self.comm.Gatherv(a, None, root=root)
+            return None
+        out = np.empty((int(counts.sum()) // max(row, 1), *a.shape[1:]), dtype=a.dtype)
+        if root is None:
+            self.comm.Allgatherv(a, (out, counts))
+        else:
+            self.comm.Gatherv(a, (out, counts), root=root)
+        return out
+
+    def counts(self, n_local: int) -> np.ndarray:
+        """Every rank's local particle count."""
+        return np.array(self.comm.allgather(int(n_local)), dtype=np.int64)

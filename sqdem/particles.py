@@ -194,11 +194,14 @@ class ParticleStore:
         angular_velocities=None,
         type_id: int = 0,
         material: int = 0,
+        select=None,
     ) -> np.ndarray:
         """Append local particles of one shape; returns their new ids.
 
         positions (n, 3) m; orientations (n, 4) unit quaternions (default identity);
         velocities (n, 3) m/s; angular_velocities (n, 3) rad/s in the world frame.
+        ``select`` (MPI runs): a function of the validated positions returning which rows
+        this process keeps; all n rows get ids (the same on every rank) and all are returned.
         """
         if self.n_ghost:
             raise RuntimeError("clear ghosts before adding local particles")
@@ -212,6 +215,12 @@ class ParticleStore:
         quat = quat / norms[:, None]
         vel = _rows(velocities, 3, "velocities", n)
         omg = _rows(angular_velocities, 3, "angular_velocities", n)
+        all_ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
+        kept_ids = all_ids
+        if select is not None:
+            keep = np.asarray(select(pos), dtype=bool)
+            pos, quat, vel, omg, kept_ids = pos[keep], quat[keep], vel[keep], omg[keep], all_ids[keep]
+        n = len(kept_ids)
 
         mass = shape.mass(density)
         inertia = shape.inertia(density)
@@ -221,9 +230,8 @@ class ParticleStore:
 
         lo, hi = self.n_local, self.n_local + n
         self._reserve(hi)
-        ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
         d = self._data
-        d["id"][lo:hi] = ids
+        d["id"][lo:hi] = kept_ids
         d["type"][lo:hi] = type_id
         d["material"][lo:hi] = material
         d["x"][lo:hi] = pos
@@ -242,8 +250,8 @@ class ParticleStore:
         for name in self._schema.keys() - _CORE_FIELDS.keys():
             d[name][lo:hi] = 0
         self.n_local = hi
-        self.next_id += n
-        return ids
+        self.next_id += len(all_ids)
+        return all_ids
 
     def remove(self, local_indices) -> np.ndarray:
         """Remove local particles (order of the rest kept); returns the removed ids."""
@@ -387,11 +395,13 @@ class ParticleStore:
     unpack_restart = unpack_exchange
 
     # -- checkpoints ---------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, np.ndarray]:
+    def snapshot(self, ghosts: bool = True) -> dict[str, np.ndarray]:
         """Every field over locals and ghosts (exact dtypes) plus the counters: what a
-        checkpoint needs to continue bit-identically (registered extra fields included)."""
-        out = {f"field.{name}": arr[: self.n_total].copy() for name, arr in self._data.items()}
-        out["counts"] = np.array([self.n_local, self.n_ghost, self.next_id], dtype=np.int64)
+        checkpoint needs to continue bit-identically (registered extra fields included);
+        locals only without ``ghosts``."""
+        n = self.n_total if ghosts else self.n_local
+        out = {f"field.{name}": arr[:n].copy() for name, arr in self._data.items()}
+        out["counts"] = np.array([self.n_local, self.n_ghost if ghosts else 0, self.next_id], dtype=np.int64)
         return out
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:

@@ -23,12 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import forces, integrate
-from .comm import SerialComm
 from .contact import models
 from .contact.detect import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
 from .contact.history import PairHistory
 from .domain import Domain
 from .material import Material
+from .mpi import make_comm
 from .neighbor import NeighborList
 from .particles import ParticleStore
 from .rotation import rotation_matrix
@@ -149,6 +149,22 @@ class Simulation:
         "liggghts" (LIGGGHTS' closed-form damping coefficient).
     normal_model : "hertz" (default) or "hooke" (linear spring, LIGGGHTS' hooke: the
         stiffness whose maximum overlap at ``hooke_velocity`` (m/s, > 0) equals Hertz's).
+    processor_grid : (px, py, pz) subdomains of an MPI run (default: the grid of least
+        subdomain surface for the number of processes); see sqdem.mpi.
+    rebalance_threshold : in an MPI run, at a re-neighbouring where the most loaded rank
+        holds more than this times the mean number of particles (> 1), the slab boundaries
+        move to equal shares (sqdem.mpi.MPIComm.rebalance); 0 never rebalances.
+    comm : the mpi4py communicator to run on (default: MPI.COMM_WORLD when started by
+        ``mpiexec -n P`` with P > 1, else one process).
+    debug_checks : at every re-neighbouring, check that every particle is owned by
+        exactly one rank, the one whose subdomain holds it, and none went missing
+        (RuntimeError otherwise); costs a gather of all ids.
+
+    Under MPI the same script runs on every rank: the set-up methods take the same global
+    arguments everywhere and each rank keeps the particles in its subdomain; ``run``,
+    ``state``, ``frame``, ``kinetic_energy``, ``n_particles``, ``totals`` and
+    ``max_overlap_ratio`` are collective (every rank must call them) and return global
+    values.
     """
 
     def __init__(
@@ -163,6 +179,10 @@ class Simulation:
         damping: str = "calibrated",
         normal_model: str = "hertz",
         hooke_velocity: float = 1.0,
+        processor_grid: Sequence[int] | None = None,
+        rebalance_threshold: float = 1.2,
+        comm=None,
+        debug_checks: bool = False,
     ) -> None:
         if len(box) != 2:
             raise ValueError(f"box = {box!r} must be ((x0, y0, z0), (x1, y1, z1))")
@@ -197,7 +217,16 @@ class Simulation:
         self._skin = neighbor_skin
         self._skin_from_particles: float | None = None
         self.neighbor: NeighborList | None = None
-        self.comm = SerialComm(self.domain)
+        rebalance_threshold = float(rebalance_threshold)
+        if not (rebalance_threshold == 0.0 or 1.0 < rebalance_threshold < math.inf):
+            raise ValueError(f"rebalance_threshold = {rebalance_threshold!r} is out of range: it must be > 1 (or 0: "
+                             "never rebalance)")  # fmt: skip
+        self.rebalance_threshold = rebalance_threshold
+        self.processor_grid = None if processor_grid is None else tuple(int(g) for g in processor_grid)
+        self.comm = make_comm(self.domain, comm, self.processor_grid)
+        self.rebalances = 0
+        self.debug_checks = bool(debug_checks)
+        self._cutoff = 0.0  # the ghost cut-off of the last re-neighbouring (m)
         # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
         self.history = PairHistory(7, scalar_columns=(6,))
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
@@ -257,8 +286,9 @@ class Simulation:
         if shape not in self.shapes:
             self.shapes.append(shape)
         self.store.clear_ghosts()
+        select = None if self.comm.size == 1 else (lambda x: self.comm.owns(self.domain.wrapped(x)))
         ids = self.store.add(shape, material.density, positions, orientations, velocities, angular_velocities,
-                             type_id=self.shapes.index(shape), material=mat)  # fmt: skip
+                             type_id=self.shapes.index(shape), material=mat, select=select)  # fmt: skip
         self._remove_lost()
         self._forces_current = False
         self._ready = False
@@ -395,7 +425,7 @@ class Simulation:
             t0 = clock()
             integrate.first_half(self.store, self.dt, self._scheme)
             t1 = clock()
-            if self.neighbor.needs_rebuild(self.store):
+            if self.comm.any(self.neighbor.needs_rebuild(self.store)):
                 self._reneighbor()
                 t["neighbor"] += clock() - t1
             else:
@@ -422,8 +452,7 @@ class Simulation:
         job.last_step = self.step
         self.store.clear_ghosts()
         self._ready = False
-        types = self.store.array("type")
-        new = job.pour.insert(self.time, existing=(self.store.array("x"), self.store.array("q"), (self.shapes, types)))
+        new = job.pour.insert(self.time, existing=self.existing_particles())
         for k in np.unique(new.template):
             rows = new.template == k
             shape = job.pour.templates[k]
@@ -433,22 +462,40 @@ class Simulation:
         if job.pour.deficit:
             log.info("step %d: the pour region is full; %d particle(s) owed", self.step, job.pour.deficit)
 
+    def existing_particles(self) -> tuple[np.ndarray, np.ndarray, tuple[list[Superquadric], np.ndarray]]:
+        """(positions (n, 3) m, orientations (n, 4), (shapes, shape index per particle)) of
+        all particles, as sqdem.insert takes them to avoid overlaps; collective under MPI,
+        where every rank then inserts the same new particles (the same seed and the same
+        existing ones, ordered by id) and keeps its share."""
+        s = self.store
+        if self.comm.size == 1:
+            return s.array("x"), s.array("q"), (self.shapes, s.array("type"))
+        rows = self.comm.allgather({"id": s.array("id"), "x": s.array("x"), "q": s.array("q"), "type": s.array("type")})
+        order = np.argsort(rows["id"], kind="stable")
+        return rows["x"][order], rows["q"][order], (self.shapes, rows["type"][order])
+
     def _reneighbor(self) -> None:
         """Exchange (periodic wrap, lost particles), borders (ghosts), pair list."""
         self.store.clear_ghosts()
+        if self.comm.size > 1:
+            self._migrate()
         self._remove_lost()
+        if self.debug_checks:
+            self._check_ownership()
         radius = self.store.array("bounding_radius")
-        r_max = float(radius.max()) if len(radius) else 0.0
+        r_max = self.comm.max(float(radius.max()) if len(radius) else 0.0)
         if r_max > 0.0 and self.store.n_local > self.SORT_MIN_PARTICLES:
             self._sort_by_cell(2.0 * r_max)
         if r_max > 0.0 and (self.neighbor is None or self._skin_from_particles is None):
             # the skin is fixed by the first particles (0.3 x their largest bounding radius)
-            self._skin_from_particles = self._skin if self._skin is not None else 0.3 * r_max
+            if self._skin_from_particles is None:
+                self._skin_from_particles = self._skin if self._skin is not None else 0.3 * r_max
             self.neighbor = NeighborList(self._skin_from_particles)
         elif self.neighbor is None:
             self.neighbor = NeighborList(1.0)  # no particles yet: an empty list until some arrive
         skin = self.neighbor.skin if r_max > 0.0 else 0.0
-        self.comm.borders(self.store, 2.0 * r_max + skin)
+        self._cutoff = 2.0 * r_max + skin
+        self.comm.borders(self.store, self._cutoff)
         self.neighbor.build(self.store)
         ids = self.store.array("id", ghosts=True)
         self.history.rebuild(ids[self.neighbor.pairs_i], ids[self.neighbor.pairs_j])
@@ -456,6 +503,53 @@ class Simulation:
         self._update_volume_radii()
         self.stats["neighbor_builds"] += 1
         self._ready = True
+
+    #: rebalance only when the most loaded rank holds at least this many particles above the mean
+    REBALANCE_MIN_EXCESS = 16
+
+    def _migrate(self) -> None:
+        """MPI: particles that left their subdomain move to the rank that owns them, with
+        the contact histories they own (a pair's by its lower id, a wall contact's by its
+        particle); first, when the load is uneven, the slab boundaries move (rebalance)."""
+        counts = self.comm.counts(self.store.n_local)
+        excess = counts.max() - counts.mean()
+        if (self.rebalance_threshold and self._cutoff > 0.0 and excess >= self.REBALANCE_MIN_EXCESS
+                and counts.max() > self.rebalance_threshold * counts.mean()):  # fmt: skip
+            if self.comm.rebalance(self.store, self._cutoff * (1.0 + 1e-9)):
+                self.rebalances += 1
+        tables = self.comm.exchange(self.store, [self.history.table(), self.walls.table()])
+        self.history.set_table(*tables[0])
+        self.walls.set_table(*tables[1])
+
+    def _keep_owned(self) -> None:
+        """MPI restore: drop the ghosts, the particles other ranks own and the contact
+        state that belongs to them."""
+        s = self.store
+        s.clear_ghosts()
+        s.remove(np.flatnonzero(~self.comm.owns(self.domain.wrapped(s.array("x")))))
+        ids = s.array("id")
+        for part in (self.history, self.walls):
+            keys, rows = part.table()
+            mine = np.isin(keys >> 32, ids)
+            part.set_table(keys[mine], rows[mine])
+
+    def _check_ownership(self) -> None:
+        """Every particle inserted and not lost is owned by exactly one rank, the one whose
+        subdomain holds it (debug_checks)."""
+        s = self.store
+        ids = self.comm.allgather({"ids": s.array("id")})["ids"]
+        misplaced = int(self.comm.sum(int(np.count_nonzero(~self.comm.owns(s.array("x"))))))
+        inserted = self._inserted_ids()
+        unique, counts = np.unique(ids, return_counts=True)
+        missing = np.setdiff1d(inserted, unique)
+        if len(unique) != len(ids) or len(missing) or len(unique) != len(inserted) or misplaced:
+            raise RuntimeError(f"step {self.step}: particle ownership broken: duplicated ids "
+                               f"{unique[counts > 1][:10].tolist()}, missing ids {missing[:10].tolist()}, "
+                               f"{misplaced} particle(s) outside their rank's subdomain")  # fmt: skip
+
+    def _inserted_ids(self) -> np.ndarray:
+        """The ids that should exist: every id given out, less the lost ones."""
+        return np.setdiff1d(np.arange(self.store.next_id), np.asarray(self.lost_ids, dtype=np.int64))
 
     def _update_volume_radii(self) -> None:
         """Volume-equivalent radii (m) of locals and ghosts; rows change only when the
@@ -510,7 +604,7 @@ class Simulation:
             m, nb = len(c["overlap"]), self.neighbor
             force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
             args = (c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
-                    self.history.data[:, 3:], self._spring_dt, self.step)  # fmt: skip
+                    self.history.data[:, 3:], self._spring_dt, self.step, self.history.keys)  # fmt: skip
             # race-free in parallel: per-pair results, then gathered per particle in pair order
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
             buf, touching = self._pair_buffers
@@ -540,7 +634,7 @@ class Simulation:
         detect_pairs(
             n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
             s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, *no_per_pair, counts,
-            self.step,
+            self.step, self.history.keys,
         )  # fmt: skip
         contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))
         st = self.stats
@@ -564,8 +658,10 @@ class Simulation:
 
     def _remove_lost(self) -> None:
         lost = self.domain.enforce(self.store)
-        if lost.size:
-            ids = self.store.remove(lost)
+        ids = self.store.remove(lost) if lost.size else np.empty(0, dtype=np.int64)
+        if self.comm.size > 1 and self.comm.sum(len(ids)):  # every rank counts every rank's losses
+            ids = np.sort(self.comm.allgather({"ids": ids})["ids"])
+        if ids.size:
             self.lost_particles += len(ids)
             self.lost_ids.extend(int(i) for i in ids)
             first = self.lost_particles == len(ids)
@@ -615,17 +711,32 @@ class Simulation:
     def snapshot(self) -> dict[str, np.ndarray]:
         """Everything needed to continue this run bit-identically, as named arrays (no
         Python objects): particles and ghosts, ghost swaps, pair list, pair and wall
-        contact state, shapes, materials, walls, pair overrides, counters and statistics."""
+        contact state, shapes, materials, walls, pair overrides, counters and statistics.
+
+        Under MPI (collective) rank 0 gets every rank's particles and contact state, without
+        ghosts, swaps or pair list (a restore, on any number of processes, re-neighbours
+        first; it continues to round-off, not bit for bit); the other ranks get {}."""
         out: dict[str, np.ndarray] = {}
 
         def put(prefix: str, arrays: dict[str, np.ndarray]) -> None:
             out.update({f"{prefix}.{k}": v for k, v in arrays.items()})
 
-        put("store", self.store.snapshot())
+        parallel = self.comm.size > 1
+        store = self.store.snapshot(ghosts=not parallel)
+        history, walls = self.history.snapshot(), self.walls.snapshot()
+        stats = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
+        if parallel:
+            counts = store.pop("counts")
+            store, history, walls = (self.comm.gather(part) for part in (store, history, walls))
+            stats = self.comm.sum(stats)
+            if self.comm.rank != 0:
+                return {}
+            store["counts"] = np.array([len(store["field.id"]), 0, counts[2]], dtype=np.int64)
+        put("store", store)
         put("comm", self.comm.snapshot())
-        put("history", self.history.snapshot())
-        put("walls", self.walls.snapshot())
-        if self.neighbor is not None:
+        put("history", history)
+        put("walls", walls)
+        if self.neighbor is not None and not parallel:
             put("neighbor", self.neighbor.snapshot())
         out["sim.shapes"] = np.array([[*sh.semi_axes, *sh.blockiness] for sh in self.shapes]).reshape(-1, 5)
         out["sim.materials"] = np.array([[m.density, m.youngs_modulus, m.poisson_ratio, m.restitution, m.friction,
@@ -635,10 +746,10 @@ class Simulation:
                                       *(w.bounds[1] if w.bounds is not None else [np.nan] * 3)]
                                      for w in self.walls.walls]).reshape(-1, 16)  # fmt: skip
         out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
-        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current), int(self._ready)],
-                                       dtype=np.int64)  # fmt: skip
+        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current and not parallel),
+                                        int(self._ready and not parallel)], dtype=np.int64)  # fmt: skip
         out["sim.time"] = np.array([self.time, self._skin_from_particles or 0.0])
-        out["sim.stats"] = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
+        out["sim.stats"] = stats
         out["sim.lost_ids"] = np.array(self.lost_ids, dtype=np.int64)
         out["sim.pours"] = np.array([[job.pour.inserted, job.last_step] for job in self.pours],
                                     dtype=np.int64).reshape(-1, 2)  # fmt: skip
@@ -669,6 +780,9 @@ class Simulation:
         nb = get("neighbor")
         self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
         step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
+        if self.comm.size > 1:  # keep this rank's share; re-neighbour before the first step
+            self._keep_owned()
+            self.neighbor, forces_current, ready = None, 0, 0
         self.step, self.lost_particles = step, lost
         self._forces_current, self._ready = bool(forces_current), bool(ready)
         self.time = float(snap["sim.time"][0])
@@ -689,46 +803,62 @@ class Simulation:
     # -- observables -----------------------------------------------------------------------------
     @property
     def n_particles(self) -> int:
+        """The number of particles (all ranks'; collective under MPI)."""
+        return int(self.comm.sum(self.store.n_local))
+
+    @property
+    def n_local(self) -> int:
+        """The number of particles this process owns."""
         return self.store.n_local
 
     def state(self) -> State:
-        """Per-particle state (see State): copies, all at the same whole step."""
-        return self._state(np.argsort(self.store.array("id"), kind="stable"))
+        """Per-particle state (see State) of all particles (every rank's, on every rank:
+        collective under MPI): copies, all at the same whole step."""
+        fields = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
+                                  ("angular_velocities", "omega"), ("angular_momenta", "angmom"))  # fmt: skip
+        if self.comm.size > 1:
+            fields = self.comm.allgather(fields)
+            order = np.argsort(fields["ids"], kind="stable")
+            fields = {k: v[order] for k, v in fields.items()}
+        return State(time=self.time, step=self.step, **fields)
 
-    def _state(self, order: np.ndarray) -> State:
-        """The State of the local rows in ``order`` (rows sorted by id)."""
-        s = self.store
-        x = s.array("x")[order].copy()
-        dom = self.domain
-        for d in np.flatnonzero(dom.periodic):  # between re-neighbourings x may be past a face
-            x[:, d] = dom.lo[d] + np.mod(x[:, d] - dom.lo[d], dom.length[d])
-        return State(
-            time=self.time,
-            step=self.step,
-            ids=s.array("id")[order].copy(),
-            positions=x,
-            orientations=s.array("q")[order].copy(),
-            velocities=s.array("v")[order].copy(),
-            angular_velocities=s.array("omega")[order].copy(),
-            angular_momenta=s.array("angmom")[order].copy(),
-        )
-
-    def frame(self) -> dict[str, np.ndarray]:
-        """Per-particle data for output, rows ordered by id: ids, types (shape index),
-        positions (m), orientations, velocities (m/s), angular_velocities (rad/s, world),
-        forces (N, of the last step), semi_axes (m), blockiness."""
+    def _local_rows(self, *fields: tuple[str, str]) -> dict[str, np.ndarray]:
+        """Copies of this process's particles' store ``fields`` (output name, store name),
+        rows ordered by id, positions wrapped into periodic boxes."""
         s = self.store
         order = np.argsort(s.array("id"), kind="stable")
-        st = self._state(order)
-        out = {name: st[name] for name in ("ids", "positions", "orientations", "velocities", "angular_velocities")}
-        for name, field in (
-            ("types", "type"),
-            ("forces", "f"),
-            ("semi_axes", "semi_axes"),
-            ("blockiness", "blockiness"),
-        ):
-            out[name] = s.array(field)[order].copy()
+        out = {name: s.array(field)[order].copy() for name, field in fields}
+        if "positions" in out:
+            x, dom = out["positions"], self.domain
+            for d in np.flatnonzero(dom.periodic):  # between re-neighbourings x may be past a face
+                x[:, d] = dom.lo[d] + np.mod(x[:, d] - dom.lo[d], dom.length[d])
         return out
+
+    def frame(self, local: bool = False) -> dict[str, np.ndarray]:
+        """Per-particle data for output, rows ordered by id: ids, types (shape index),
+        positions (m), orientations, velocities (m/s), angular_velocities (rad/s, world),
+        forces (N, of the last step), semi_axes (m), blockiness. All particles (collective
+        under MPI), or this process's only with ``local`` (each rank writes its own piece)."""
+        out = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
+                               ("angular_velocities", "omega"), ("types", "type"), ("forces", "f"),
+                               ("semi_axes", "semi_axes"), ("blockiness", "blockiness"))  # fmt: skip
+        if local or self.comm.size == 1:
+            return out
+        out = self.comm.allgather(out)
+        order = np.argsort(out["ids"], kind="stable")
+        return {k: v[order] for k, v in out.items()}
+
+    def totals(self) -> dict[str, int]:
+        """Global counts (collective under MPI): particles, this step's contacts and wall
+        contacts, the run's fallbacks and unconverged contacts (summed over ranks), lost
+        particles, and the fewest and most particles on one rank."""
+        local = np.array([self.store.n_local, len(self.contacts["overlap"]), len(self.wall_contacts["overlap"]),
+                          self.stats["fallbacks"], self.stats["unconverged"]], dtype=np.int64)  # fmt: skip
+        total = self.comm.sum(local)
+        per_rank = self.comm.counts(self.store.n_local)
+        return {"particles": int(total[0]), "contacts": int(total[1]), "wall_contacts": int(total[2]),
+                "fallbacks": int(total[3]), "unconverged": int(total[4]), "lost": self.lost_particles,
+                "rank_min": int(per_rank.min()), "rank_max": int(per_rank.max())}  # fmt: skip
 
     def max_overlap_ratio(self) -> float:
         """The largest overlap of this step's contacts relative to the smaller of the two
@@ -741,7 +871,7 @@ class Simulation:
         w = self.wall_contacts
         if len(w["overlap"]):
             worst = max(worst, float(np.max(w["overlap"] / semi[w["rows"]])))
-        return worst
+        return float(self.comm.max(worst))
 
     def kinetic_energy(self) -> tuple[float, float]:
         """(translational, rotational) kinetic energy, J. Rotational = 1/2 L_b . I^-1 L_b."""
@@ -749,4 +879,5 @@ class Simulation:
         trans = 0.5 * float(np.sum(s.array("mass") * np.sum(s.array("v") ** 2, axis=1)))
         l_body = np.einsum("nji,nj->ni", rotation_matrix(s.array("q")), s.array("angmom"))
         rot = 0.5 * float(np.sum(l_body**2 / s.array("inertia")))
-        return trans, rot
+        trans, rot = self.comm.sum(np.array([trans, rot]))
+        return float(trans), float(rot)

@@ -125,12 +125,20 @@ class WallSet:
         overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
         refreshes = models.apply_wall_forces(
             particle, wall, overlap, normal, point, *common, velocity, wall_material, *law, state, spring_dt, step,
+            keys,
             store.full("f"), store.full("torque"), force,
         )  # fmt: skip
         self._keys, self._state = keys, state
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
         return len(particle), refreshes
+
+    def table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(keys, state rows) of last step's contacts, for migration with their particles."""
+        return self._keys, self._state
+
+    def set_table(self, keys: np.ndarray, rows: np.ndarray) -> None:
+        self._keys, self._state = keys.astype(np.int64), np.ascontiguousarray(rows).reshape(-1, 4)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The per-contact state carried between steps (for checkpoints)."""

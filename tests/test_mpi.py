@@ -1,11 +1,13 @@
 """MPI decomposition (sqdem.mpi): the processor grid, and ghost, forward, reverse and
 exchange communication run under mpiexec on 1, 2, 4 and (oversubscribed) 6 ranks."""
 
+import os
 import pathlib
 import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from sqdem.mpi import Decomposition, processor_grid
@@ -66,3 +68,84 @@ def test_ghosts_forward_reverse_exchange_under_mpiexec(ranks, periodic):
                          text=True, timeout=600)  # fmt: skip
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
     assert f"ALL OK {ranks} ranks" in out.stdout, out.stdout
+
+
+SIM_CHECKS = pathlib.Path(__file__).parent / "mpi_sim_checks.py"
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+@pytest.mark.parametrize("ranks", [2, 4])
+@pytest.mark.parametrize("case", ["settle", "periodic", "slide"])
+def test_parallel_runs_agree_with_serial(case, ranks):
+    """Whole simulations on 2 and 4 ranks against the same script in one process (see
+    mpi_sim_checks.py for the cases and the tolerances)."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    out = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(SIM_CHECKS), case], capture_output=True,
+                         text=True, timeout=600, env=env)  # fmt: skip
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
+    assert f"ALL OK {case} {ranks} ranks" in out.stdout, out.stdout
+
+
+CASE = pathlib.Path(__file__).parent / "data" / "cases" / "small.toml"
+
+
+def _sqdem(ranks, *args):
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    launch = [_mpiexec(), "-n", str(ranks)] if ranks else []
+    return subprocess.run([*launch, sys.executable, "-m", "sqdem.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=600, env=env)  # fmt: skip
+
+
+def _close(a, b, tol):
+    assert np.array_equal(a.ids, b.ids) and a.step == b.step
+    for name in ("positions", "velocities", "orientations", "angular_velocities"):
+        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=tol, err_msg=name)
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+def test_mpiexec_sqdem_run_resume_and_restart_on_other_counts(tmp_path):
+    """`mpiexec -n 2 sqdem run`: the same particles as one process (pour, random packing,
+    wall), one VTK piece per rank listed as the parts of each time, the per-rank counts
+    in the thermo; stopped and resumed on 2 ranks, and its checkpoint continued on 1 and
+    on 4 processes, it ends where the uninterrupted run does."""
+    import xml.etree.ElementTree as ET
+
+    import sqdem
+    from sqdem.io.plot import read_thermo
+
+    serial, par = tmp_path / "serial", tmp_path / "p2"
+    assert _sqdem(0, "run", CASE, "--out", serial, "--quiet").returncode == 0
+    proc = _sqdem(2, "run", CASE, "--out", par, "--quiet")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count("step 400 of 400") == 1  # rank 0 alone speaks
+    reference = sqdem.load_state(serial)
+    _close(sqdem.load_state(par), reference, 1e-9)
+    parts = [(d.get("timestep"), d.get("part")) for d in ET.parse(par / "centres.pvd").getroot().iter("DataSet")]
+    assert parts[-2:] == [("0.004", "0"), ("0.004", "1")]
+    assert (par / "vtk" / "particles_00000400_p0001.vtp").exists()
+    thermo = read_thermo(par / "thermo.csv")
+    assert thermo["particles"][-1] == len(reference.ids)
+    assert np.all(thermo["rank_particles_min"] <= thermo["particles"] / 2)
+    assert np.all(thermo["rank_particles_max"] >= thermo["particles"] / 2)
+
+    resumed = tmp_path / "resumed"
+    assert _sqdem(2, "run", CASE, "--out", resumed, "--steps", 250, "--quiet").returncode == 0
+    assert _sqdem(2, "run", CASE, "--out", resumed, "--resume", "--quiet").returncode == 0
+    _close(sqdem.load_state(resumed), reference, 1e-9)
+    for ranks in (0, 4):  # the 2-rank checkpoint at step 300 continued on 1 and on 4 processes
+        other = tmp_path / f"other{ranks}"
+        shutil.copytree(par, other)
+        for late in (other / "checkpoints").glob("checkpoint_000000400.npz"):
+            late.unlink()
+        proc = _sqdem(ranks, "run", CASE, "--out", other, "--resume", "--quiet")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        _close(sqdem.load_state(other), reference, 1e-9)
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+def test_mpiexec_bad_input_is_one_line_and_status_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[simulation]\ndt = -1\nsteps = 10\n")
+    proc = _sqdem(2, "run", bad)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "simulation.dt = -1.0 is out of range" in proc.stderr

@@ -228,10 +228,11 @@ def test_render_frame_falls_back_to_matplotlib(run_dir, tmp_path, monkeypatch):
     check_png(png, (320, 240))
 
 
-THERMO = """time,step,particles,ke_translational,ke_rotational,contacts,max_overlap_ratio,fallbacks,lost,wall_s_per_step
-0.0,0,100,1.0e-3,0.0,0,0.0,0,0,1.2e-3
-1.0e-3,100,100,5.0e-4,1.0e-5,40,0.004,0,0,1.4e-3
-2.0e-3,200,99,2.0e-4,2.0e-5,80,0.006,1,1,1.5e-3
+THERMO = """time,step,particles,ke_translational,ke_rotational,contacts,max_overlap_ratio,fallbacks,lost,\
+wall_s_per_step,rank_particles_min,rank_particles_max
+0.0,0,100,1.0e-3,0.0,0,0.0,0,0,1.2e-3,100,100
+1.0e-3,100,100,5.0e-4,1.0e-5,40,0.004,0,0,1.4e-3,100,100
+2.0e-3,200,99,2.0e-4,2.0e-5,80,0.006,1,1,1.5e-3,99,99
 """
 
 

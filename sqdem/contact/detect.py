@@ -643,13 +643,25 @@ def _sphere_contact(xi, xj, ri, rj, out):
 #: detect_pairs works in this many chunks of the pair list (one scratch array and one row
 #: of counts each; a fixed number, so the result does not depend on the thread count)
 DETECT_CHUNKS = 16
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def stagger(keys, k):
+    """Phase of pair (or wall contact) k in the checks made every VERIFY_INTERVAL steps:
+    the sum of the two ids in its key ``(id_a << 32) | id_b``, so that the schedule is the
+    same whatever the listing order (serial and MPI runs agree); k where keys is empty."""
+    if keys.shape[0] > k:
+        return (keys[k] >> 32) + (keys[k] & 0xFFFFFFFF)
+    return k
+
+
 # columns of detect_pairs' counts: contacts, Newton iterations, rejected by the bounding
 # sphere, rejected by the boxes, fallbacks, unconverged
 N_COUNTS = 6
 
 
 def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
-                  flags, counts, step):  # fmt: skip
+                  flags, counts, step, keys):  # fmt: skip
     """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
     out[k, :7] (overlap, normal, point, as superquadric_pair's first 7; written only
     where touching), Newton iterations[k] and FLAG_* bits flags[k] (skipped when these
@@ -657,7 +669,8 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
     valid[k] (WARM_*), overwritten by this step's normal or separating direction (and
     valid[k] by its kind), and
     history[k, 3:] the contact's state, zeroed when the pair is apart. ``step`` staggers
-    the full verification of persisting contacts (VERIFY_INTERVAL).
+    the full verification of persisting contacts (VERIFY_INTERVAL), with each pair's phase
+    from its ids ``keys[k]`` (contact.history.pair_keys; the pair's index where empty).
     counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
     n = pairs_i.shape[0]
     per_pair = iterations.shape[0] >= n and flags.shape[0] >= n
@@ -689,7 +702,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), si, radius[i],
                     (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), sj, radius[j],
                     (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, record,
-                    (k + step) % VERIFY_INTERVAL == 0,
+                    (stagger(keys, k) + step) % VERIFY_INTERVAL == 0,
                 )  # fmt: skip
                 hit = status == TOUCHING
                 if hit or status == SEPARATED:  # next step's warm start

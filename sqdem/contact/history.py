@@ -54,6 +54,16 @@ class PairHistory:
         valid[hit] = self.valid[src]
         self.keys, self.data, self.valid, self.sign = keys, data, valid, sign
 
+    def table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(keys, rows) for migration with the particles (sqdem.mpi.MPIComm.exchange): each
+        row is the data, the warm-start kind and the listing sign, as doubles."""
+        return self.keys, np.column_stack([self.data, self.valid, self.sign]).reshape(-1, self.width + 2)
+
+    def set_table(self, keys: np.ndarray, rows: np.ndarray) -> None:
+        """Replace the stored rows by a :meth:`table` (mapped onto the pair list by the next rebuild)."""
+        self.keys, self.data = keys.astype(np.int64), np.ascontiguousarray(rows[:, : self.width])
+        self.valid, self.sign = rows[:, self.width].astype(np.int8), rows[:, self.width + 1].astype(np.int8)
+
     def snapshot(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name).copy() for name in ("keys", "data", "valid", "sign")}
 

@@ -25,7 +25,7 @@ from numba import njit, prange
 from scipy import integrate, optimize
 
 from .._jit import kernel
-from .detect import VERIFY_INTERVAL, _body_hessian_forms, _tangent_basis, is_sphere
+from .detect import VERIFY_INTERVAL, _body_hessian_forms, _tangent_basis, is_sphere, stagger
 
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
 
@@ -181,11 +181,12 @@ RADIUS_REFRESH_FACTOR = 2.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _radius_due(state, row, step):
+def _radius_due(state, row, step, keys):
     """Whether contact ``row`` needs its current radius this step (for _held_radius): when
-    it starts, and every VERIFY_INTERVAL steps (staggered by row) to catch a material
-    change; the curvature's Hessian costs more than the force itself."""
-    return state[row, 3] <= 0.0 or (row + step) % VERIFY_INTERVAL == 0
+    it starts, and every VERIFY_INTERVAL steps (staggered by the ids in keys[row], see
+    detect.stagger) to catch a material change; the curvature's Hessian costs more than the
+    force itself."""
+    return state[row, 3] <= 0.0 or (stagger(keys, row) + step) % VERIFY_INTERVAL == 0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -280,7 +281,7 @@ def _rolling_couple(wx, wy, wz, magnitude):
 @njit(cache=True, error_model="numpy", inline="always")
 def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                  r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                 hooke_velocity, springs, dt, step):  # fmt: skip
+                 hooke_velocity, springs, dt, step, keys):  # fmt: skip
     """Contact k: (force on j (N), torque on i, torque on j (N m), normal force (N),
     1 if the held radius was refreshed). Updates the contact's spring and radius."""
     i = rows_i[k]
@@ -295,7 +296,7 @@ def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q
     mi, mj = material[i], material[j]
     row = pair[k]
     r_eff, refresh = springs[row, 3], 0
-    if _radius_due(springs, row, step):
+    if _radius_due(springs, row, step, keys):
         ri = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
         rj = _row_radius(q, j, sj, -nx, -ny, -nz, r_volume, radius_mode)
         r_eff, refresh = _held_radius(springs, row, ri * rj / (ri + rj))
@@ -312,7 +313,7 @@ def _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q
 
 def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass, r_volume,
                  material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model, hooke_velocity, springs,
-                 dt, step, buf, force_out, refreshed):  # fmt: skip
+                 dt, step, keys, buf, force_out, refreshed):  # fmt: skip
     """Contact force of each particle-particle contact k (in parallel: each writes only its
     own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
     normal force (N); refreshed[k] = 1 where the held radius was refreshed. Then
@@ -320,7 +321,7 @@ def _pair_forces(rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, s
     for k in prange(rows_i.shape[0]):
         r = _one_contact(k, rows_i, rows_j, pair, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                          r_volume, material, e_star, g_star, beta, friction, rolling, radius_mode, normal_model,
-                         hooke_velocity, springs, dt, step)  # fmt: skip
+                         hooke_velocity, springs, dt, step, keys)  # fmt: skip
         row = pair[k]
         buf[row, 0] = r[0]
         buf[row, 1] = r[1]
@@ -368,7 +369,8 @@ gather_forces = kernel(_gather_forces)
 @njit(cache=True, error_model="numpy")
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
-                      radius_mode, normal_model, hooke_velocity, springs, dt, step, f, torque, force_out):  # fmt: skip
+                      radius_mode, normal_model, hooke_velocity, springs, dt, step, keys, f, torque,
+                      force_out):  # fmt: skip
     """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
     rigid, flat (infinite radius) and moves at wall_velocity). springs[k] is contact k's
     state, as in _pair_forces; returns the number of held radii refreshed."""
@@ -379,7 +381,7 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         nx, ny, nz = normal[k, 0], normal[k, 1], normal[k, 2]
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         r_eff, refreshed = springs[k, 3], 0
-        if _radius_due(springs, k, step):
+        if _radius_due(springs, k, step, keys):
             r_eff, refreshed = _held_radius(springs, k, _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode))
         refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]

@@ -124,6 +124,13 @@ SCHEMA: dict[str, Key] = {
         "bounds": Key("box", "optional world box (at t = 0, moving with the wall) outside which the wall does not "
                       "act", None, "m"),
     }),
+    "parallel": Key("table", "MPI runs (mpiexec -n P sqdem run CASE): domain decomposition", {}, keys={
+        "grid": Key("ints3", "processor grid (px, py, pz) with px py pz = P (default: least subdomain surface)",
+                    None, lo=1),
+        "rebalance_threshold": Key("float", "move the subdomain boundaries to equal particle counts when the "
+                                   "most loaded process holds more than this times the mean (0 = never)", 1.2,
+                                   lo=0.0),
+    }),
     "output": Key("table", "output, thermo and checkpoints (intervals in steps)", {}, keys={
         "dir": Key("str", "output folder (relative to the current directory; `sqdem run --out` overrides)",
                    None),
@@ -373,7 +380,8 @@ def build(case: Case, insert: bool = True):
     sim = Simulation(box=d["domain"]["box"], periodic=d["domain"]["periodic"], dt=s["dt"], gravity=s["gravity"],
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
-                     hooke_velocity=s["hooke_velocity"])  # fmt: skip
+                     hooke_velocity=s["hooke_velocity"], processor_grid=d["parallel"]["grid"],
+                     rebalance_threshold=d["parallel"]["rebalance_threshold"])  # fmt: skip
     materials = {name: Material(**m) for name, m in d["materials"].items()}
     for p in d["pairs"]:
         a, b = (materials[m] for m in p["materials"])
@@ -409,7 +417,8 @@ def build(case: Case, insert: bool = True):
                 template = rng.choice(len(shapes), size=count, p=fractions / fractions.sum())
                 orientations = random_quaternions(count, rng)
             else:
-                existing = (sim.store.array("x"), sim.store.array("q"), (list(sim.shapes), sim.store.array("type")))
+                x, q, (known, types) = sim.existing_particles()
+                existing = (x, q, (list(known), types))
                 placed = ins.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing)
                 positions, orientations, template = placed.positions, placed.orientations, placed.template
         except CaseError:

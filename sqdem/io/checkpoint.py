@@ -37,7 +37,10 @@ def checkpoint_path(folder: str | Path, step: int) -> Path:
 def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path`` atomically."""
     path = Path(path)
-    arrays = {f"sim/{k}": v for k, v in sim.snapshot().items()}
+    snap = sim.snapshot()  # collective under MPI: rank 0 gets every rank's particles, the others {}
+    if not snap:
+        return path
+    arrays = {f"sim/{k}": v for k, v in snap.items()}
     arrays.update({f"extra/{k}": np.asarray(v) for k, v in (extra or {}).items()})
     arrays["format"] = np.array(FORMAT)
     arrays["version"] = np.array(VERSION)

@@ -24,6 +24,8 @@ THERMO_COLUMNS = (
     "fallbacks",
     "lost",
     "wall_s_per_step",
+    "rank_particles_min",
+    "rank_particles_max",
 )
 
 

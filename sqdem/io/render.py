@@ -73,12 +73,17 @@ def find_surfaces(out_dir: str | os.PathLike, step: int | None = None) -> tuple[
                 f"no surface output to render in {out}: {pvd} {reason} "
                 f"(steps with a .vtp: {_describe_steps(_available_steps(out))})"
             )
-        time, rel = max(entries, key=lambda e: e[0])
-        path = out / rel
-        if not path.exists():
-            raise ValueError(f"{pvd} lists {rel} at t = {time:g} s, but {path} does not exist")
-        return path, time
+        time = max(t for t, _ in entries)
+        parts = [out / rel for t, rel in entries if t == time]
+        for path in parts:
+            if not path.exists():
+                raise ValueError(f"{pvd} lists {path.relative_to(out)} at t = {time:g} s, but {path} does not exist")
+        return (parts[0] if len(parts) == 1 else _merge_pieces(parts)), time
     path = surfaces_path(out, step)
+    pieces = sorted(path.parent.glob(f"{path.stem}_p[0-9][0-9][0-9][0-9].vtp"))
+    if not path.exists() and pieces:  # an MPI run's frame: one piece per rank
+        times = [t for t, f in entries if f == pieces[0].relative_to(out).as_posix()]
+        return _merge_pieces(pieces), (times[-1] if times else None)
     if not path.exists():
         raise ValueError(
             f"no surfaces for step {step}: {path} does not exist; "
@@ -87,6 +92,33 @@ def find_surfaces(out_dir: str | os.PathLike, step: int | None = None) -> tuple[
     rel = path.relative_to(out).as_posix()
     times = [t for t, f in entries if f == rel]
     return path, (times[-1] if times else None)
+
+
+def _merge_pieces(pieces: list[Path]) -> Path:
+    """The MPI pieces of one frame appended into one .vtp in a temporary folder (named as
+    the frame's whole-domain file would be)."""
+    import tempfile
+
+    from vtkmodules.vtkFiltersCore import vtkAppendPolyData
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLPolyDataWriter
+
+    append = vtkAppendPolyData()
+    readers = []
+    for piece in pieces:
+        reader = vtkXMLPolyDataReader()
+        reader.SetFileName(str(piece))
+        reader.Update()
+        readers.append(reader)
+        append.AddInputData(reader.GetOutput())
+    append.Update()
+    merged = append.GetOutput()
+    merged.GetFieldData().ShallowCopy(readers[0].GetOutput().GetFieldData())  # the time
+    path = Path(tempfile.mkdtemp(prefix="sqdem-render-")) / re.sub(r"_p\d{4}\.vtp$", ".vtp", pieces[0].name)
+    writer = vtkXMLPolyDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(merged)
+    writer.Write()
+    return path
 
 
 def read_surfaces(path: str | os.PathLike) -> dict[str, np.ndarray | float | None]:

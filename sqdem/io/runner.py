@@ -10,6 +10,11 @@ Output folder layout::
 
 All events fall on whole steps counted from the case's start (step 0), so a resumed run
 writes the same lines, frames and checkpoints as an uninterrupted one.
+
+Under ``mpiexec -n P`` every rank runs the Runner: rank 0 writes the thermo, the .pvd
+series and the checkpoints (gathered: sqdem.Simulation.snapshot); each rank writes its
+own particles' VTK piece (``vtk/centres_{step}_p{rank}.vtu``), listed as the parts of
+one time step in the .pvd, so no frame passes through one rank's memory.
 """
 
 from __future__ import annotations
@@ -27,6 +32,12 @@ from .case import Case, build
 from .plot import THERMO_COLUMNS
 
 __all__ = ["Runner", "THERMO_COLUMNS"]
+
+
+def _launched_rank() -> int:
+    from ..mpi import launched_rank
+
+    return launched_rank()
 
 
 def _every(value: int | None, steps: int, count: int) -> int:
@@ -54,6 +65,7 @@ class Runner:
         self.quiet = quiet
         self.series = None
         self._wall_mark = (time.perf_counter(), 0)
+        self.rank = 0
         if resume:
             found = checkpoint.latest_checkpoint(self.out_dir)
             if found is None:
@@ -64,10 +76,15 @@ class Runner:
                 diff = sorted(k for k in config if config[k] != self.sim.config().get(k))
                 raise ValueError(f"--resume: {found} was written by a different case (differs in {', '.join(diff)})")
             self.sim.restore(snap)
-            self._truncate_outputs()
+            self.rank = self.sim.comm.rank
+            if self.rank == 0:
+                self._truncate_outputs()
         else:
-            self._clear_outputs()
+            if _launched_rank() == 0:  # (before the simulation exists: the ranks' files must not be removed after)
+                self._clear_outputs()
             self.sim = build(case)
+            self.rank = self.sim.comm.rank
+            self.sim.comm.any(False)  # every rank waits until the folder is clean
 
     # -- files ------------------------------------------------------------------------------
     def _clear_outputs(self) -> None:
@@ -101,14 +118,18 @@ class Runner:
                     self.series[key] = s
 
     def _thermo(self) -> str:
+        """Collective; rank 0 writes the line (and returns it, others return "")."""
         sim = self.sim
         now = time.perf_counter()
         t0, s0 = self._wall_mark
         per_step = (now - t0) / (sim.step - s0) if sim.step > s0 else 0.0
         self._wall_mark = (now, sim.step)
         trans, rot = sim.kinetic_energy()
-        values = (sim.time, sim.step, sim.n_particles, trans, rot, len(sim.contacts["overlap"]),
-                  sim.max_overlap_ratio(), sim.stats["fallbacks"], sim.lost_particles, per_step)  # fmt: skip
+        totals = sim.totals()
+        values = (sim.time, sim.step, totals["particles"], trans, rot, totals["contacts"], sim.max_overlap_ratio(),
+                  totals["fallbacks"], totals["lost"], per_step, totals["rank_min"], totals["rank_max"])  # fmt: skip
+        if self.rank != 0:
+            return ""
         line = ",".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in values)
         path = self.out_dir / "thermo.csv"
         new = not path.exists()
@@ -116,20 +137,30 @@ class Runner:
             if new:
                 fh.write(",".join(THERMO_COLUMNS) + "\n")
             fh.write(line + "\n")
-        return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {sim.n_particles}  KE {trans:.4g} + {rot:.4g} J  "
-                f"contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost {values[8]}  "
-                f"{per_step * 1e3:.3g} ms/step")  # fmt: skip
+        ranks = f"  per rank {totals['rank_min']}-{totals['rank_max']}" if sim.comm.size > 1 else ""
+        return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {totals['particles']}{ranks}  KE {trans:.4g} + "
+                f"{rot:.4g} J  contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost "
+                f"{values[8]}  {per_step * 1e3:.3g} ms/step")  # fmt: skip
 
     def _frame(self) -> None:
-        from .vtk import write_frame
+        from .vtk import add_pieces, write_frame
 
-        out = self.case.data["output"]
-        self.series = write_frame(self.out_dir, self.sim.step, self.sim.time, self.sim.frame(), self.series,
-                                  resolution=out["resolution"], surfaces=out["surfaces"])  # fmt: skip
+        out, sim = self.case.data["output"], self.sim
+        if sim.comm.size == 1:
+            self.series = write_frame(self.out_dir, sim.step, sim.time, sim.frame(), self.series,
+                                      resolution=out["resolution"], surfaces=out["surfaces"])  # fmt: skip
+            return
+        write_frame(self.out_dir, sim.step, sim.time, sim.frame(local=True), resolution=out["resolution"],
+                    surfaces=out["surfaces"], piece=sim.comm.rank)  # fmt: skip
+        sim.comm.any(False)  # every piece is on disk before the series lists it
+        if self.rank == 0:
+            self.series = add_pieces(self.out_dir, sim.step, sim.time, self.series, out["surfaces"], sim.comm.size)
 
     def _checkpoint(self) -> None:
         folder = self.out_dir / "checkpoints"
         checkpoint.write_checkpoint(checkpoint.checkpoint_path(folder, self.sim.step), self.sim)
+        if self.rank != 0:
+            return
         old = sorted(folder.glob("checkpoint_*.npz"))
         for p in old[: -self.keep]:
             p.unlink(missing_ok=True)
@@ -138,12 +169,12 @@ class Runner:
     def run(self) -> None:
         sim = self.sim
         bar = None
-        if self.progress:
+        if self.progress and self.rank == 0:
             from tqdm import tqdm
 
             bar = tqdm(total=self.end_step, initial=sim.step, unit="step", dynamic_ncols=True, file=sys.stderr)
         say = bar.write if bar is not None else print
-        if self.quiet:
+        if self.quiet or self.rank != 0:
 
             def say(_line: str) -> None:
                 pass

@@ -21,7 +21,7 @@ class Key:
     """One key of a table.
 
     kind: "float", "int", "bool", "str", "vec2", "vec3", "box" (two 3-vectors, lo < hi
-    component-wise), "bools3", "names" (list of strings), "floats" (list of numbers),
+    component-wise), "bools3", "ints3", "names" (list of strings), "floats" (list of numbers),
     "float_or_vec3", "table" (a sub-table with its own ``keys``), "float_or_table".
     lo/hi: bounds (inclusive unless lo_open/hi_open); choices: allowed strings.
     """
@@ -59,6 +59,7 @@ _TYPE_WORDS = {
     "vec3": "a list of 3 numbers",
     "box": "two lists of 3 numbers, [[x0, y0, z0], [x1, y1, z1]]",
     "bools3": "a list of 3 booleans",
+    "ints3": "a list of 3 integers",
     "names": "a list of strings",
     "floats": "a list of numbers",
     "float_or_vec3": "a number or a list of 3 numbers",
@@ -125,6 +126,11 @@ class Checker:
             if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, bool) for x in v):
                 self.fail(path, wrong)
             return list(v)
+        if kind == "ints3":
+            if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, int) and not isinstance(x, bool)
+                                                                 for x in v):  # fmt: skip
+                self.fail(path, wrong)
+            return [int(self._number(f"{path}[{i}]", key, x)) for i, x in enumerate(v)]
         if kind == "names":
             if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
                 self.fail(path, f"= {v!r} must be a non-empty list of strings")

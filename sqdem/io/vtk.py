@@ -38,6 +38,7 @@ __all__ = [
     "CENTRES_PVD",
     "PARTICLES_PVD",
     "PvdSeries",
+    "add_pieces",
     "VTK_SUBDIR",
     "centres_path",
     "open_series",
@@ -69,14 +70,18 @@ _GEOMETRY: dict[str, tuple[int, ...]] = {"positions": (3,), "orientations": (4,)
 _REQUIRED = (*_GEOMETRY, *_FIELDS)
 
 
-def surfaces_path(out_dir: str | os.PathLike, step: int) -> Path:
-    """``DIR/vtk/particles_{step:08d}.vtp``."""
-    return Path(out_dir) / VTK_SUBDIR / f"particles_{int(step):08d}.vtp"
+def _piece(piece: int | None) -> str:
+    return "" if piece is None else f"_p{int(piece):04d}"
 
 
-def centres_path(out_dir: str | os.PathLike, step: int) -> Path:
-    """``DIR/vtk/centres_{step:08d}.vtu``."""
-    return Path(out_dir) / VTK_SUBDIR / f"centres_{int(step):08d}.vtu"
+def surfaces_path(out_dir: str | os.PathLike, step: int, piece: int | None = None) -> Path:
+    """``DIR/vtk/particles_{step:08d}.vtp`` (``..._p{piece:04d}.vtp``: one MPI rank's piece)."""
+    return Path(out_dir) / VTK_SUBDIR / f"particles_{int(step):08d}{_piece(piece)}.vtp"
+
+
+def centres_path(out_dir: str | os.PathLike, step: int, piece: int | None = None) -> Path:
+    """``DIR/vtk/centres_{step:08d}.vtu`` (``..._p{piece:04d}.vtu``: one MPI rank's piece)."""
+    return Path(out_dir) / VTK_SUBDIR / f"centres_{int(step):08d}{_piece(piece)}.vtu"
 
 
 # ---------------------------------------------------------------------------------------
@@ -323,12 +328,14 @@ class PvdSeries:
             file = Path(os.path.relpath(file, self.path.parent.resolve()))
         return file.as_posix()
 
-    def add(self, time: float, relative_file: str | os.PathLike) -> None:
+    def add(self, time: float, relative_file) -> None:
         """Append the dataset ``relative_file`` (relative to the .pvd's folder; an absolute path is
-        made relative) at ``time`` (s), dropping entries at times >= ``time``, and rewrite."""
+        made relative), or a list of them (the pieces of one time: parts 0, 1, ...), at ``time``
+        (s), dropping entries at times >= ``time``, and rewrite."""
         time = float(time)
+        files = [relative_file] if isinstance(relative_file, (str, os.PathLike)) else list(relative_file)
         self.entries = [(t, f) for t, f in self.entries if t < time]
-        self.entries.append((time, self._relative(relative_file)))
+        self.entries.extend((time, self._relative(f)) for f in files)
         self.write()
 
     def truncate_after(self, time: float) -> None:
@@ -341,8 +348,11 @@ class PvdSeries:
         """Rewrite the .pvd from ``entries`` atomically."""
         root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
         coll = ET.SubElement(root, "Collection")
-        for t, f in self.entries:
-            ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=f)
+        part, last = 0, None
+        for t, f in self.entries:  # entries of one time are its pieces: parts 0, 1, ...
+            part = part + 1 if t == last else 0
+            last = t
+            ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part=str(part), file=f)
         ET.indent(root)
         with atomic_file(self.path, "wb") as fh:
             ET.ElementTree(root).write(fh, encoding="utf-8", xml_declaration=True)
@@ -375,20 +385,39 @@ def write_frame(
     series: dict[str, PvdSeries] | None = None,
     resolution: int = 6,
     surfaces: bool = True,
+    piece: int | None = None,
 ) -> dict[str, PvdSeries]:
     """Write one output step (time in s) into ``out_dir`` and update the .pvd series.
 
     Writes ``vtk/centres_{step:08d}.vtu`` and, if ``surfaces``, ``vtk/particles_{step:08d}.vtp``,
     and adds them to ``centres.pvd`` / ``particles.pvd``. ``series`` is the dict this function
     returned last time (pass it back to avoid re-reading); ``None`` reads the .pvd files on disk
-    (``open_series(out_dir, existing=True)``).
+    (``open_series(out_dir, existing=True)``). With ``piece`` (an MPI rank's particles) only
+    that piece's files are written; add_pieces lists all pieces in the series.
     """
+    out = Path(out_dir)
+    write_centres_vtu(centres_path(out, step, piece), frame, time=time, step=step)
+    if surfaces:
+        write_surfaces_vtp(surfaces_path(out, step, piece), frame, resolution, time=time, step=step)
+    if piece is None:
+        series = add_pieces(out, step, time, series, surfaces)
+    return series
+
+
+def add_pieces(
+    out_dir: str | os.PathLike,
+    step: int,
+    time: float,
+    series: dict[str, PvdSeries] | None,
+    surfaces: bool = True,
+    pieces: int | None = None,
+) -> dict[str, PvdSeries]:
+    """Add step's files (``pieces`` MPI pieces, or the one file) to the .pvd series."""
     out = Path(out_dir)
     if series is None:
         series = open_series(out, existing=True)
-    centres = write_centres_vtu(centres_path(out, step), frame, time=time, step=step)
-    series["centres"].add(time, centres.relative_to(out))
+    parts = [None] if pieces is None else range(pieces)
+    series["centres"].add(time, [centres_path(out, step, p).relative_to(out) for p in parts])
     if surfaces:
-        particles = write_surfaces_vtp(surfaces_path(out, step), frame, resolution, time=time, step=step)
-        series["particles"].add(time, particles.relative_to(out))
+        series["particles"].add(time, [surfaces_path(out, step, p).relative_to(out) for p in parts])
     return series

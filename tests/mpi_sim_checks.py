@@ -1,0 +1,155 @@
+"""Whole simulations under ``mpiexec -n P`` against the same script run in one process
+(driven by test_mpi.py; argv[1] names the case).
+
+Every rank builds the case twice: on ``MPI.COMM_WORLD`` (the run under test, P
+subdomains) and on ``MPI.COMM_SELF`` (one process, the serial code path, the reference).
+The two are stepped side by side and compared at intervals: the same ids, and states
+within a tolerance that allows for round-off growth. Forces on a particle are summed in
+another order when its contacts are split between ranks (some arrive by reverse
+communication), so the states differ at round-off (1e-16 relative) from the first step,
+and granular contact dynamics amplify that; the tolerances below were set from the
+measured differences (printed by rank 0) with a margin, and are far below what any
+wrong contact, lost spring or missing ghost gives (each case says what it catches).
+
+Cases:
+
+* ``settle``: mixed superquadrics dropped into a walled box (floor and four sides), with
+  friction and rolling resistance;
+* ``periodic``: a dense, fully periodic, gravity-free gas of cubes and ellipsoids fast
+  enough that particles cross every subdomain and periodic face, in every direction;
+* ``slide``: a flat slab slides across the subdomain boundary on a frictional floor,
+  carrying a cube held on it by static friction: the stretched tangential spring of the
+  pair (and the slab's wall contact) must migrate with their particles. Run again with
+  the contact histories left behind at migration (the bug this guards against), the
+  result must be far off.
+
+Rank 0 prints "ALL OK <case> <P> ranks ..." on success; any failure raises.
+"""
+
+import sys
+
+import numpy as np
+from mpi4py import MPI
+
+from sqdem import Material, Simulation, Superquadric
+
+case = sys.argv[1]
+world = MPI.COMM_WORLD
+rank, size = world.rank, world.size
+grain = Material(2500.0, 5e7, 0.3, 0.6, 0.5, 0.05)
+
+
+def build(comm, **extra):
+    rng = np.random.default_rng(3)  # the same particles on every rank, in both simulations
+    if case == "settle":
+        sim = Simulation(((0.0, 0.0, 0.0), (0.12, 0.06, 0.16)), dt=2e-5, comm=comm, debug_checks=True, **extra)
+        for point, normal in (((0, 0, 0), (0, 0, 1)), ((0, 0, 0), (1, 0, 0)), ((0.12, 0, 0), (-1, 0, 0)),
+                              ((0, 0, 0), (0, 1, 0)), ((0, 0.06, 0), (0, -1, 0))):  # fmt: skip
+            sim.add_wall(point, normal, grain)
+        grid = np.stack(np.meshgrid(np.arange(8), np.arange(4), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+        x = 0.0075 + grid * (0.015, 0.015, 0.02) + rng.uniform(-1e-3, 1e-3, (len(grid), 3))
+        shapes = [
+            Superquadric((0.005, 0.005, 0.005), (4.0, 4.0)),
+            Superquadric((0.006, 0.004, 0.004), (2.0, 2.0)),
+            Superquadric((0.005, 0.004, 0.003), (6.0, 3.0)),
+            Superquadric((0.005, 0.005, 0.005), (2.0, 2.0)),
+        ]
+        q = rng.standard_normal((len(x), 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        v = rng.uniform(-0.3, 0.3, (len(x), 3))
+        for k, shape in enumerate(shapes):
+            rows = np.arange(len(x)) % len(shapes) == k
+            sim.add_particles(shape, grain, x[rows], q[rows], v[rows])
+        return sim
+    if case == "periodic":
+        sim = Simulation(((0.0, 0.0, 0.0), (0.1, 0.08, 0.06)), periodic=(True, True, True), dt=2e-5, gravity=(0, 0, 0),
+                         comm=comm, debug_checks=True, **extra)  # fmt: skip
+        grid = np.stack(np.meshgrid(np.arange(10), np.arange(8), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+        x = 0.005 + grid * 0.01 + rng.uniform(-5e-4, 5e-4, (len(grid), 3))
+        q = rng.standard_normal((len(x), 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        v = rng.uniform(-1.5, 1.5, (len(x), 3))
+        w = rng.uniform(-20.0, 20.0, (len(x), 3))
+        half = np.arange(len(x)) % 2 == 0
+        sim.add_particles(Superquadric((0.004, 0.004, 0.004), (4.0, 4.0)), grain, x[half], q[half], v[half], w[half])
+        sim.add_particles(Superquadric((0.0045, 0.0035, 0.003), (2.0, 2.0)), grain, x[~half], q[~half], v[~half],
+                          w[~half])  # fmt: skip
+        return sim
+    if case == "slide":
+        sim = Simulation(((0.0, 0.0, 0.0), (0.2, 0.05, 0.05)), dt=1e-5, comm=comm, processor_grid=(size, 1, 1)
+                         if comm.size > 1 else None, debug_checks=True, **extra)  # fmt: skip
+        floor = Material(2500.0, 5e7, 0.3, 0.6, 0.2)  # the slab slides on it; the cube sticks to the slab
+        sim.add_wall((0, 0, 0), (0, 0, 1), floor)
+        slab = Superquadric((0.02, 0.015, 0.004), (4.0, 4.0))
+        cube = Superquadric((0.005, 0.005, 0.005), (4.0, 4.0))
+        # resting overlaps (m g / k) are tiny; start them touching and sliding
+        sim.add_particles(slab, grain, [[0.085, 0.025, 0.004 - 2e-6]], velocities=[[1.5, 0.0, 0.0]])
+        sim.add_particles(cube, grain, [[0.08, 0.025, 0.008 + 0.005 - 4e-6]], velocities=[[1.5, 0.0, 0.0]])
+        return sim
+    raise SystemExit(f"unknown case {case!r}")
+
+
+steps, every, tolerance = {"settle": (3000, 500, 1e-5), "periodic": (600, 50, 1e-4),
+                           "slide": (4000, 500, 1e-9)}[case]  # fmt: skip
+parallel, serial = build(world), build(MPI.COMM_SELF)
+assert serial.comm.size == 1 and parallel.comm.size == size
+worst = 0.0
+crossings = np.zeros((2, 3, 2), dtype=np.int64)  # (periodic face, subdomain face) x axis x (down, up)
+before = parallel.state()
+for _ in range(steps // every):
+    parallel.run(every)
+    serial.run(every)
+    a, b = parallel.state(), serial.state()
+    assert np.array_equal(a.ids, b.ids), f"rank {rank}: ids differ ({len(a.ids)} vs {len(b.ids)})"
+    scale = {"positions": 0.01, "velocities": 1.0, "angular_velocities": 100.0, "orientations": 1.0}
+    for name, s in scale.items():
+        d = a[name] - b[name]
+        if name == "positions" and any(parallel.domain.periodic):
+            d = parallel.domain.minimum_image(d)
+        worst = max(worst, float(np.max(np.abs(d))) / s)
+    assert worst < tolerance, f"{case}: parallel and serial differ by {worst:.3g} (scaled) at step {parallel.step}"
+    t_par, t_ser = parallel.totals(), serial.totals()
+    assert t_par["contacts"] == t_ser["contacts"], (t_par, t_ser)
+    assert t_par["wall_contacts"] == t_ser["wall_contacts"], (t_par, t_ser)
+    assert t_par["lost"] == t_ser["lost"] == 0
+    if size > 1:  # which faces the particles crossed since the last sample (moves << half a box)
+        step_move = parallel.domain.minimum_image(a.positions - before.positions)
+        wrapped = np.round((before.positions + step_move - a.positions) / parallel.domain.length)
+        c0 = np.array(np.unravel_index(parallel.comm.dec.owner(before.positions), parallel.comm.dec.grid)).T
+        c1 = np.array(np.unravel_index(parallel.comm.dec.owner(a.positions), parallel.comm.dec.grid)).T
+        for axis in range(3):
+            crossings[0, axis] += (np.count_nonzero(wrapped[:, axis] < 0), np.count_nonzero(wrapped[:, axis] > 0))
+            changed, way = c1[:, axis] != c0[:, axis], step_move[:, axis]
+            crossings[1, axis] += (np.count_nonzero(changed & (way < 0)), np.count_nonzero(changed & (way > 0)))
+    before = a
+
+extra = ""
+if case == "periodic":  # particles crossed every periodic face and every cut, both ways
+    split = [d for d in range(3) if size > 1 and parallel.comm.dec.grid[d] > 1]
+    assert size == 1 or np.all(crossings[0] > 0) and np.all(crossings[1][split] > 0), crossings
+    extra = f" crossings (periodic faces, subdomain faces) x axis x (-, +): {crossings.tolist()}"
+if case == "slide":
+    st = parallel.state()
+    x_slab = st.positions[0, 0]
+    assert x_slab > 0.1 + 0.03, f"the slab did not cross the subdomain boundary (x = {x_slab:.3f} m)"
+    assert parallel.totals()["contacts"] == 1 and parallel.totals()["wall_contacts"] == 1
+    if size > 1:  # the same run with histories left behind at migration must be detectably wrong
+        broken = build(world)
+        migrate = broken.comm.exchange
+
+        def leave_histories_behind(store, tables=()):
+            migrate(store, ())
+            return list(tables)
+
+        broken.comm.exchange = leave_histories_behind
+        broken.run(steps)
+        c, b = broken.state(), serial.state()
+        lost_spring = float(np.max(np.abs(c.velocities - b.velocities)))
+        assert lost_spring > 1e3 * max(worst, 1e-12), f"dropping the springs changed the velocities by {lost_spring}"
+        extra = f" without migrating the springs: {lost_spring:.2e} m/s off"
+if rank == 0:
+    print(
+        f"ALL OK {case} {size} ranks, grid {getattr(parallel.comm, 'dec', None) and parallel.comm.dec.grid}, "
+        f"worst scaled difference {worst:.2e}, rebalances {parallel.rebalances}{extra}",
+        flush=True,
+    )
