@@ -80,7 +80,7 @@ def tile_bed(sim: Simulation, shape: str, side: int, copies: int) -> Simulation:
     outer = centres[-1] + hw
     lo, hi = sim.domain.lo, sim.domain.hi
     big = Simulation(box=((-outer - 0.005, -outer - 0.005, lo[2]), (outer + 0.005, outer + 0.005, hi[2])), dt=sim.dt,
-                     gravity=tuple(sim.gravity), neighbor_skin=sim.neighbor.skin)  # fmt: skip
+                     gravity=tuple(sim.gravity), neighbor_skin=sim.config()["neighbor_skin"])  # fmt: skip
     for point, normal in (((0, 0, 0), (0, 0, 1)), ((-outer, 0, 0), (1, 0, 0)), ((outer, 0, 0), (-1, 0, 0)),
                           ((0, -outer, 0), (0, 1, 0)), ((0, outer, 0), (0, -1, 0))):  # fmt: skip
         big.add_wall(point, normal, MATERIAL)
@@ -154,12 +154,15 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
     if tile > 1:
         sim = tile_bed(sim, shape, side, tile)
     sim.run(warmup)
+    comm = sim.comm
     stats0, timing0 = dict(sim.stats), dict(sim.timing)
+    bytes0 = dict(getattr(comm, "bytes_sent", {}))
+    comm.any(False)  # (MPI: the ranks start the clock together)
     t0 = time.perf_counter()
     sim.run(steps)
-    wall = time.perf_counter() - t0
-    stats = {k: sim.stats[k] - stats0[k] for k in stats0}
-    timing = {k: sim.timing[k] - timing0[k] for k in timing0}
+    wall = comm.max(time.perf_counter() - t0)
+    stats = {k: comm.sum(sim.stats[k] - stats0[k]) for k in stats0}  # every rank's counts
+    timing = {k: comm.max(sim.timing[k] - timing0[k]) for k in timing0}  # the slowest rank's
     n = sim.n_particles
     calls = stats["narrow_phase_calls"]
     accounted = sum(timing.values())
@@ -184,8 +187,9 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         "unconverged": stats["unconverged"],
         "neighbor_builds": stats["neighbor_builds"],
         "phase_share": share,
-        "memory_bytes_per_particle": memory_bytes(sim) / n,
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "memory_bytes_per_particle": comm.sum(memory_bytes(sim)) / n,
+        "peak_rss_bytes": comm.sum(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024),
+        "processes": comm.size,
         "first_step_s": first_step,
         "settle_steps": settle,
         "tile": tile,
@@ -194,6 +198,14 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
                    f"{platform.python_version()}, NumPy {np.__version__}, Numba {numba.__version__}",
     }  # fmt: skip
+    if comm.size > 1:  # communication volume per step, for the scaling estimate
+        counts = comm.counts(sim.store.n_local)
+        report["grid"] = list(comm.dec.grid)
+        report["particles_per_rank"] = counts.tolist()
+        report["ghosts_per_rank"] = comm.counts(sim.store.n_ghost).tolist()
+        report["bytes_sent_per_step_per_rank"] = {k: comm.sum(v - bytes0.get(k, 0)) / steps / comm.size
+                                                  for k, v in comm.bytes_sent.items()}  # fmt: skip
+        second_process = False
     if second_process:
         report["second_process_first_step_s"] = _second_process_start(shape)
     return report
@@ -203,7 +215,7 @@ def print_report(rep: dict) -> None:
     rows = [
         ("shape", rep["shape"]),
         ("particles", rep["n_particles"]),
-        ("threads", rep["threads"]),
+        ("processes x threads", f"{rep['processes']} x {rep['threads']}"),
         ("timed steps", rep["steps"]),
         ("us per particle-step", f"{rep['us_per_particle_step']:.4g}"),
         ("particle-steps per s", f"{rep['particle_steps_per_s']:.4g}"),
@@ -228,13 +240,17 @@ def print_report(rep: dict) -> None:
 
 def main_bed(args) -> int:
     def progress(done, total, sim):
-        if not args.json and not args.quiet:
-            print(f"settling: step {done} of {total}, kinetic energy {sum(sim.kinetic_energy()):.3g} J",
-                  file=sys.stderr)  # fmt: skip
+        energy = sum(sim.kinetic_energy())  # (collective under MPI)
+        if not args.json and not args.quiet and sim.comm.rank == 0:
+            print(f"settling: step {done} of {total}, kinetic energy {energy:.3g} J", file=sys.stderr)
 
     rep = run_bed(args.shape, args.side, args.layers, args.threads, settle=args.settle, steps=args.steps,
                   warmup=args.warmup, second_process=not args.no_second_process, progress=progress,
                   settled=args.settled, tile=args.tile)  # fmt: skip
+    from .mpi import launched_rank
+
+    if launched_rank() != 0:  # under mpiexec: rank 0 reports
+        return 0
     if args.json:
         print(json.dumps(rep))
     else:
