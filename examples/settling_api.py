@@ -4,6 +4,7 @@ Hertz normal force (restitution 0.5) with Mindlin friction (0.5): the bed settle
 Prints energy, contacts and detection statistics every 1000 steps.
 
     python examples/settling_api.py [--steps N] [--out DIR]
+    mpiexec -n 2 python examples/settling_api.py      (the same script on 2 processes)
 """
 
 import argparse
@@ -31,20 +32,21 @@ def main() -> None:
     sim.add_particles(cube, glass, positions, random_quaternions(len(positions), rng),
                       velocities=rng.uniform(-0.1, 0.1, (len(positions), 3)))  # fmt: skip
     sim.add_wall(point=(0, 0, 0), normal=(0, 0, 1), material=glass)
-    print(f"{'step':>6} {'E_kin trans (J)':>16} {'E_kin rot (J)':>14} {'contacts':>9} {'max overlap/a':>14} "
-          f"{'bed top (m)':>11}")  # fmt: skip
+    if sim.comm.rank == 0:
+        print(f"{'step':>6} {'E_kin trans (J)':>16} {'E_kin rot (J)':>14} {'contacts':>9} {'max overlap/a':>14} "
+              f"{'bed top (m)':>11}")  # fmt: skip
+    # kinetic_energy, totals, max_overlap_ratio and state are collective under MPI (every
+    # rank calls them and gets the global value); rank 0 prints
     while sim.step < args.steps:
         sim.run(min(1000, args.steps - sim.step))
         trans, rot = sim.kinetic_energy()
-        overlap = sim.contacts["overlap"]
+        totals, overlap = sim.totals(), sim.max_overlap_ratio()
         top = sim.state()["positions"][:, 2].max()
-        print(f"{sim.step:6d} {trans:16.3e} {rot:14.3e} {len(overlap):9d} "
-              f"{(overlap.max() / 1e-3 if len(overlap) else 0):14.4f} {top:11.5f}")  # fmt: skip
-    st = sim.stats
-    print(
-        f"detection: {st['narrow_phase_calls']} narrow-phase calls, {st['newton_iterations']} Newton iterations, "
-        f"{st['fallbacks']} fallbacks, {st['unconverged']} unconverged; {sim.lost_particles} particles lost"
-    )
+        if sim.comm.rank == 0:
+            print(f"{sim.step:6d} {trans:16.3e} {rot:14.3e} {totals['contacts']:9d} {overlap:14.4f} {top:11.5f}")
+    totals = sim.totals()
+    if sim.comm.rank == 0:
+        print(f"{totals['fallbacks']} fallbacks, {totals['unconverged']} unconverged; {totals['lost']} particles lost")
 
 
 if __name__ == "__main__":

@@ -205,6 +205,15 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         report["ghosts_per_rank"] = comm.counts(sim.store.n_ghost).tolist()
         report["bytes_sent_per_step_per_rank"] = {k: comm.sum(v - bytes0.get(k, 0)) / steps / comm.size
                                                   for k, v in comm.bytes_sent.items()}  # fmt: skip
+        # the ghost traffic alone (no contact work between, so no waiting for a slower rank)
+        repeats = 200
+        comm.any(False)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            comm.forward(sim.store)
+            comm.reverse(sim.store)
+        report["forward_reverse_s_per_step"] = comm.max(time.perf_counter() - t0) / repeats
+        report["messages_sent_per_step_per_rank"] = sum((sw.to_rank >= 0) + (sw.from_rank >= 0) for sw in comm.swaps)
         second_process = False
     if second_process:
         report["second_process_first_step_s"] = _second_process_start(shape)

@@ -201,16 +201,22 @@ class MPIComm:
         self.with_velocity = True  # contact damping needs ghost velocities
         self.bytes_sent = {"border": 0, "forward": 0, "reverse": 0, "exchange": 0}
 
-    def _sendrecv(self, buf: np.ndarray, to_rank: int, from_rank: int, width: int, kind: str) -> np.ndarray:
+    def _sendrecv(self, buf: np.ndarray, to_rank: int, from_rank: int, width: int, kind: str,
+                  recv_rows: int | None = None) -> np.ndarray:  # fmt: skip
         """Send ``buf`` (k, width) doubles to ``to_rank`` and receive one from
-        ``from_rank``; a rank of -1 means no message that way."""
+        ``from_rank``; a rank of -1 means no message that way. The row count travels first
+        unless the receiver knows it (``recv_rows``: forward and reverse, fixed by the swaps)."""
         from mpi4py import MPI
 
-        count = np.array([len(buf) if to_rank >= 0 else 0], dtype=np.int64)
-        incoming = np.zeros(1, dtype=np.int64)
-        self.comm.Sendrecv(count, dest=to_rank if to_rank >= 0 else MPI.PROC_NULL, recvbuf=incoming,
-                           source=from_rank if from_rank >= 0 else MPI.PROC_NULL)  # fmt: skip
-        recv = np.empty((int(incoming[0]) if from_rank >= 0 else 0, width))
+        if recv_rows is None:
+            count = np.array([len(buf) if to_rank >= 0 else 0], dtype=np.int64)
+            incoming = np.zeros(1, dtype=np.int64)
+            self.comm.Sendrecv(count, dest=to_rank if to_rank >= 0 else MPI.PROC_NULL, recvbuf=incoming,
+                               source=from_rank if from_rank >= 0 else MPI.PROC_NULL)  # fmt: skip
+            recv_rows = int(incoming[0])
+        if to_rank < 0 and from_rank < 0:
+            return np.empty((0, width))  # a wall face on both sides: nothing to do
+        recv = np.empty((recv_rows if from_rank >= 0 else 0, width))
         send = np.ascontiguousarray(buf, dtype=np.float64) if to_rank >= 0 else np.empty((0, width))
         self.comm.Sendrecv(send, dest=to_rank if to_rank >= 0 else MPI.PROC_NULL, recvbuf=recv,
                            source=from_rank if from_rank >= 0 else MPI.PROC_NULL)  # fmt: skip
@@ -265,7 +271,7 @@ class MPIComm:
         for sw in self.swaps:
             buf = store.pack_forward(sw.rows, sw.shift, with_velocity=self.with_velocity)
             if sw.to_rank != -2:
-                buf = self._sendrecv(buf, sw.to_rank, sw.from_rank, width, "forward")
+                buf = self._sendrecv(buf, sw.to_rank, sw.from_rank, width, "forward", recv_rows=sw.count)
             if len(buf):
                 store.unpack_forward(sw.first, buf)
 
@@ -276,7 +282,7 @@ class MPIComm:
             ghost_rows = np.arange(sw.first, sw.first + sw.count)
             buf = store.pack_reverse(ghost_rows)
             if sw.to_rank != -2:  # back to where the ghosts came from; ours come back from where we sent
-                buf = self._sendrecv(buf, sw.from_rank, sw.to_rank, 6, "reverse")
+                buf = self._sendrecv(buf, sw.from_rank, sw.to_rank, 6, "reverse", recv_rows=len(sw.rows))
             if len(buf):
                 store.unpack_reverse(sw.rows, buf)
             f[ghost_rows] = 0.0

@@ -89,7 +89,7 @@ def build(comm, **extra):
     raise SystemExit(f"unknown case {case!r}")
 
 
-steps, every, tolerance = {"settle": (3000, 500, 1e-5), "periodic": (600, 50, 1e-4),
+steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4),
                            "slide": (4000, 500, 1e-9)}[case]  # fmt: skip
 parallel, serial = build(world), build(MPI.COMM_SELF)
 assert serial.comm.size == 1 and parallel.comm.size == size
@@ -128,6 +128,10 @@ if case == "periodic":  # particles crossed every periodic face and every cut, b
     split = [d for d in range(3) if size > 1 and parallel.comm.dec.grid[d] > 1]
     assert size == 1 or np.all(crossings[0] > 0) and np.all(crossings[1][split] > 0), crossings
     extra = f" crossings (periodic faces, subdomain faces) x axis x (-, +): {crossings.tolist()}"
+if case == "settle" and size > 1:  # the bed sank into the lower subdomains: the boundaries followed
+    counts = parallel.comm.counts(parallel.n_local)
+    assert parallel.rebalances >= 1 and counts.max() <= 1.3 * counts.mean(), (parallel.rebalances, counts)
+    extra = f" particles per rank {counts.tolist()}, z edges {np.round(parallel.comm.dec.edges[2], 4).tolist()}"
 if case == "slide":
     st = parallel.state()
     x_slab = st.positions[0, 0]

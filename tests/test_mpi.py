@@ -149,3 +149,17 @@ def test_mpiexec_bad_input_is_one_line_and_status_2(tmp_path):
     proc = _sqdem(2, "run", bad)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "simulation.dt = -1.0 is out of range" in proc.stderr
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+def test_api_example_runs_unchanged_under_mpiexec():
+    """examples/settling_api.py (periodic in x and y, a floor) under mpiexec -n 2 prints
+    what it prints in one process: the same energies, contacts and bed height."""
+    script = pathlib.Path(__file__).parents[1] / "examples" / "settling_api.py"
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    one = subprocess.run([sys.executable, str(script), "--steps", "2000"], capture_output=True, text=True,
+                         timeout=600, env=env)  # fmt: skip
+    two = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script), "--steps", "2000"], capture_output=True,
+                         text=True, timeout=600, env=env)  # fmt: skip
+    assert one.returncode == 0 and two.returncode == 0, two.stderr[-3000:]
+    assert len(one.stdout.splitlines()) == 4 and two.stdout == one.stdout
