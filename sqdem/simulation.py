@@ -522,16 +522,26 @@ class Simulation:
         self.walls.set_table(*tables[1])
 
     def _keep_owned(self) -> None:
-        """MPI restore: drop the ghosts, the particles other ranks own and the contact
-        state that belongs to them."""
+        """MPI restore: drop the particles other ranks own and the contact state that
+        belongs to them."""
         s = self.store
-        s.clear_ghosts()
         s.remove(np.flatnonzero(~self.comm.owns(self.domain.wrapped(s.array("x")))))
         ids = s.array("id")
         for part in (self.history, self.walls):
             keys, rows = part.table()
             mine = np.isin(keys >> 32, ids)
             part.set_table(keys[mine], rows[mine])
+
+    def owned_part(self, part: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The rows of a checkpoint part (io.checkpoint) that this rank owns: its particles
+        (by position) and the pair and wall contact rows they own (by the key's lower id)."""
+        mine = self.comm.owns(self.domain.wrapped(part["store.field.x"]))
+        ids = part["store.field.id"][mine]
+        out = {k: v[mine] for k, v in part.items() if k.startswith("store.field.")}
+        for prefix in ("history.", "walls."):
+            keep = np.isin(part[prefix + "keys"] >> 32, ids)
+            out.update({k: v[keep] for k, v in part.items() if k.startswith(prefix)})
+        return out
 
     def _check_ownership(self) -> None:
         """Every particle inserted and not lost is owned by exactly one rank, the one whose
@@ -701,11 +711,10 @@ class Simulation:
     @classmethod
     def from_checkpoint(cls, path) -> Simulation:
         """The simulation a checkpoint file (sqdem.io.checkpoint) holds, ready to continue."""
-        from .io.checkpoint import read_checkpoint
+        from .io import checkpoint
 
-        config, snap, _ = read_checkpoint(path)
-        sim = cls(**config)
-        sim.restore(snap)
+        sim = cls(**checkpoint.read_config(path))
+        checkpoint.restore(sim, path)
         return sim
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -713,9 +722,10 @@ class Simulation:
         Python objects): particles and ghosts, ghost swaps, pair list, pair and wall
         contact state, shapes, materials, walls, pair overrides, counters and statistics.
 
-        Under MPI (collective) rank 0 gets every rank's particles and contact state, without
-        ghosts, swaps or pair list (a restore, on any number of processes, re-neighbours
-        first; it continues to round-off, not bit for bit); the other ranks get {}."""
+        Under MPI (collective) each rank's snapshot holds its own particles and their contact
+        state, without ghosts, swaps or pair list (a restore, on any number of processes,
+        re-neighbours first: it continues to round-off, not bit for bit), and the global
+        counters and statistics (io.checkpoint writes one part file per rank)."""
         out: dict[str, np.ndarray] = {}
 
         def put(prefix: str, arrays: dict[str, np.ndarray]) -> None:
@@ -726,12 +736,8 @@ class Simulation:
         history, walls = self.history.snapshot(), self.walls.snapshot()
         stats = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
         if parallel:
-            counts = store.pop("counts")
-            store, history, walls = (self.comm.gather(part) for part in (store, history, walls))
+            store["counts"] = np.array([self.n_particles, 0, self.store.next_id], dtype=np.int64)
             stats = self.comm.sum(stats)
-            if self.comm.rank != 0:
-                return {}
-            store["counts"] = np.array([len(store["field.id"]), 0, counts[2]], dtype=np.int64)
         put("store", store)
         put("comm", self.comm.snapshot())
         put("history", history)
@@ -755,9 +761,11 @@ class Simulation:
                                     dtype=np.int64).reshape(-1, 2)  # fmt: skip
         return out
 
-    def restore(self, snap: Mapping[str, np.ndarray]) -> None:
+    def restore(self, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
         """Continue from a :meth:`snapshot` taken of a simulation with the same config. The
-        shapes, materials, walls and pair overrides are taken from the snapshot."""
+        shapes, materials, walls and pair overrides are taken from the snapshot. Under MPI
+        each rank keeps the particles it owns (``share``: the snapshot holds this rank's
+        share already, see io.checkpoint.restore) and re-neighbours before the first step."""
 
         def get(prefix: str) -> dict[str, np.ndarray]:
             n = len(prefix) + 1
@@ -781,7 +789,9 @@ class Simulation:
         self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
         step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
         if self.comm.size > 1:  # keep this rank's share; re-neighbour before the first step
-            self._keep_owned()
+            self.store.clear_ghosts()
+            if not share:
+                self._keep_owned()
             self.neighbor, forces_current, ready = None, 0, 0
         self.step, self.lost_particles = step, lost
         self._forces_current, self._ready = bool(forces_current), bool(ready)

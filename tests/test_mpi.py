@@ -128,6 +128,12 @@ def test_mpiexec_sqdem_run_resume_and_restart_on_other_counts(tmp_path):
     assert np.all(thermo["rank_particles_min"] <= thermo["particles"] / 2)
     assert np.all(thermo["rank_particles_max"] >= thermo["particles"] / 2)
 
+    main = par / "checkpoints" / "checkpoint_000000400.npz"  # each rank wrote its own particles; rank 0 the rest
+    with np.load(main) as data:
+        assert int(data["sim/parts"]) == 2 and not any(k.startswith("sim/store.field.") for k in data.files)
+    with np.load(main.with_name("checkpoint_000000400.part00001.npz")) as data:
+        assert 0 < len(data["sim/store.field.id"]) < len(reference.ids)
+
     resumed = tmp_path / "resumed"
     assert _sqdem(2, "run", CASE, "--out", resumed, "--steps", 250, "--quiet").returncode == 0
     assert _sqdem(2, "run", CASE, "--out", resumed, "--resume", "--quiet").returncode == 0
@@ -135,11 +141,13 @@ def test_mpiexec_sqdem_run_resume_and_restart_on_other_counts(tmp_path):
     for ranks in (0, 4):  # the 2-rank checkpoint at step 300 continued on 1 and on 4 processes
         other = tmp_path / f"other{ranks}"
         shutil.copytree(par, other)
-        for late in (other / "checkpoints").glob("checkpoint_000000400.npz"):
-            late.unlink()
+        (other / "checkpoints" / "checkpoint_000000400.npz").unlink()  # as if the run died writing step 400:
+        assert (other / "checkpoints" / "checkpoint_000000400.part00000.npz").exists()  # its parts are orphans
         proc = _sqdem(ranks, "run", CASE, "--out", other, "--resume", "--quiet")
         assert proc.returncode == 0, proc.stderr[-3000:]
         _close(sqdem.load_state(other), reference, 1e-9)
+        # the orphans are gone; step 300 keeps its 2 parts, the new step 400 has one per rank
+        assert len(list((other / "checkpoints").glob("*.part*.npz"))) == 2 + ranks
 
 
 @pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")

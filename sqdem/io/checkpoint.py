@@ -10,6 +10,14 @@ Files are written atomically: to ``NAME.tmp`` in the same folder, flushed to dis
 renamed over ``NAME`` (a rename within a file system is atomic), so a crash at any moment
 leaves either the previous checkpoint or the new one, never a torn file. ``*.tmp`` files
 left by a crash are ignored and cleaned up.
+
+Under MPI every rank writes its own particles and their contact state to
+``NAME.partRRRRR.npz``; when all parts are on disk, rank 0 writes ``NAME`` itself (the
+config, everything that is not per particle, the number of parts and the processor grid
+with its slab boundaries), so ``NAME`` existing means the whole checkpoint does, and no
+rank ever holds more than its own share. A restore on the same grid reads one part per
+rank; on another number of processes (or one) each rank reads the parts one by one and
+keeps what it owns.
 """
 
 from __future__ import annotations
@@ -25,8 +33,18 @@ from .atomic import atomic_file
 FORMAT = "sqdem-checkpoint"
 VERSION = 1
 _NAME = re.compile(r"checkpoint_(\d+)\.npz$")
+#: snapshot keys held per particle (or per contact): the parts of an MPI checkpoint
+_PER_PARTICLE = ("store.field.", "history.", "walls.")
 
-__all__ = ["write_checkpoint", "read_checkpoint", "latest_checkpoint", "load_state", "checkpoint_path"]
+__all__ = [
+    "write_checkpoint",
+    "read_checkpoint",
+    "latest_checkpoint",
+    "load_state",
+    "checkpoint_path",
+    "part_path",
+    "restore",
+]
 
 
 def checkpoint_path(folder: str | Path, step: int) -> Path:
@@ -34,12 +52,29 @@ def checkpoint_path(folder: str | Path, step: int) -> Path:
     return Path(folder) / f"checkpoint_{int(step):09d}.npz"
 
 
-def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None = None) -> Path:
-    """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path`` atomically."""
+def part_path(path: str | Path, part: int) -> Path:
+    """``NAME.partRRRRR.npz`` of checkpoint ``NAME.npz``: one MPI rank's particles."""
     path = Path(path)
-    snap = sim.snapshot()  # collective under MPI: rank 0 gets every rank's particles, the others {}
-    if not snap:
-        return path
+    return path.with_name(f"{path.stem}.part{int(part):05d}.npz")
+
+
+def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None = None) -> Path:
+    """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path``
+    atomically; collective under MPI (one part file per rank, then ``path``)."""
+    path = Path(path)
+    snap = sim.snapshot()
+    comm = sim.comm
+    if comm.size > 1:
+        part = {f"sim/{k}": v for k, v in snap.items() if k.startswith(_PER_PARTICLE)}
+        with atomic_file(part_path(path, comm.rank), "wb", durable=True) as fh:
+            np.savez(fh, **part)
+        snap = {k: v for k, v in snap.items() if not k.startswith(_PER_PARTICLE)}
+        comm.any(False)  # every part is on disk before the main file makes the checkpoint exist
+        if comm.rank != 0:
+            return path
+        snap["parts"] = np.array(comm.size)
+        snap["grid"] = np.array(comm.dec.grid, dtype=np.int64)
+        snap["edges"] = np.concatenate(comm.dec.edges)
     arrays = {f"sim/{k}": v for k, v in snap.items()}
     arrays.update({f"extra/{k}": np.asarray(v) for k, v in (extra or {}).items()})
     arrays["format"] = np.array(FORMAT)
@@ -50,24 +85,53 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     return path
 
 
-def read_checkpoint(path: str | Path) -> tuple[dict, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """(config, simulation snapshot, extra arrays) of a checkpoint file."""
-    path = Path(path)
+def _load(path: Path, main: bool) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
-            if "format" not in data.files or str(data["format"]) != FORMAT:
+            if main and ("format" not in data.files or str(data["format"]) != FORMAT):
                 raise ValueError(f"{path} is not a sqdem checkpoint")
-            if int(data["version"]) != VERSION:
+            if main and int(data["version"]) != VERSION:
                 raise ValueError(f"{path} has checkpoint version {int(data['version'])}; this sqdem reads {VERSION}")
-            config = json.loads(str(data["config"]))
-            snap = {k[4:]: data[k] for k in data.files if k.startswith("sim/")}
-            extra = {k[6:]: data[k] for k in data.files if k.startswith("extra/")}
+            return {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise ValueError(f"checkpoint {path} does not exist") from None
     except ValueError:
         raise
     except Exception as exc:  # a torn or foreign file: zipfile.BadZipFile, EOFError, OSError, KeyError
         raise ValueError(f"checkpoint {path} cannot be read: {type(exc).__name__}: {exc}") from None
+
+
+def is_main_file(path: str | Path) -> bool:
+    """Whether ``path`` is named as a checkpoint's main file (not a part, not a temporary)."""
+    return _NAME.search(Path(path).name) is not None
+
+
+def read_config(path: str | Path) -> dict:
+    """The simulation config a checkpoint was written with."""
+    return json.loads(str(_load(Path(path), main=True)["config"]))
+
+
+def read_checkpoint(
+    path: str | Path, parts=None, keep=None
+) -> tuple[dict, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """(config, simulation snapshot, extra arrays) of a checkpoint file. For one written
+    under MPI, the per-particle arrays of its parts are concatenated: of the part indices
+    ``parts`` (default all), each first passed through ``keep`` (a function of a part's
+    snapshot dict returning the rows to keep, as such a dict) when given."""
+    path = Path(path)
+    data = _load(path, main=True)
+    config = json.loads(str(data["config"]))
+    snap = {k[4:]: v for k, v in data.items() if k.startswith("sim/")}
+    extra = {k[6:]: v for k, v in data.items() if k.startswith("extra/")}
+    if "parts" in snap:
+        pieces = []
+        for k in range(int(snap["parts"])) if parts is None else parts:
+            part = {name[4:]: v for name, v in _load(part_path(path, k), main=False).items()}
+            pieces.append(keep(part) if keep is not None else part)
+        for name in pieces[0] if pieces else ():
+            snap[name] = np.concatenate([p[name] for p in pieces])
+        snap["store.counts"] = np.array([len(snap.get("store.field.id", ())), 0, int(snap["store.counts"][2])],
+                                        dtype=np.int64)  # fmt: skip
     return config, snap, extra
 
 
@@ -82,8 +146,34 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
         return None
     for tmp in folder.glob("checkpoint_*.npz.tmp"):
         tmp.unlink(missing_ok=True)
+    for part in folder.glob("checkpoint_*.part*.npz"):  # parts of a checkpoint whose main file never came
+        if not (folder / (part.name.split(".part")[0] + ".npz")).exists():
+            part.unlink(missing_ok=True)
     found = sorted((int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.search(p.name)))
     return found[-1][1] if found else None
+
+
+def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
+    """Continue ``sim`` from the checkpoint at ``path`` (collective under MPI: on the grid
+    the checkpoint was written on, each rank reads its own part; otherwise each keeps what
+    it owns of every part). Returns the checkpoint's extra arrays."""
+    path = Path(path)
+    comm = sim.comm
+    if comm.size == 1:
+        _, snap, extra = read_checkpoint(path)
+        sim.restore(snap)
+        return extra
+    meta = _load(path, main=True)
+    same_grid = "sim/parts" in meta and tuple(meta["sim/grid"]) == tuple(comm.dec.grid)
+    if same_grid:  # this rank's part, and the slab boundaries it was written with
+        _, snap, extra = read_checkpoint(path, parts=[comm.rank])
+        edges = np.split(meta["sim/edges"], np.cumsum(np.array(comm.dec.grid) + 1)[:-1])
+        comm.dec.set_edges(edges)
+        sim.restore(snap, share=True)
+    else:  # another grid, or a one-process checkpoint: keep what this rank owns
+        _, snap, extra = read_checkpoint(path, keep=sim.owned_part)
+        sim.restore(snap, share="sim/parts" in meta)
+    return extra
 
 
 def load_state(path: str | Path):

@@ -71,11 +71,11 @@ class Runner:
             if found is None:
                 raise ValueError(f"--resume: no checkpoint in {self.out_dir / 'checkpoints'}")
             self.sim = build(case, insert=False)
-            config, snap, _ = checkpoint.read_checkpoint(found)
+            config = checkpoint.read_config(found)
             if config != self.sim.config():
                 diff = sorted(k for k in config if config[k] != self.sim.config().get(k))
                 raise ValueError(f"--resume: {found} was written by a different case (differs in {', '.join(diff)})")
-            self.sim.restore(snap)
+            checkpoint.restore(self.sim, found)
             self.rank = self.sim.comm.rank
             if self.rank == 0:
                 self._truncate_outputs()
@@ -161,9 +161,11 @@ class Runner:
         checkpoint.write_checkpoint(checkpoint.checkpoint_path(folder, self.sim.step), self.sim)
         if self.rank != 0:
             return
-        old = sorted(folder.glob("checkpoint_*.npz"))
+        old = sorted(p for p in folder.glob("checkpoint_*.npz") if checkpoint.is_main_file(p))
         for p in old[: -self.keep]:
-            p.unlink(missing_ok=True)
+            p.unlink(missing_ok=True)  # the main file first: the checkpoint no longer exists, then its parts
+            for part in folder.glob(f"{p.stem}.part*.npz"):
+                part.unlink(missing_ok=True)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> None:
