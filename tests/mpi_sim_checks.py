@@ -4,12 +4,15 @@
 Every rank builds the case twice: on ``MPI.COMM_WORLD`` (the run under test, P
 subdomains) and on ``MPI.COMM_SELF`` (one process, the serial code path, the reference).
 The two are stepped side by side and compared at intervals: the same ids, and states
-within a tolerance that allows for round-off growth. Forces on a particle are summed in
-another order when its contacts are split between ranks (some arrive by reverse
-communication), so the states differ at round-off (1e-16 relative) from the first step,
-and granular contact dynamics amplify that; the tolerances below were set from the
-measured differences (printed by rank 0) with a margin, and are far below what any
-wrong contact, lost spring or missing ghost gives (each case says what it catches).
+within round-off growth. Forces on a particle are summed in another order when its
+contacts are split between ranks (some arrive by reverse communication), so the states
+differ at round-off (1e-16 relative) from the first step, and granular contact dynamics
+amplify that exponentially. The allowance is therefore measured, not guessed: a third
+run, serial, with every position moved by one ulp, gives the envelope of round-off
+growth, and at every sample the parallel run must be closer to the serial one than the
+larger of that envelope (so far) and a fixed floor. Wrong contacts, lost springs or
+missing ghosts give differences at the first samples far above both (each case says
+what it catches).
 
 Cases:
 
@@ -17,6 +20,8 @@ Cases:
   friction and rolling resistance;
 * ``periodic``: a dense, fully periodic, gravity-free gas of cubes and ellipsoids fast
   enough that particles cross every subdomain and periodic face, in every direction;
+* ``lost``: particles thrown out of an open-topped box on every side, from every
+  subdomain: the same ones are lost, counted on every rank;
 * ``slide``: a flat slab slides across the subdomain boundary on a frictional floor,
   carrying a cube held on it by static friction: the stretched tangential spring of the
   pair (and the slab's wall contact) must migrate with their particles. Run again with
@@ -86,33 +91,60 @@ def build(comm, **extra):
         sim.add_particles(slab, grain, [[0.085, 0.025, 0.004 - 2e-6]], velocities=[[1.5, 0.0, 0.0]])
         sim.add_particles(cube, grain, [[0.08, 0.025, 0.008 + 0.005 - 4e-6]], velocities=[[1.5, 0.0, 0.0]])
         return sim
+    if case == "lost":  # particles thrown out of an open box from every subdomain
+        sim = Simulation(((0.0, 0.0, 0.0), (0.1, 0.1, 0.05)), dt=2e-5, comm=comm, debug_checks=True, **extra)
+        sim.add_wall((0, 0, 0), (0, 0, 1), grain)
+        grid = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+        x = 0.0125 + grid * (0.015, 0.015, 0.012)
+        v = np.column_stack([rng.uniform(-3, 3, (len(x), 2)), rng.uniform(0, 1, len(x))])
+        sim.add_particles(Superquadric((0.004, 0.004, 0.004), (4.0, 4.0)), grain, x, velocities=v)
+        return sim
     raise SystemExit(f"unknown case {case!r}")
 
 
 steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4),
-                           "slide": (4000, 500, 1e-9)}[case]  # fmt: skip
-parallel, serial = build(world), build(MPI.COMM_SELF)
+                           "slide": (4000, 500, 1e-9), "lost": (1000, 100, 1e-5)}[case]  # fmt: skip
+parallel, serial, perturbed = build(world), build(MPI.COMM_SELF), build(MPI.COMM_SELF)
 assert serial.comm.size == 1 and parallel.comm.size == size
-worst = 0.0
+x = perturbed.store.array("x")  # the envelope of round-off growth: one ulp in every position
+x[:] = np.nextafter(x, np.inf)
+scale = {"positions": 0.01, "velocities": 1.0, "angular_velocities": 100.0, "orientations": 1.0}
+
+
+def difference(a, b) -> float:
+    """The largest scaled difference between two states (positions in cm, velocities in
+    m/s, angular velocities in 100 rad/s; periodic positions by minimum image)."""
+    worst = 0.0
+    for name, s in scale.items():
+        d = a[name] - b[name]
+        if name == "positions" and any(parallel.domain.periodic):
+            d = parallel.domain.minimum_image(d)
+        worst = max(worst, float(np.max(np.abs(d))) / s) if len(d) else worst
+    return worst
+
+
+worst, envelope = 0.0, 0.0
 crossings = np.zeros((2, 3, 2), dtype=np.int64)  # (periodic face, subdomain face) x axis x (down, up)
 before = parallel.state()
 for _ in range(steps // every):
     parallel.run(every)
     serial.run(every)
-    a, b = parallel.state(), serial.state()
+    perturbed.run(every)
+    a, b, c = parallel.state(), serial.state(), perturbed.state()
     assert np.array_equal(a.ids, b.ids), f"rank {rank}: ids differ ({len(a.ids)} vs {len(b.ids)})"
-    scale = {"positions": 0.01, "velocities": 1.0, "angular_velocities": 100.0, "orientations": 1.0}
-    for name, s in scale.items():
-        d = a[name] - b[name]
-        if name == "positions" and any(parallel.domain.periodic):
-            d = parallel.domain.minimum_image(d)
-        worst = max(worst, float(np.max(np.abs(d))) / s)
-    assert worst < tolerance, f"{case}: parallel and serial differ by {worst:.3g} (scaled) at step {parallel.step}"
+    worst = max(worst, difference(a, b))
+    if np.array_equal(c.ids, b.ids):
+        envelope = max(envelope, difference(c, b))
+    assert worst < max(tolerance, envelope), (
+        f"{case}: parallel and serial differ by {worst:.3g} (scaled) at step "
+        f"{parallel.step}; a one-ulp perturbation: {envelope:.3g}"
+    )
     t_par, t_ser = parallel.totals(), serial.totals()
     assert t_par["contacts"] == t_ser["contacts"], (t_par, t_ser)
     assert t_par["wall_contacts"] == t_ser["wall_contacts"], (t_par, t_ser)
-    assert t_par["lost"] == t_ser["lost"] == 0
-    if size > 1:  # which faces the particles crossed since the last sample (moves << half a box)
+    assert t_par["lost"] == t_ser["lost"] and parallel.lost_ids == serial.lost_ids
+    assert case == "lost" or t_par["lost"] == 0
+    if case == "periodic" and size > 1:  # which faces the particles crossed since the last sample
         step_move = parallel.domain.minimum_image(a.positions - before.positions)
         wrapped = np.round((before.positions + step_move - a.positions) / parallel.domain.length)
         c0 = np.array(np.unravel_index(parallel.comm.dec.owner(before.positions), parallel.comm.dec.grid)).T
@@ -128,6 +160,9 @@ if case == "periodic":  # particles crossed every periodic face and every cut, b
     split = [d for d in range(3) if size > 1 and parallel.comm.dec.grid[d] > 1]
     assert size == 1 or np.all(crossings[0] > 0) and np.all(crossings[1][split] > 0), crossings
     extra = f" crossings (periodic faces, subdomain faces) x axis x (-, +): {crossings.tolist()}"
+if case == "lost":
+    assert 10 < parallel.lost_particles < parallel.store.next_id, parallel.lost_particles
+    extra = f" lost {parallel.lost_particles} of {parallel.store.next_id} (the same ids as in one process)"
 if case == "settle" and size > 1:  # the bed sank into the lower subdomains: the boundaries followed
     counts = parallel.comm.counts(parallel.n_local)
     assert parallel.rebalances >= 1 and counts.max() <= 1.3 * counts.mean(), (parallel.rebalances, counts)
@@ -154,6 +189,6 @@ if case == "slide":
 if rank == 0:
     print(
         f"ALL OK {case} {size} ranks, grid {getattr(parallel.comm, 'dec', None) and parallel.comm.dec.grid}, "
-        f"worst scaled difference {worst:.2e}, rebalances {parallel.rebalances}{extra}",
+        f"worst scaled difference {worst:.2e} (one ulp: {envelope:.2e}), rebalances {parallel.rebalances}{extra}",
         flush=True,
     )
