@@ -155,13 +155,13 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         sim = tile_bed(sim, shape, side, tile)
     sim.run(warmup)
     comm = sim.comm
-    stats0, timing0 = dict(sim.stats), dict(sim.timing)
+    stats0, timing0 = sim.global_stats(), dict(sim.timing)
     bytes0 = dict(getattr(comm, "bytes_sent", {}))
     comm.any(False)  # (MPI: the ranks start the clock together)
     t0 = time.perf_counter()
     sim.run(steps)
     wall = comm.max(time.perf_counter() - t0)
-    stats = {k: comm.sum(sim.stats[k] - stats0[k]) for k in stats0}  # every rank's counts
+    stats = {k: v - stats0[k] for k, v in sim.global_stats().items()}  # every rank's counts
     timing = {k: comm.max(sim.timing[k] - timing0[k]) for k in timing0}  # the slowest rank's
     n = sim.n_particles
     calls = stats["narrow_phase_calls"]

@@ -149,10 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             print(plot_thermo(args.dir, args.output or str(Path(args.dir) / "thermo.png")))
     except (ValueError, ImportError) as exc:  # CaseError and InsertionError are ValueErrors
-        from .mpi import launched_rank
+        from .mpi import fail_everywhere, launched_rank
 
-        if launched_rank() == 0:  # under mpiexec every rank meets the same error: one line
+        if launched_rank() == 0:  # under mpiexec every rank meets an input error: one line
             print(f"sqdem: error: {exc}", file=sys.stderr)
+        fail_everywhere(f"sqdem: error: {exc}", 2)  # (one that only some ranks met stops them all)
         return 2
     except KeyboardInterrupt:
         print("sqdem: interrupted (the latest checkpoint is kept; continue with --resume)", file=sys.stderr)

@@ -22,7 +22,8 @@ def _wrap_and_flag(n, x, lo, length, periodic, outside):
                 s = (x[i, d] - lo[d]) / length[d]
                 if s < 0.0 or s >= 1.0:
                     x[i, d] -= math.floor(s) * length[d]
-                    if x[i, d] >= lo[d] + length[d]:  # round-off at the upper face
+                    # round-off at the faces: x + L can round up to hi, x - L below lo
+                    if x[i, d] >= lo[d] + length[d] or x[i, d] < lo[d]:
                         x[i, d] = lo[d]
             elif x[i, d] < lo[d] or x[i, d] > lo[d] + length[d]:
                 out = True
@@ -30,6 +31,14 @@ def _wrap_and_flag(n, x, lo, length, periodic, outside):
         if out:
             count += 1
     return count
+
+
+def wrap_periodic(values: np.ndarray, lo: float, length: float) -> np.ndarray:
+    """Coordinates (m) wrapped into [lo, lo + length): the arithmetic of the domain's wrap
+    (Domain.enforce), bit for bit, so that an MPI migrant crossing a periodic face gets
+    what the serial wrap would give it."""
+    out = values - np.floor((values - lo) / length) * length
+    return np.where((out >= lo + length) | (out < lo), lo, out)
 
 
 class Domain:

@@ -20,20 +20,23 @@ structure (DESIGN.md §4: serial runs are the one-rank case of the same decompos
 
 A neighbour that is the rank itself (one subdomain along a periodic axis) is served by
 a local copy, exactly as in ``SerialComm``. The cut-off must not exceed a subdomain's
-length (ghosts come from the nearest neighbours only). Not yet here: the Simulation's use
-of it (per-rank insertion, contact-history migration, collective state and output); see
-docs/algorithms.md.
+length (ghosts come from the nearest neighbours only). ``Simulation`` drives it
+(per-rank insertion, migration of contact histories, collectives, rebalancing, output
+per rank): see docs/algorithms.md.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .comm import SerialComm
+from .domain import wrap_periodic
 
 #: environment variables in which mpiexec (MPICH / Hydra, Open MPI, PMIx) gives the number of processes
 _SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE")
@@ -66,6 +69,33 @@ class _RankZeroOnly(logging.Filter):
         return record.levelno >= logging.ERROR
 
 
+def fail_everywhere(message: str, status: int) -> None:
+    """Under MPI, once the processes communicate, an error on some ranks would leave the
+    others waiting forever in their next collective: abort them all (MPI_Abort with
+    ``status``; a rank other than 0 first says what it met, after a moment, in case rank
+    0, which has printed it already, was meeting it too). Before any communication (input
+    errors, which every rank meets alike) and outside MPI: nothing."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is None or not mpi.Is_initialized() or mpi.Is_finalized() or mpi.COMM_WORLD.Get_size() == 1:
+        return
+    if mpi.COMM_WORLD.Get_rank() > 0:
+        time.sleep(2.0)
+        print(f"{message} (rank {mpi.COMM_WORLD.Get_rank()})", file=sys.stderr, flush=True)
+    mpi.COMM_WORLD.Abort(status)
+
+
+def _abort_on_uncaught(hook):
+    """sys.excepthook for MPI runs: the traceback, then every rank stops (see fail_everywhere)."""
+
+    def excepthook(kind, value, traceback):
+        hook(kind, value, traceback)
+        sys.stderr.flush()
+        fail_everywhere(f"sqdem: {kind.__name__} on this rank", 1)
+
+    excepthook.sqdem = True
+    return excepthook
+
+
 def make_comm(domain, comm=None, grid=None):
     """The communication layer of a simulation over ``domain``: comm.SerialComm in one
     process, else an :class:`MPIComm` over ``comm`` (an mpi4py communicator; default
@@ -89,6 +119,8 @@ def make_comm(domain, comm=None, grid=None):
                          f"processes, {size}")  # fmt: skip
     if size == 1:
         return SerialComm(domain)
+    if not getattr(sys.excepthook, "sqdem", False):  # an exception on one rank must not hang the others
+        sys.excepthook = _abort_on_uncaught(sys.excepthook)
     if comm.Get_rank() > 0:
         log = logging.getLogger("sqdem")
         if not any(isinstance(f, _RankZeroOnly) for f in log.filters):
@@ -152,6 +184,11 @@ class Decomposition:
         self.sub_lo = np.array([edges[d][self.coords[d]] for d in range(3)])
         self.sub_hi = np.array([edges[d][self.coords[d] + 1] for d in range(3)])
 
+    def too_thin(self, cutoff: float) -> bool:
+        """Whether a slab along a cut axis is thinner than ``cutoff`` (m) while equal slabs
+        would not be (a rebalancing can then restore the single-hop ghost exchange)."""
+        return any(self.grid[d] > 1 and self.min_slab(d) < cutoff <= self.length[d] / self.grid[d] for d in range(3))
+
     def min_slab(self, axis: int) -> float:
         """The thinnest slab along ``axis`` (m); the same on every rank."""
         return float(np.min(np.diff(self.edges[axis])))
@@ -190,8 +227,8 @@ class _Swap:
 
 class MPIComm:
     """Ghost communication between the subdomains of ``decomposition`` over the
-    communicator ``comm`` (mpi4py); borders/forward/reverse as comm.SerialComm (its
-    snapshot/restore are not here yet), plus exchange. ``bytes_sent`` counts the payload
+    communicator ``comm`` (mpi4py); borders/forward/reverse as comm.SerialComm, plus
+    exchange, rebalance and the collectives. ``bytes_sent`` counts the payload
     of the border, forward, reverse and exchange messages (tests read it)."""
 
     def __init__(self, decomposition: Decomposition, comm) -> None:
@@ -325,7 +362,9 @@ class MPIComm:
                 outgoing = []
                 for rows, to_rank, shift, direction in moving:
                     buf = store.pack_exchange(rows)
-                    buf[:, x_column + axis] += shift
+                    if shift:  # across a periodic face: +-L, as the serial wrap does it (never onto a face)
+                        col = x_column + axis
+                        buf[:, col] = wrap_periodic(buf[:, col], dec.lo[axis], dec.length[axis])
                     attached = []
                     for keys, data in tables:
                         go = np.isin(keys >> 32, ids[rows])
@@ -392,6 +431,9 @@ class MPIComm:
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         self.swaps = []  # rebuilt by the first re-neighbouring
 
+    def too_thin(self, cutoff: float) -> bool:
+        return self.dec.too_thin(cutoff)
+
     # -- collectives (SerialComm has the one-rank versions) ------------------------------------
     @property
     def rank(self) -> int:
@@ -405,15 +447,24 @@ class MPIComm:
         """Whether this rank owns each position (n, 3) m (wrapped into periodic boxes)."""
         return self.dec.owner(x) == self.dec.rank
 
+    def _allreduce(self, value, op):
+        if isinstance(value, np.ndarray):  # element-wise, through the buffer interface
+            out = np.empty_like(value)
+            self.comm.Allreduce(np.ascontiguousarray(value), out, op=op)
+            return out
+        return self.comm.allreduce(value, op=op)
+
     def sum(self, value):
+        """The sum over ranks of a number or (element-wise) an array."""
         from mpi4py import MPI
 
-        return self.comm.allreduce(value, op=MPI.SUM)
+        return self._allreduce(value, MPI.SUM)
 
     def max(self, value):
+        """The maximum over ranks of a number or (element-wise) an array."""
         from mpi4py import MPI
 
-        return self.comm.allreduce(value, op=MPI.MAX)
+        return self._allreduce(value, MPI.MAX)
 
     def any(self, flag) -> bool:
         from mpi4py import MPI

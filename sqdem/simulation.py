@@ -116,6 +116,10 @@ STAT_NAMES = (
     "radius_refreshes",
 )
 
+#: statistics that count events every rank sees (steps, re-neighbourings): global values are
+#: the maximum over ranks, not the sum
+_EVENT_STATS = ("steps", "neighbor_builds")
+
 #: Phases of the step loop timed in ``Simulation.timing`` (s, summed over steps).
 TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communication")
 
@@ -495,6 +499,8 @@ class Simulation:
             self.neighbor = NeighborList(1.0)  # no particles yet: an empty list until some arrive
         skin = self.neighbor.skin if r_max > 0.0 else 0.0
         self._cutoff = 2.0 * r_max + skin
+        if self.comm.size > 1 and self.comm.too_thin(self._cutoff):  # larger particles arrived since a rebalance
+            self._migrate(rebalance=True)
         self.comm.borders(self.store, self._cutoff)
         self.neighbor.build(self.store)
         ids = self.store.array("id", ghosts=True)
@@ -507,14 +513,15 @@ class Simulation:
     #: rebalance only when the most loaded rank holds at least this many particles above the mean
     REBALANCE_MIN_EXCESS = 16
 
-    def _migrate(self) -> None:
+    def _migrate(self, rebalance: bool = False) -> None:
         """MPI: particles that left their subdomain move to the rank that owns them, with
         the contact histories they own (a pair's by its lower id, a wall contact's by its
-        particle); first, when the load is uneven, the slab boundaries move (rebalance)."""
+        particle); first, when the load is uneven (or ``rebalance``: a slab is thinner than
+        the cut-off), the slab boundaries move (rebalance)."""
         counts = self.comm.counts(self.store.n_local)
         excess = counts.max() - counts.mean()
-        if (self.rebalance_threshold and self._cutoff > 0.0 and excess >= self.REBALANCE_MIN_EXCESS
-                and counts.max() > self.rebalance_threshold * counts.mean()):  # fmt: skip
+        if rebalance or (self.rebalance_threshold and self._cutoff > 0.0 and excess >= self.REBALANCE_MIN_EXCESS
+                         and counts.max() > self.rebalance_threshold * counts.mean()):  # fmt: skip
             if self.comm.rebalance(self.store, self._cutoff * (1.0 + 1e-9)):
                 self.rebalances += 1
         tables = self.comm.exchange(self.store, [self.history.table(), self.walls.table()])
@@ -736,8 +743,7 @@ class Simulation:
         history, walls = self.history.snapshot(), self.walls.snapshot()
         stats = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
         if parallel:
-            store["counts"] = np.array([self.n_particles, 0, self.store.next_id], dtype=np.int64)
-            stats = self.comm.sum(stats)
+            stats = np.array([v for v in self.global_stats().values()], dtype=np.int64)
         put("store", store)
         put("comm", self.comm.snapshot())
         put("history", history)
@@ -798,6 +804,8 @@ class Simulation:
         self.time = float(snap["sim.time"][0])
         self._skin_from_particles = float(snap["sim.time"][1]) or None
         self.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
+        if self.comm.size > 1 and self.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
+            self.stats = {k: (v if k in _EVENT_STATS else 0) for k, v in self.stats.items()}
         self.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
         pours = snap["sim.pours"]
         if len(pours) and not self.pours:
@@ -857,6 +865,13 @@ class Simulation:
         out = self.comm.allgather(out)
         order = np.argsort(out["ids"], kind="stable")
         return {k: v[order] for k, v in out.items()}
+
+    def global_stats(self) -> dict[str, int]:
+        """``stats`` of the whole run (collective under MPI): counts summed over ranks, the
+        steps and re-neighbourings as every rank counts them."""
+        local = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
+        total, most = self.comm.sum(local), self.comm.max(local)
+        return {k: int(most[i] if k in _EVENT_STATS else total[i]) for i, k in enumerate(STAT_NAMES)}
 
     def totals(self) -> dict[str, int]:
         """Global counts (collective under MPI): particles, this step's contacts and wall

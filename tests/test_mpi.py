@@ -172,3 +172,23 @@ def test_api_example_runs_unchanged_under_mpiexec():
                          text=True, timeout=600, env=env)  # fmt: skip
     assert one.returncode == 0 and two.returncode == 0, two.stderr[-3000:]
     assert len(one.stdout.splitlines()) == 4 and two.stdout == one.stdout
+
+
+EDGE_CHECKS = pathlib.Path(__file__).parent / "mpi_edge_checks.py"
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+def test_particles_on_periodic_faces_settle_on_one_rank():
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    out = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(EDGE_CHECKS), "face"], capture_output=True,
+                         text=True, timeout=120, env=env)  # fmt: skip
+    assert out.returncode == 0 and "ALL OK face" in out.stdout, out.stderr[-3000:]
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
+def test_an_error_on_one_rank_stops_every_rank():
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    out = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(EDGE_CHECKS), "fail"], capture_output=True,
+                         text=True, timeout=120, env=env)  # fmt: skip
+    assert out.returncode != 0 and "NOT REACHED" not in out.stdout
+    assert "a hook failed on rank 1" in out.stderr

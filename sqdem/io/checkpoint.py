@@ -40,6 +40,7 @@ __all__ = [
     "write_checkpoint",
     "read_checkpoint",
     "latest_checkpoint",
+    "remove_leftovers",
     "load_state",
     "checkpoint_path",
     "part_path",
@@ -137,20 +138,27 @@ def read_checkpoint(
 
 def latest_checkpoint(folder: str | Path) -> Path | None:
     """The checkpoint with the highest step in ``folder`` (or its ``checkpoints/``
-    sub-folder), ignoring and removing ``*.tmp`` leftovers of an interrupted write; None
-    if there is none."""
+    sub-folder), ignoring ``*.tmp`` leftovers of an interrupted write and the parts of an
+    MPI checkpoint whose main file was never written; None if there is none. Read-only
+    (a run may be writing meanwhile): :func:`remove_leftovers` cleans up."""
     folder = Path(folder)
     if (folder / "checkpoints").is_dir():
         folder = folder / "checkpoints"
     if not folder.is_dir():
         return None
-    for tmp in folder.glob("checkpoint_*.npz.tmp"):
-        tmp.unlink(missing_ok=True)
-    for part in folder.glob("checkpoint_*.part*.npz"):  # parts of a checkpoint whose main file never came
-        if not (folder / (part.name.split(".part")[0] + ".npz")).exists():
-            part.unlink(missing_ok=True)
     found = sorted((int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.search(p.name)))
     return found[-1][1] if found else None
+
+
+def remove_leftovers(folder: str | Path) -> None:
+    """Remove what interrupted checkpoint writes left in ``folder``: ``*.tmp`` files and
+    parts without their main file. Only while no run writes there (a resume does it)."""
+    folder = Path(folder)
+    for tmp in folder.glob("checkpoint_*.tmp"):
+        tmp.unlink(missing_ok=True)
+    for part in folder.glob("checkpoint_*.part*.npz"):
+        if not (folder / (part.name.split(".part")[0] + ".npz")).exists():
+            part.unlink(missing_ok=True)
 
 
 def restore(sim, path: str | Path) -> dict[str, np.ndarray]:

@@ -11,10 +11,10 @@ Output folder layout::
 All events fall on whole steps counted from the case's start (step 0), so a resumed run
 writes the same lines, frames and checkpoints as an uninterrupted one.
 
-Under ``mpiexec -n P`` every rank runs the Runner: rank 0 writes the thermo, the .pvd
-series and the checkpoints (gathered: sqdem.Simulation.snapshot); each rank writes its
-own particles' VTK piece (``vtk/centres_{step}_p{rank}.vtu``), listed as the parts of
-one time step in the .pvd, so no frame passes through one rank's memory.
+Under ``mpiexec -n P`` every rank runs the Runner: rank 0 writes the thermo and the .pvd
+series; each rank writes its own particles' VTK piece (``vtk/centres_{step}_p{rank}.vtu``,
+listed as the parts of one time step in the .pvd) and its own checkpoint part
+(sqdem.io.checkpoint), so no frame or checkpoint passes through one rank's memory.
 """
 
 from __future__ import annotations
@@ -78,7 +78,9 @@ class Runner:
             checkpoint.restore(self.sim, found)
             self.rank = self.sim.comm.rank
             if self.rank == 0:
+                checkpoint.remove_leftovers(found.parent)
                 self._truncate_outputs()
+            self.sim.comm.any(False)  # no rank writes before rank 0 has tidied up
         else:
             if _launched_rank() == 0:  # (before the simulation exists: the ranks' files must not be removed after)
                 self._clear_outputs()
