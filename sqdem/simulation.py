@@ -33,7 +33,7 @@ from .neighbor import NeighborList
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
-from .walls import PlaneWall, WallSet
+from .walls import CylinderWall, PlaneWall, WallSet
 
 __all__ = ["Simulation", "State", "STAT_NAMES"]
 
@@ -306,15 +306,39 @@ class Simulation:
         self._external.append(forces.ExternalForce(hook))
         self._forces_current = False
 
-    def add_wall(self, point, normal, material: Material, velocity=(0.0, 0.0, 0.0), bounds=None) -> int:
+    def add_wall(self, point, normal, material: Material, velocity=(0.0, 0.0, 0.0), bounds=None,
+                 angular_velocity=(0.0, 0.0, 0.0), origin=None) -> int:  # fmt: skip
         """Add a plane wall through ``point`` (m) with ``normal`` pointing into the
-        particles' side, moving at constant ``velocity`` (m/s); infinite, or acting only
-        where the contact point lies in ``bounds`` = ((x0, y0, z0), (x1, y1, z1)) (m, a world
-        box that moves with the wall; +-inf leaves an axis open). Returns its index."""
-        self.walls.add(PlaneWall.make(point, normal, self._material_index(material), velocity, bounds))
+        particles' side, moving at constant ``velocity`` (m/s) and turning at constant
+        ``angular_velocity`` (rad/s, world) about ``origin`` (m at t = 0, moving with the
+        wall; default ``point``); infinite, or acting only where the contact point lies in
+        ``bounds`` = ((x0, y0, z0), (x1, y1, z1)) (m, a world box at t = 0 that moves and
+        turns with the wall; +-inf leaves an axis open). Returns its index."""
+        self.walls.add(PlaneWall.make(point, normal, self._material_index(material), velocity, bounds,
+                                      angular_velocity, origin))  # fmt: skip
         self._tables = None
         self._forces_current = False
         return len(self.walls) - 1
+
+    def add_cylinder(self, point, axis, radius: float, material: Material, inside: bool = True,
+                     angular_velocity: float = 0.0, axial=None) -> int:  # fmt: skip
+        """Add a cylinder wall of ``radius`` (m) about the axis through ``point`` (m) along
+        ``axis``, the particles ``inside`` it (a drum) or outside (a post), turning about its
+        axis at ``angular_velocity`` (rad/s, counter-clockwise looking down ``axis``), acting
+        where the contact point's coordinate along the axis from ``point`` lies in ``axial``
+        = (t0, t1) m (default: everywhere). Returns its wall index."""
+        self.walls.add(CylinderWall.make(point, axis, radius, inside, self._material_index(material), angular_velocity,
+                                         axial))  # fmt: skip
+        self._tables = None
+        self._forces_current = False
+        return len(self.walls) - 1
+
+    def wall_loads(self) -> np.ndarray:
+        """This step's load on each wall (in the order added, planes and cylinders): force
+        on the wall (N) and torque about its reference point (N m; a plane's point, a
+        cylinder's axis point), (n_walls, 6); all ranks' particles (collective under MPI)."""
+        loads = self.walls.loads if len(self.walls.loads) == len(self.walls) else np.zeros((len(self.walls), 6))
+        return self.comm.sum(np.ascontiguousarray(loads))
 
     @property
     def wall_contacts(self) -> dict[str, np.ndarray]:
@@ -753,10 +777,7 @@ class Simulation:
         out["sim.shapes"] = np.array([[*sh.semi_axes, *sh.blockiness] for sh in self.shapes]).reshape(-1, 5)
         out["sim.materials"] = np.array([[m.density, m.youngs_modulus, m.poisson_ratio, m.restitution, m.friction,
                                           m.rolling_friction] for m in self.materials]).reshape(-1, 6)  # fmt: skip
-        out["sim.walls"] = np.array([[*w.point, *w.normal, w.material, *w.velocity,
-                                      *(w.bounds[0] if w.bounds is not None else [np.nan] * 3),
-                                      *(w.bounds[1] if w.bounds is not None else [np.nan] * 3)]
-                                     for w in self.walls.walls]).reshape(-1, 16)  # fmt: skip
+        out["sim.walls"] = self.walls.definitions()
         out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
         out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current and not parallel),
                                         int(self._ready and not parallel)], dtype=np.int64)  # fmt: skip
@@ -779,10 +800,7 @@ class Simulation:
 
         self.shapes = [Superquadric(tuple(r[:3]), tuple(r[3:])) for r in snap["sim.shapes"]]
         self.materials = [Material(*r) for r in snap["sim.materials"]]
-        self.walls = WallSet()
-        for r in snap["sim.walls"]:
-            bounds = None if np.isnan(r[10]) else (r[10:13], r[13:16])
-            self.walls.add(PlaneWall.make(r[0:3], r[3:6], int(r[6]), r[7:10], bounds))
+        self.walls = WallSet.from_definitions(snap["sim.walls"])
         self.walls.restore(get("walls"))
         self._pair_overrides = {(k[0], int(k[1]), int(k[2])): float(k[3])
                                 for k in json.loads(str(snap["sim.overrides"]))}  # fmt: skip

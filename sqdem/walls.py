@@ -1,7 +1,11 @@
-"""Walls: rigid plane walls, infinite or bounded, moving at constant velocity.
+"""Walls: rigid plane walls, infinite or bounded, moving at constant velocity; cylinders
+(drums and posts), optionally rotating about their axis.
 
 A plane wall is a point p (m, at t = 0), a unit normal n pointing into the particles'
-side, a material and a velocity u (m/s): at time t it is the plane through p + u t. A
+side, a material, a velocity u (m/s) and an angular velocity w (rad/s) about an origin o
+(m, at t = 0; it moves with the wall): at time t it is the plane through
+o + u t + R(t) (p - o) with normal R(t) n, R(t) the rotation by |w| t about w, and its
+surface moves at u + w x (x - o - u t). A
 particle touches it where its support point in -n lies behind the plane (sqdem.contact.
 detect.plane_contact); the overlap is that depth. A *bounded* wall acts only where the
 contact point lies inside an axis-aligned world box (m, at t = 0, moving with the wall),
@@ -9,21 +13,30 @@ for example the four pieces of a floor around a hopper's outlet. Its rim is not 
 of its own: a particle whose contact point passes the bound stops feeling the wall (use a
 triangle mesh, where the rim is made of edges, when that matters).
 
+A cylinder wall is an axis (a point a and a unit direction d), a radius R and a side:
+particles inside it (a drum) or outside (a post), optionally only where the contact
+point's axial coordinate (x - a).d lies in a range; it may turn about its axis at an
+angular velocity (rad/s; positive counter-clockwise looking down d), which moves its
+surface at omega d x (x - a) (sqdem.contact.detect.cylinder_contact).
+
 Contact state (tangential spring, held radius) is carried from step to step by the key
-(particle id, wall index).
+(particle id, wall index). The loads on each wall (force, and torque about its reference
+point: a plane's point, a cylinder's axis point) are summed every step
+(:attr:`WallSet.loads`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .contact import models
-from .contact.detect import detect_planes
+from .contact.detect import detect_cylinders, detect_planes
 from .contact.history import match_keys
 
-__all__ = ["PlaneWall", "WallSet"]
+__all__ = ["PlaneWall", "CylinderWall", "WallSet"]
 
 _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
     "ids": np.empty(0, dtype=np.int64), "rows": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64),
@@ -48,12 +61,34 @@ class PlaneWall:
     material: int
     velocity: np.ndarray
     bounds: tuple[np.ndarray, np.ndarray] | None = None
+    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def rotation(self, time: float) -> np.ndarray:
+        """R(t): the rotation (3 x 3) by |w| t about w (Rodrigues)."""
+        speed = float(np.linalg.norm(self.angular_velocity))
+        if speed == 0.0:
+            return np.eye(3)
+        k = self.angular_velocity / speed
+        cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        angle = speed * time
+        return np.eye(3) + math.sin(angle) * cross + (1.0 - math.cos(angle)) * cross @ cross
+
+    def at(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(point (m), unit normal, rotation R(t)) of the plane at ``time`` (s)."""
+        rot = self.rotation(time)
+        centre = self.origin + self.velocity * time
+        return centre + rot @ (self.point - self.origin), rot @ self.normal, rot
 
     @classmethod
-    def make(cls, point, normal, material: int, velocity=(0.0, 0.0, 0.0), bounds=None) -> PlaneWall:
+    def make(cls, point, normal, material: int, velocity=(0.0, 0.0, 0.0), bounds=None, angular_velocity=(0.0, 0.0, 0.0),
+             origin=None) -> PlaneWall:  # fmt: skip
         """Validated wall: finite 3-vectors, a non-zero normal (normalised), bounds a pair
-        of 3-vectors with lo <= hi (an axis may be unbounded: -inf/inf)."""
+        of 3-vectors with lo <= hi (an axis may be unbounded: -inf/inf); origin defaults to
+        the point."""
         p, n, u = _vector("point", point), _vector("normal", normal), _vector("velocity", velocity)
+        w = _vector("angular_velocity", angular_velocity)
+        o = p.copy() if origin is None else _vector("origin", origin)
         if not np.linalg.norm(n) > 0.0:
             raise ValueError("wall normal = [0.0, 0.0, 0.0] must be non-zero")
         box = None
@@ -65,7 +100,42 @@ class PlaneWall:
             if lo.shape != (3,) or hi.shape != (3,) or np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
                 raise ValueError(f"wall bounds = {bounds!r} must be ((x0, y0, z0), (x1, y1, z1)) with x0 <= x1, ...")
             box = (lo, hi)
-        return cls(p, n / np.linalg.norm(n), int(material), u, box)
+        return cls(p, n / np.linalg.norm(n), int(material), u, box, w, o)
+
+
+@dataclass(frozen=True)
+class CylinderWall:
+    """A cylinder wall; see the module docstring. ``axial`` = (t0, t1) m along the axis
+    from ``point`` where it acts, or None (infinite)."""
+
+    point: np.ndarray
+    axis: np.ndarray
+    radius: float
+    inside: bool
+    material: int
+    angular_velocity: float = 0.0
+    axial: tuple[float, float] | None = None
+
+    @classmethod
+    def make(cls, point, axis, radius: float, inside: bool, material: int, angular_velocity: float = 0.0,
+             axial=None) -> CylinderWall:  # fmt: skip
+        """Validated cylinder: finite vectors, a non-zero axis (normalised), radius > 0,
+        axial = (t0, t1) with t0 < t1 (or None)."""
+        p, d = _vector("point", point), _vector("axis", axis)
+        if not np.linalg.norm(d) > 0.0:
+            raise ValueError("cylinder axis = [0.0, 0.0, 0.0] must be non-zero")
+        radius, omega = float(radius), float(angular_velocity)
+        if not (np.isfinite(radius) and radius > 0.0):
+            raise ValueError(f"cylinder radius = {radius!r} is out of range: it must be finite and > 0 (m)")
+        if not np.isfinite(omega):
+            raise ValueError(f"cylinder angular_velocity = {omega!r} must be finite (rad/s)")
+        span = None
+        if axial is not None:
+            t0, t1 = (float(v) for v in axial)
+            if not t0 < t1:
+                raise ValueError(f"cylinder axial = {tuple(axial)!r} must be (t0, t1) with t0 < t1 (m along the axis)")
+            span = (t0, t1)
+        return cls(p, d / np.linalg.norm(d), radius, bool(inside), int(material), omega, span)
 
 
 class WallSet:
@@ -76,43 +146,61 @@ class WallSet:
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
         self._state = np.empty((0, 4))  # per contact: tangential spring (m), held radius (m)
         self.contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
+        #: this step's loads on each wall: force (N, on the wall) and torque about its
+        #: reference point (N m), (n_walls, 6); this process's particles' share under MPI
+        self.loads = np.zeros((0, 6))
         # detection output, reused from step to step: particle rows, walls, records
         self._buffers = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty((0, 7)))
 
     def __len__(self) -> int:
         return len(self.walls)
 
-    def add(self, wall: PlaneWall) -> int:
+    def add(self, wall: PlaneWall | CylinderWall) -> int:
         self.walls.append(wall)
         return len(self.walls) - 1
 
     def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int) -> tuple[int, int]:
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
-        forces and torques to the store. ``common`` and ``law`` are the per-particle arrays
-        and the contact law's tables of models.apply_wall_forces; ``step`` staggers the radius
-        checks (models._radius_due). Returns (contacts,
-        held radii refreshed)."""
+        forces and torques to the store; sum each wall's loads. ``common`` and ``law`` are
+        the per-particle arrays and the contact law's tables of models.apply_wall_forces;
+        ``step`` staggers the radius checks (models._radius_due). Returns (contacts, held
+        radii refreshed)."""
         n, m = store.n_local, len(self.walls)
-        planes = np.array([np.concatenate([w.point + w.velocity * time, w.normal]) for w in self.walls])
-        velocity = np.array([w.velocity for w in self.walls])
-        wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
+        plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
+        cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
+        planes = np.array([np.concatenate(self.walls[k].at(time)[:2]) for k in plane_ids]).reshape(-1, 6)
+        cylinders = np.array([[*self.walls[k].point, *self.walls[k].axis, self.walls[k].radius,
+                               float(self.walls[k].inside)] for k in cylinder_ids]).reshape(-1, 8)  # fmt: skip
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
-        count = detect_planes(n, *rows, planes, *self._buffers)
+
+        def detect() -> int:
+            count = detect_planes(n, *rows, planes, *self._buffers) if len(planes) else 0
+            if len(cylinders):
+                count = detect_cylinders(n, *rows, cylinders, len(plane_ids), *self._buffers, count)
+            return count
+
+        count = detect()
         if count > len(self._buffers[0]):  # more contacts than ever: grow the buffers, detect again
             m_new = int(1.25 * count) + 64
             self._buffers = (np.empty(m_new, dtype=np.int64), np.empty(m_new, dtype=np.int64), np.empty((m_new, 7)))
-            detect_planes(n, *rows, planes, *self._buffers)
-        particle, wall, record = (b[:count].copy() for b in self._buffers)
-        bounded = [w for w, wl in enumerate(self.walls) if wl.bounds is not None]
-        if bounded and len(particle):
-            lo = np.full((m, 3), -np.inf)
-            hi = np.full((m, 3), np.inf)
-            for w in bounded:
-                shift = self.walls[w].velocity * time
-                lo[w], hi[w] = self.walls[w].bounds[0] + shift, self.walls[w].bounds[1] + shift
-            point = record[:, 4:7]
-            inside = np.all((point >= lo[wall]) & (point <= hi[wall]), axis=1)
-            particle, wall, record = particle[inside], wall[inside], record[inside]
+            detect()
+        particle, local, record = (b[:count].copy() for b in self._buffers)
+        wall = np.array(plane_ids + cylinder_ids, dtype=np.int64)[local] if count else local
+        point = record[:, 4:7]
+        keep = np.ones(len(particle), dtype=bool)
+        for w, wl in enumerate(self.walls):  # bounded planes and cylinders: where the contact point lies
+            mine = wall == w
+            if not mine.any():
+                continue
+            if isinstance(wl, PlaneWall) and wl.bounds is not None:  # the contact point in the wall's frame at t = 0
+                rot, centre = wl.rotation(time), wl.origin + wl.velocity * time
+                p0 = wl.origin + (point[mine] - centre) @ rot
+                keep[mine] &= np.all((p0 >= wl.bounds[0]) & (p0 <= wl.bounds[1]), axis=1)
+            elif isinstance(wl, CylinderWall) and wl.axial is not None:
+                t = (point[mine] - wl.point) @ wl.axis
+                keep[mine] &= (t >= wl.axial[0]) & (t <= wl.axial[1])
+        if not keep.all():
+            particle, wall, record = particle[keep], wall[keep], record[keep]
         ids = store.array("id")[particle]
         keys = (ids.astype(np.int64) << 32) | wall
         if np.array_equal(keys, self._keys):  # the same contacts as last step (a resting bed): no matching
@@ -123,15 +211,79 @@ class WallSet:
             state[hit] = self._state[src]
         force = np.empty(len(particle))
         overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
+        self._time = time
+        motion = self._motion(wall, point)
+        wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
+        loads = np.empty((len(particle), 6))
         refreshes = models.apply_wall_forces(
-            particle, wall, overlap, normal, point, *common, velocity, wall_material, *law, state, spring_dt, step,
-            keys,
-            store.full("f"), store.full("torque"), force,
+            particle, wall, overlap, normal, point, *common, motion, wall_material, *law, state, spring_dt, step,
+            keys, store.full("f"), store.full("torque"), force, loads,
         )  # fmt: skip
         self._keys, self._state = keys, state
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
+        self.loads = self._sum_loads(wall, point, loads, time, m)
         return len(particle), refreshes
+
+    def _motion(self, wall: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """Per contact: the wall's velocity at the contact point (m/s), its angular velocity
+        (rad/s) and its curvature there (1/m), as models.apply_wall_forces takes them."""
+        motion = np.zeros((len(wall), 7))
+        for w, wl in enumerate(self.walls):
+            mine = wall == w
+            if not mine.any():
+                continue
+            if isinstance(wl, PlaneWall):
+                centre = wl.origin + wl.velocity * self._time
+                motion[mine, 0:3] = wl.velocity + np.cross(wl.angular_velocity, point[mine] - centre)
+                motion[mine, 3:6] = wl.angular_velocity
+            else:
+                spin = wl.angular_velocity * wl.axis
+                motion[mine, 0:3] = np.cross(spin, point[mine] - wl.point)
+                motion[mine, 3:6] = spin
+                motion[mine, 6] = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
+        return motion
+
+    def _sum_loads(self, wall, point, loads, time: float, m: int) -> np.ndarray:
+        """Each wall's force (N) and torque (N m) about its reference point at ``time``."""
+        ref = np.array([w.at(time)[0] if isinstance(w, PlaneWall) else w.point for w in self.walls]).reshape(-1, 3)
+        torque = np.cross(point - ref[wall], loads[:, 0:3]) + loads[:, 3:6]
+        total = np.zeros((m, 6))
+        np.add.at(total, wall, np.column_stack([loads[:, 0:3], torque]))
+        return total
+
+    def definitions(self) -> np.ndarray:
+        """The walls as rows of 23 numbers (for checkpoints): kind (0 plane, 1 cylinder),
+        then a plane's point, normal, material, velocity, bounds (NaN: none), angular
+        velocity, origin, or a cylinder's point, axis, radius, inside, material, angular
+        velocity, axial range (NaN: none)."""
+        rows = []
+        for w in self.walls:
+            if isinstance(w, PlaneWall):
+                lo, hi = w.bounds if w.bounds is not None else ([np.nan] * 3, [np.nan] * 3)
+                rows.append([0.0, *w.point, *w.normal, w.material, *w.velocity, *lo, *hi, *w.angular_velocity,
+                             *w.origin])  # fmt: skip
+            else:
+                t0, t1 = w.axial if w.axial is not None else (np.nan, np.nan)
+                rows.append([1.0, *w.point, *w.axis, w.radius, float(w.inside), w.material, w.angular_velocity, t0, t1,
+                             *[0.0] * 10])  # fmt: skip
+        return np.array(rows, dtype=float).reshape(-1, 23)
+
+    @classmethod
+    def from_definitions(cls, rows: np.ndarray) -> WallSet:
+        """The walls of :meth:`definitions` (rows of 16: fixed-orientation planes, as
+        checkpoints before cylinders and rotating planes)."""
+        out = cls()
+        for r in np.asarray(rows, dtype=float):
+            if len(r) == 16:
+                r = np.concatenate([[0.0], r, [0.0] * 3, r[0:3]])
+            if r[0] == 0.0:
+                bounds = None if np.isnan(r[11]) else (r[11:14], r[14:17])
+                out.add(PlaneWall.make(r[1:4], r[4:7], int(r[7]), r[8:11], bounds, r[17:20], r[20:23]))
+            else:
+                axial = None if np.isnan(r[11]) else (r[11], r[12])
+                out.add(CylinderWall.make(r[1:4], r[4:7], r[7], r[8] > 0.5, int(r[9]), r[10], axial))
+        return out
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
         """(keys, state rows) of last step's contacts, for migration with their particles."""

@@ -616,6 +616,126 @@ def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
     return TOUCHING
 
 
+# --- cylinders ------------------------------------------------------------------------------
+#: directions sampled across the window of radial directions a particle can reach, before
+#: the golden-section refinement of the best one (cylinder_contact)
+CYLINDER_SAMPLES = 12
+#: the refinement stops when the bracket is this narrow (rad): the extent's error is then
+#: below 1e-16 of the particle's size
+CYLINDER_ANGLE_TOL = 1e-9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside):
+    """For the radial direction n(theta) = cos(theta) e1 + sin(theta) e2 (unit, normal to
+    the axis d through a): the body's extent c.n + h(n) along n (inside) or its least
+    extent c.n - h(-n) (outside), c = x - a, h the support function; and the support point
+    offset (world, from the centre)."""
+    ct, st = math.cos(theta), math.sin(theta)
+    nx, ny, nz = ct * e1[0] + st * e2[0], ct * e1[1] + st * e2[1], ct * e1[2] + st * e2[2]
+    sign = 1.0 if inside else -1.0
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], sign * nx, sign * ny, sign * nz)
+    sx, sy, sz, h = support_point_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
+    px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
+    value = (x[0] - ax) * nx + (x[1] - ay) * ny + (x[2] - az) * nz + sign * h
+    return value, px, py, pz, nx, ny, nz
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
+    """Contact of a superquadric with the infinite cylinder of ``radius`` (m) about the
+    axis through a with unit direction d, the particles ``inside`` it (a drum) or outside
+    (a post). Returns TOUCHING or APART and fills out as plane_contact (normal particle ->
+    wall).
+
+    Inside, the overlap is the body's largest distance from the axis less the radius: the
+    largest distance is max over radial directions n of c.n + h(n) (a convex body's
+    farthest point from a line is a support point); outside it is the radius less the
+    least distance, max over n of c.n - h(-n) (the distance from a line to a convex body
+    not crossing it). Both are maximised over the angle of n: CYLINDER_SAMPLES directions
+    across the window the body can reach (half-angle asin(reach / distance of the centre),
+    reach = the corner radius of its box), then golden-section search around the best
+    (spheres: closed form)."""
+    cx, cy, cz = x[0] - ax, x[1] - ay, x[2] - az
+    t = cx * dx + cy * dy + cz * dz
+    rx, ry, rz = cx - t * dx, cy - t * dy, cz - t * dz  # the centre's radial offset
+    rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+    reach = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+    if (inside and rho + reach <= radius) or (not inside and rho - reach >= radius):
+        return APART
+    # e1 along the centre's radial offset, e2 = d x e1
+    if rho > 1e-300:
+        e1 = (rx / rho, ry / rho, rz / rho)
+    else:  # centre on the axis: any radial direction
+        px_, py_, pz_ = (1.0, 0.0, 0.0) if abs(dx) < 0.9 else (0.0, 1.0, 0.0)
+        k = px_ * dx + py_ * dy + pz_ * dz
+        ex, ey, ez = px_ - k * dx, py_ - k * dy, pz_ - k * dz
+        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+        e1 = (ex / norm, ey / norm, ez / norm)
+    e2 = (dy * e1[2] - dz * e1[1], dz * e1[0] - dx * e1[2], dx * e1[1] - dy * e1[0])
+    if is_sphere(s):
+        nx, ny, nz = e1
+        r = s[0]
+        best = rho + r if inside else rho - r
+        sign = 1.0 if inside else -1.0
+        px, py, pz = sign * r * nx, sign * r * ny, sign * r * nz
+    else:
+        half = math.pi if rho <= reach else math.asin(reach / rho)  # the directions the body can reach
+        lo_t, hi_t = -half, half
+        step = (hi_t - lo_t) / (CYLINDER_SAMPLES - 1)
+        best_k, best = 0, -1e300
+        for k in range(CYLINDER_SAMPLES):
+            value = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, lo_t + k * step, inside)[0]
+            if value > best:
+                best_k, best = k, value
+        a_t, b_t = lo_t + max(best_k - 1, 0) * step, lo_t + min(best_k + 1, CYLINDER_SAMPLES - 1) * step
+        golden = 0.5 * (math.sqrt(5.0) - 1.0)
+        c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
+        fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+        fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+        while b_t - a_t > CYLINDER_ANGLE_TOL:
+            if fc >= fd:
+                b_t, d_t, fd = d_t, c_t, fc
+                c_t = b_t - golden * (b_t - a_t)
+                fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+            else:
+                a_t, c_t, fc = c_t, d_t, fd
+                d_t = a_t + golden * (b_t - a_t)
+                fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, 0.5 * (a_t + b_t),
+                                                       inside)  # fmt: skip
+    overlap = best - radius if inside else radius - best
+    if overlap <= 0.0:
+        return APART
+    wx, wy, wz = (nx, ny, nz) if inside else (-nx, -ny, -nz)  # particle -> wall
+    _fill(out, overlap, wx, wy, wz, x, px, py, pz, px - overlap * wx, py - overlap * wy, pz - overlap * wz)
+    return TOUCHING
+
+
+@njit(cache=True, error_model="numpy")
+def detect_cylinders(n, x, q, semi_axes, blockiness, cylinders, first_wall, rows, walls, records, start):
+    """Rows 0..n-1 against every cylinder (cylinders: (m, 8) axis point, unit direction,
+    radius, 1.0 inside / 0.0 outside), appending contacts after the first ``start`` of
+    rows/walls/records (wall index first_wall + k for cylinder k), as detect_planes.
+    Returns the new total count."""
+    cap = rows.shape[0]
+    scratch = np.empty(13)
+    c = start
+    for i in range(n):
+        s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+        for w in range(cylinders.shape[0]):
+            cy = cylinders[w]
+            if cylinder_contact((x[i, 0], x[i, 1], x[i, 2]), qi, s, cy[0], cy[1], cy[2], cy[3], cy[4], cy[5], cy[6],
+                                cy[7] > 0.5, scratch) == TOUCHING:  # fmt: skip
+                if c < cap:
+                    rows[c], walls[c] = i, first_wall + w
+                    for col in range(7):
+                        records[c, col] = scratch[col]
+                c += 1
+    return c
+
+
 # --- the per-step pair loop ---------------------------------------------------------------
 # per-pair flag bits
 FLAG_FALLBACK = 1

@@ -368,12 +368,18 @@ gather_forces = kernel(_gather_forces)
 
 @njit(cache=True, error_model="numpy")
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
-                      r_volume, material, wall_velocity, wall_material, e_star, g_star, beta, friction, rolling,
-                      radius_mode, normal_model, hooke_velocity, springs, dt, step, keys, f, torque,
-                      force_out):  # fmt: skip
-    """Contact force of each particle-wall contact (normal: particle -> wall; the wall is
-    rigid, flat (infinite radius) and moves at wall_velocity). springs[k] is contact k's
-    state, as in _pair_forces; returns the number of held radii refreshed."""
+                      r_volume, material, wall_motion, wall_material, e_star, g_star, beta, friction, rolling,
+                      radius_mode, normal_model, hooke_velocity, springs, dt, step, keys, f, torque, force_out,
+                      loads):  # fmt: skip
+    """Contact force of each particle-wall contact k (normal: particle -> wall; the wall is
+    rigid). wall_motion[k] = (the wall's velocity at the contact point (m/s), its angular
+    velocity (rad/s), its curvature there (1/m): 0 flat, +1/R convex (outside a
+    cylinder), -1/R concave (inside)). The effective radius combines the particle's r with
+    the wall's curvature c as Hertz's equivalent radius, the geometric mean of the two
+    principal relative radii: r / sqrt(1 + c r) (Johnson, Contact Mechanics, 1985, 4.2).
+    springs[k] is contact k's state, as in _pair_forces; force_out[k] the normal force (N);
+    loads[k] = (force on the wall (N), couple on the wall (N m), about the contact point).
+    Returns the number of held radii refreshed."""
     refreshes = 0
     for k in range(particle.shape[0]):
         i = particle[k]
@@ -382,22 +388,27 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         r_eff, refreshed = springs[k, 3], 0
         if _radius_due(springs, k, step, keys):
-            r_eff, refreshed = _held_radius(springs, k, _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode))
+            r_particle = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
+            r_eff, refreshed = _held_radius(springs, k, r_particle / math.sqrt(1.0 + wall_motion[k, 6] * r_particle))
         refreshes += refreshed
         aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         mi, mw = material[i], wall_material[w]
-        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_velocity[w, 0] - vix, wall_velocity[w, 1] - viy,
-                                        wall_velocity[w, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
+        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_motion[k, 0] - vix, wall_motion[k, 1] - viy,
+                                        wall_motion[k, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
                                         beta[mi, mw], friction[mi, mw], springs, k, dt, normal_model,
                                         hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+        mx, my, mz = 0.0, 0.0, 0.0
         if rolling[mi, mw] > 0.0:
-            mx, my, mz = _rolling_couple(omega[i, 0], omega[i, 1], omega[i, 2], rolling[mi, mw] * fn * r_eff)
+            mx, my, mz = _rolling_couple(omega[i, 0] - wall_motion[k, 3], omega[i, 1] - wall_motion[k, 4],
+                                         omega[i, 2] - wall_motion[k, 5], rolling[mi, mw] * fn * r_eff)  # fmt: skip
             torque[i, 0] -= mx
             torque[i, 1] -= my
             torque[i, 2] -= mz
+        loads[k, 0], loads[k, 1], loads[k, 2] = fx, fy, fz
+        loads[k, 3], loads[k, 4], loads[k, 5] = mx, my, mz
     return refreshes
 
 

@@ -123,6 +123,18 @@ SCHEMA: dict[str, Key] = {
         "velocity": Key("vec3", "constant velocity of the wall", [0.0, 0.0, 0.0], "m/s"),
         "bounds": Key("box", "optional world box (at t = 0, moving with the wall) outside which the wall does not "
                       "act", None, "m"),
+        "angular_velocity": Key("vec3", "constant angular velocity of the wall (world)", [0.0, 0.0, 0.0], "rad/s"),
+        "origin": Key("vec3", "the point (at t = 0) it turns about (default: point)", None, "m"),
+    }),
+    "cylinders": Key("table", "cylinder walls: drums (particles inside) and posts (outside)", None, keys={
+        "point": Key("vec3", "a point of the axis", REQUIRED, "m"),
+        "axis": Key("vec3", "direction of the axis", REQUIRED),
+        "radius": Key("float", "radius", REQUIRED, "m", lo=0.0, lo_open=True),
+        "side": Key("str", "where the particles are", "inside", choices=("inside", "outside")),
+        "material": Key("str", "material name", REQUIRED),
+        "angular_velocity": Key("float", "rotation about the axis (counter-clockwise looking down it)", 0.0,
+                                "rad/s"),
+        "axial": Key("vec2", "optional range (t0, t1) along the axis from point where it acts", None, "m"),
     }),
     "parallel": Key("table", "MPI runs (mpiexec -n P sqdem run CASE): domain decomposition", {}, keys={
         "grid": Key("ints3", "processor grid (px, py, pz) with px py pz = P (default: least subdomain surface)",
@@ -145,7 +157,7 @@ SCHEMA: dict[str, Key] = {
     }),
 }  # fmt: skip
 
-_ARRAYS_OF_TABLES = ("pairs", "insert", "walls")
+_ARRAYS_OF_TABLES = ("pairs", "insert", "walls", "cylinders")
 _NAMED_TABLES = ("materials", "templates")
 
 
@@ -270,6 +282,13 @@ def _check_references(chk: Checker, data: dict) -> None:
             chk.fail(f"walls[{i}].material", f"= {w['material']!r} is not a material ({_defined(materials)})")
         if not any(w["normal"]):
             chk.fail(f"walls[{i}].normal", f"= {w['normal']!r} must be non-zero")
+    for i, c in enumerate(data["cylinders"]):
+        if c["material"] not in materials:
+            chk.fail(f"cylinders[{i}].material", f"= {c['material']!r} is not a material ({_defined(materials)})")
+        if not any(c["axis"]):
+            chk.fail(f"cylinders[{i}].axis", f"= {c['axis']!r} must be non-zero")
+        if c["axial"] is not None and not c["axial"][0] < c["axial"][1]:
+            chk.fail(f"cylinders[{i}].axial", f"= {c['axial']!r} must be [t0, t1] with t0 < t1 (m)")
 
 
 _REGION_KEYS = {"box": ("lo", "hi"), "cylinder": ("center", "axis", "radius", "length"), "sphere": ("center", "radius")}
@@ -387,7 +406,11 @@ def build(case: Case, insert: bool = True):
         a, b = (materials[m] for m in p["materials"])
         sim.set_pair(a, b, restitution=p["restitution"], friction=p["friction"], rolling_friction=p["rolling_friction"])
     for w in d["walls"]:
-        sim.add_wall(w["point"], w["normal"], materials[w["material"]], w["velocity"], w["bounds"])
+        sim.add_wall(w["point"], w["normal"], materials[w["material"]], w["velocity"], w["bounds"],
+                     w["angular_velocity"], w["origin"])  # fmt: skip
+    for c in d["cylinders"]:
+        sim.add_cylinder(c["point"], c["axis"], c["radius"], materials[c["material"]], c["side"] == "inside",
+                         c["angular_velocity"], c["axial"])  # fmt: skip
     for k, spec in enumerate(d["insert"]):
         where = f"{case.path}: insert[{k}]"
         shapes, fractions, mats = _mixture(case, spec)

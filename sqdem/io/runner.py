@@ -4,6 +4,7 @@
 Output folder layout::
 
     DIR/thermo.csv                     one line per thermo interval (THERMO_COLUMNS)
+    DIR/walls.csv                      the force and torque on each wall, at the same steps
     DIR/particles.pvd, DIR/vtk/*.vtp   superquadric surfaces (ParaView time series)
     DIR/centres.pvd,   DIR/vtk/*.vtu   particle centres
     DIR/checkpoints/checkpoint_*.npz   the latest checkpoints (sqdem.io.checkpoint)
@@ -92,7 +93,7 @@ class Runner:
     def _clear_outputs(self) -> None:
         """A fresh run replaces the files an earlier run left in the folder."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        for name in ("thermo.csv", "particles.pvd", "centres.pvd"):
+        for name in ("thermo.csv", "walls.csv", "particles.pvd", "centres.pvd"):
             (self.out_dir / name).unlink(missing_ok=True)
         for sub in ("vtk", "checkpoints"):
             shutil.rmtree(self.out_dir / sub, ignore_errors=True)
@@ -100,11 +101,12 @@ class Runner:
     def _truncate_outputs(self) -> None:
         """On resume: drop thermo lines and frames written after the checkpoint."""
         step = self.sim.step
-        path = self.out_dir / "thermo.csv"
-        if path.exists():
+        for path in (self.out_dir / "thermo.csv", self.out_dir / "walls.csv"):
+            if not path.exists():
+                continue
             rows = list(csv.reader(io.StringIO(path.read_text())))
             # (a line torn by a crash has too few fields and is dropped)
-            whole = [r for r in rows[1:] if len(r) == len(THERMO_COLUMNS)]
+            whole = [r for r in rows[1:] if rows and len(r) == len(rows[0])]
             kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
             with atomic_file(path, "w") as fh:
                 fh.write("".join(",".join(r) + "\n" for r in kept))
@@ -130,8 +132,11 @@ class Runner:
         totals = sim.totals()
         values = (sim.time, sim.step, totals["particles"], trans, rot, totals["contacts"], sim.max_overlap_ratio(),
                   totals["fallbacks"], totals["lost"], per_step, totals["rank_min"], totals["rank_max"])  # fmt: skip
+        loads = sim.wall_loads() if len(sim.walls) else None
         if self.rank != 0:
             return ""
+        if loads is not None:
+            self._wall_loads(loads)
         line = ",".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in values)
         path = self.out_dir / "thermo.csv"
         new = not path.exists()
@@ -143,6 +148,18 @@ class Runner:
         return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {totals['particles']}{ranks}  KE {trans:.4g} + "
                 f"{rot:.4g} J  contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost "
                 f"{values[8]}  {per_step * 1e3:.3g} ms/step")  # fmt: skip
+
+    def _wall_loads(self, loads) -> None:
+        """One line of walls.csv: time, step, then each wall's force on it (N) and torque
+        about its reference point (N m), walls in the case's order (planes, then cylinders)."""
+        path = self.out_dir / "walls.csv"
+        new = not path.exists()
+        with open(path, "a") as fh:
+            if new:
+                names = [f"wall{k}_{c}" for k in range(len(loads)) for c in ("fx", "fy", "fz", "tx", "ty", "tz")]
+                fh.write(",".join(["time", "step", *names]) + "\n")
+            fh.write(",".join([f"{self.sim.time:.10g}", str(self.sim.step)] + [f"{v:.10g}" for v in loads.ravel()])
+                     + "\n")  # fmt: skip
 
     def _frame(self) -> None:
         from .vtk import add_pieces, write_frame
