@@ -142,6 +142,9 @@ for _ in range(steps // every):
     t_par, t_ser = parallel.totals(), serial.totals()
     assert t_par["contacts"] == t_ser["contacts"], (t_par, t_ser)
     assert t_par["wall_contacts"] == t_ser["wall_contacts"], (t_par, t_ser)
+    loads_par, loads_ser = parallel.wall_loads(), serial.wall_loads()  # summed over ranks
+    if worst < 1e-9:  # (impulsive loads follow a state that has drifted further only loosely)
+        assert np.allclose(loads_par, loads_ser, rtol=1e-6, atol=1e-12), (loads_par, loads_ser)
     assert t_par["lost"] == t_ser["lost"] and parallel.lost_ids == serial.lost_ids
     assert case == "lost" or t_par["lost"] == 0
     if case == "periodic" and size > 1:  # which faces the particles crossed since the last sample
