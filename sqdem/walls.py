@@ -51,6 +51,9 @@ def _vector(name: str, value) -> np.ndarray:
     return arr
 
 
+_IDENTITY = np.eye(3)
+
+
 @dataclass(frozen=True)
 class PlaneWall:
     """A plane wall; see the module docstring. ``bounds`` = (lo, hi) world box (m) at
@@ -76,6 +79,8 @@ class PlaneWall:
 
     def at(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(point (m), unit normal, rotation R(t)) of the plane at ``time`` (s)."""
+        if not self.angular_velocity.any():  # (most walls: no matrix work)
+            return self.point + self.velocity * time, self.normal, _IDENTITY
         rot = self.rotation(time)
         centre = self.origin + self.velocity * time
         return centre + rot @ (self.point - self.origin), rot @ self.normal, rot
@@ -168,7 +173,8 @@ class WallSet:
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
         cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
-        planes = np.array([np.concatenate(self.walls[k].at(time)[:2]) for k in plane_ids]).reshape(-1, 6)
+        placed = {k: self.walls[k].at(time) for k in plane_ids}  # (point, normal, rotation) now
+        planes = np.array([np.concatenate(placed[k][:2]) for k in plane_ids]).reshape(-1, 6)
         cylinders = np.array([[*self.walls[k].point, *self.walls[k].axis, self.walls[k].radius,
                                float(self.walls[k].inside)] for k in cylinder_ids]).reshape(-1, 8)  # fmt: skip
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
@@ -188,12 +194,15 @@ class WallSet:
         wall = np.array(plane_ids + cylinder_ids, dtype=np.int64)[local] if count else local
         point = record[:, 4:7]
         keep = np.ones(len(particle), dtype=bool)
-        for w, wl in enumerate(self.walls):  # bounded planes and cylinders: where the contact point lies
+        limited = [w for w, wl in enumerate(self.walls) if getattr(wl, "bounds", None) is not None
+                   or getattr(wl, "axial", None) is not None]  # fmt: skip
+        for w in limited:  # bounded planes and cylinders: where the contact point lies
+            wl = self.walls[w]
             mine = wall == w
             if not mine.any():
                 continue
             if isinstance(wl, PlaneWall) and wl.bounds is not None:  # the contact point in the wall's frame at t = 0
-                rot, centre = wl.rotation(time), wl.origin + wl.velocity * time
+                rot, centre = placed[w][2], wl.origin + wl.velocity * time
                 p0 = wl.origin + (point[mine] - centre) @ rot
                 keep[mine] &= np.all((p0 >= wl.bounds[0]) & (p0 <= wl.bounds[1]), axis=1)
             elif isinstance(wl, CylinderWall) and wl.axial is not None:
@@ -211,10 +220,9 @@ class WallSet:
             state[hit] = self._state[src]
         force = np.empty(len(particle))
         overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
-        self._time = time
-        motion = self._motion(wall, point)
+        motion = self._motion(time, placed)
         wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
-        loads = np.empty((len(particle), 6))
+        loads = np.zeros((m, 6))
         refreshes = models.apply_wall_forces(
             particle, wall, overlap, normal, point, *common, motion, wall_material, *law, state, spring_dt, step,
             keys, store.full("f"), store.full("torque"), force, loads,
@@ -222,35 +230,21 @@ class WallSet:
         self._keys, self._state = keys, state
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
-        self.loads = self._sum_loads(wall, point, loads, time, m)
+        self.loads = loads
         return len(particle), refreshes
 
-    def _motion(self, wall: np.ndarray, point: np.ndarray) -> np.ndarray:
-        """Per contact: the wall's velocity at the contact point (m/s), its angular velocity
-        (rad/s) and its curvature there (1/m), as models.apply_wall_forces takes them."""
-        motion = np.zeros((len(wall), 7))
+    def _motion(self, time: float, placed: dict) -> np.ndarray:
+        """Per wall at ``time``: velocity, angular velocity, the point it turns about, its
+        curvature (1/m) and its torque's reference point, as models.apply_wall_forces takes them."""
+        motion = np.zeros((len(self.walls), 13))
         for w, wl in enumerate(self.walls):
-            mine = wall == w
-            if not mine.any():
-                continue
             if isinstance(wl, PlaneWall):
-                centre = wl.origin + wl.velocity * self._time
-                motion[mine, 0:3] = wl.velocity + np.cross(wl.angular_velocity, point[mine] - centre)
-                motion[mine, 3:6] = wl.angular_velocity
+                motion[w] = [*wl.velocity, *wl.angular_velocity, *(wl.origin + wl.velocity * time), 0.0,
+                             *placed[w][0]]  # fmt: skip
             else:
-                spin = wl.angular_velocity * wl.axis
-                motion[mine, 0:3] = np.cross(spin, point[mine] - wl.point)
-                motion[mine, 3:6] = spin
-                motion[mine, 6] = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
+                curvature = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
+                motion[w] = [0.0, 0.0, 0.0, *(wl.angular_velocity * wl.axis), *wl.point, curvature, *wl.point]
         return motion
-
-    def _sum_loads(self, wall, point, loads, time: float, m: int) -> np.ndarray:
-        """Each wall's force (N) and torque (N m) about its reference point at ``time``."""
-        ref = np.array([w.at(time)[0] if isinstance(w, PlaneWall) else w.point for w in self.walls]).reshape(-1, 3)
-        torque = np.cross(point - ref[wall], loads[:, 0:3]) + loads[:, 3:6]
-        total = np.zeros((m, 6))
-        np.add.at(total, wall, np.column_stack([loads[:, 0:3], torque]))
-        return total
 
     def definitions(self) -> np.ndarray:
         """The walls as rows of 23 numbers (for checkpoints): kind (0 plane, 1 cylinder),

@@ -372,13 +372,14 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
                       radius_mode, normal_model, hooke_velocity, springs, dt, step, keys, f, torque, force_out,
                       loads):  # fmt: skip
     """Contact force of each particle-wall contact k (normal: particle -> wall; the wall is
-    rigid). wall_motion[k] = (the wall's velocity at the contact point (m/s), its angular
-    velocity (rad/s), its curvature there (1/m): 0 flat, +1/R convex (outside a
-    cylinder), -1/R concave (inside)). The effective radius combines the particle's r with
-    the wall's curvature c as Hertz's equivalent radius, the geometric mean of the two
-    principal relative radii: r / sqrt(1 + c r) (Johnson, Contact Mechanics, 1985, 4.2).
+    rigid). wall_motion[w] = (velocity u (m/s), angular velocity w (rad/s), the point c it
+    turns about (m), its curvature (1/m): 0 flat, +1/R convex (outside a cylinder), -1/R
+    concave (inside), the reference point of its torque (m)): its surface moves at
+    u + w x (P - c) at the contact point P. The effective radius combines the particle's r
+    with the wall's curvature k as Hertz's equivalent radius, the geometric mean of the two
+    principal relative radii: r / sqrt(1 + k r) (Johnson, Contact Mechanics, 1985, 4.2).
     springs[k] is contact k's state, as in _pair_forces; force_out[k] the normal force (N);
-    loads[k] = (force on the wall (N), couple on the wall (N m), about the contact point).
+    loads[w] += (force on the wall (N), torque on it about its reference point (N m)).
     Returns the number of held radii refreshed."""
     refreshes = 0
     for k in range(particle.shape[0]):
@@ -389,26 +390,36 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         r_eff, refreshed = springs[k, 3], 0
         if _radius_due(springs, k, step, keys):
             r_particle = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
-            r_eff, refreshed = _held_radius(springs, k, r_particle / math.sqrt(1.0 + wall_motion[k, 6] * r_particle))
+            r_eff, refreshed = _held_radius(springs, k, r_particle / math.sqrt(1.0 + wall_motion[w, 9] * r_particle))
         refreshes += refreshed
-        aix, aiy, aiz = point[k, 0] - x[i, 0], point[k, 1] - x[i, 1], point[k, 2] - x[i, 2]
+        px, py, pz = point[k, 0], point[k, 1], point[k, 2]
+        aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+        wm = wall_motion[w]
+        cx, cy, cz = px - wm[6], py - wm[7], pz - wm[8]  # the wall's surface velocity there: u + w x (P - c)
+        uwx = wm[0] + wm[4] * cz - wm[5] * cy
+        uwy = wm[1] + wm[5] * cx - wm[3] * cz
+        uwz = wm[2] + wm[3] * cy - wm[4] * cx
         mi, mw = material[i], wall_material[w]
-        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], wall_motion[k, 0] - vix, wall_motion[k, 1] - viy,
-                                        wall_motion[k, 2] - viz, r_eff, e_star[mi, mw], g_star[mi, mw], mass[i],
-                                        beta[mi, mw], friction[mi, mw], springs, k, dt, normal_model,
-                                        hooke_velocity)  # fmt: skip
+        fx, fy, fz, fn = _contact_force(nx, ny, nz, overlap[k], uwx - vix, uwy - viy, uwz - viz, r_eff,
+                                        e_star[mi, mw], g_star[mi, mw], mass[i], beta[mi, mw], friction[mi, mw],
+                                        springs, k, dt, normal_model, hooke_velocity)  # fmt: skip
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         mx, my, mz = 0.0, 0.0, 0.0
         if rolling[mi, mw] > 0.0:
-            mx, my, mz = _rolling_couple(omega[i, 0] - wall_motion[k, 3], omega[i, 1] - wall_motion[k, 4],
-                                         omega[i, 2] - wall_motion[k, 5], rolling[mi, mw] * fn * r_eff)  # fmt: skip
+            mx, my, mz = _rolling_couple(omega[i, 0] - wm[3], omega[i, 1] - wm[4], omega[i, 2] - wm[5],
+                                         rolling[mi, mw] * fn * r_eff)  # fmt: skip
             torque[i, 0] -= mx
             torque[i, 1] -= my
             torque[i, 2] -= mz
-        loads[k, 0], loads[k, 1], loads[k, 2] = fx, fy, fz
-        loads[k, 3], loads[k, 4], loads[k, 5] = mx, my, mz
+        rx, ry, rz = px - wm[10], py - wm[11], pz - wm[12]
+        loads[w, 0] += fx
+        loads[w, 1] += fy
+        loads[w, 2] += fz
+        loads[w, 3] += ry * fz - rz * fy + mx
+        loads[w, 4] += rz * fx - rx * fz + my
+        loads[w, 5] += rx * fy - ry * fx + mz
     return refreshes
 
 
