@@ -324,7 +324,7 @@ class Simulation:
                      angular_velocity: float = 0.0, axial=None) -> int:  # fmt: skip
         """Add a cylinder wall of ``radius`` (m) about the axis through ``point`` (m) along
         ``axis``, the particles ``inside`` it (a drum) or outside (a post), turning about its
-        axis at ``angular_velocity`` (rad/s, counter-clockwise looking down ``axis``), acting
+        axis at ``angular_velocity`` (rad/s, right-handed about ``axis``: counter-clockwise seen from its tip), acting
         where the contact point's coordinate along the axis from ``point`` lies in ``axial``
         = (t0, t1) m (default: everywhere). Returns its wall index."""
         self.walls.add(CylinderWall.make(point, axis, radius, inside, self._material_index(material), angular_velocity,

@@ -16,7 +16,7 @@ triangle mesh, where the rim is made of edges, when that matters).
 A cylinder wall is an axis (a point a and a unit direction d), a radius R and a side:
 particles inside it (a drum) or outside (a post), optionally only where the contact
 point's axial coordinate (x - a).d lies in a range; it may turn about its axis at an
-angular velocity (rad/s; positive counter-clockwise looking down d), which moves its
+angular velocity (rad/s; right-handed about d: counter-clockwise seen from its tip), which moves its
 surface at omega d x (x - a) (sqdem.contact.detect.cylinder_contact).
 
 Contact state (tangential spring, held radius) is carried from step to step by the key

@@ -170,3 +170,38 @@ def test_floor_load_is_the_weight_of_what_rests_on_it():
         * sim.store.array("mass")[np.argsort(sim.store.array("id"))][:, None]
     )
     assert loads[floor, 3:5] == pytest.approx(lever.sum(axis=0)[:2], rel=2e-2, abs=1e-9)
+
+
+def test_hard_cases_of_the_angular_search():
+    """Cases a coarse search gets wrong (review): a wide thin plate next to a thin post,
+    whose positive arc is narrower than the sampling; a rod across a drum's axis, whose two
+    ends are both local maxima. Exact answers from the axis-aligned geometry."""
+    out = np.empty(13)
+    plate = (1.0, 0.01, 0.3, 6.0, 6.0)  # semi-axes 1 m x 1 cm x 0.3 m
+    identity = (1.0, 0.0, 0.0, 0.0)
+    post = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.05)
+    assert cylinder_contact((0.0, 0.07, 0.0), identity, plate, *post, False, out) != TOUCHING  # 0.06 from the axis
+    assert cylinder_contact((0.0, 0.055, 0.0), identity, plate, *post, False, out) == TOUCHING
+    assert out[0] == pytest.approx(0.005, abs=1e-9) and out[1:4] == pytest.approx(
+        [0.0, -1.0, 0.0], abs=1e-6
+    )  # (flat maxima: the angle only to sqrt(eps))  # towards the post
+    rod = (0.45, 0.03, 0.03, 2.0, 2.0)
+    drum = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.45)
+    assert cylinder_contact((0.004, 0.0, 0.0), identity, rod, *drum, True, out) == TOUCHING
+    assert out[0] == pytest.approx(0.004, abs=1e-9) and out[1:4] == pytest.approx(
+        [1.0, 0.0, 0.0], abs=1e-6
+    )  # (flat maxima: the angle only to sqrt(eps))
+
+
+def test_long_blocky_particle_lying_in_a_narrow_drum_stays_finite():
+    """A (0.03, 0.03, 0.2) m e = (8, 2) particle lying along the axis of a 0.2 m drum: its
+    radius of curvature along the axis exceeds the drum's, and the effective radius must not
+    become NaN (it did: 1 - r/R < 0)."""
+    steel = Material(7800.0, 2e8, 0.3, 0.5, 0.3)
+    sim = Simulation(((-0.25, -0.25, -0.3), (0.25, 0.25, 0.3)), gravity=(0.0, -9.81, 0.0), dt=2e-5)
+    sim.add_cylinder((0, 0, 0), (0, 0, 1), 0.2, steel, inside=True)
+    sim.add_particles(Superquadric((0.03, 0.03, 0.2), (8.0, 2.0)), steel, [[0.0, -0.169, 0.0]])
+    sim.run(3000)
+    st = sim.state()
+    assert np.all(np.isfinite(st.positions)) and np.all(np.isfinite(st.velocities))
+    assert sim.totals()["wall_contacts"] >= 1 and st.positions[0, 1] < -0.16  # it rests on the drum's bottom

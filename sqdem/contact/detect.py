@@ -617,9 +617,11 @@ def plane_contact(x, q, s, px, py, pz, nx, ny, nz, out):
 
 
 # --- cylinders ------------------------------------------------------------------------------
-#: directions sampled across the window of radial directions a particle can reach, before
-#: the golden-section refinement of the best one (cylinder_contact)
-CYLINDER_SAMPLES = 12
+#: directions sampled across the window of radial directions a particle can reach (odd:
+#: the centre's direction is one), before the golden-section refinement of the best two
+#: local maxima (cylinder_contact); around the whole circle when the particle reaches the axis
+CYLINDER_SAMPLES = 13
+CYLINDER_SAMPLES_AROUND = 73
 #: the refinement stops when the bracket is this narrow (rad): the extent's error is then
 #: below 1e-16 of the particle's size
 CYLINDER_ANGLE_TOL = 1e-9
@@ -642,6 +644,27 @@ def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside):
 
 
 @njit(cache=True, error_model="numpy")
+def _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, a_t, b_t, inside):
+    """Golden-section search for the largest _radial_extent on [a_t, b_t] (rad), to
+    CYLINDER_ANGLE_TOL; returns (value, angle)."""
+    golden = 0.5 * (math.sqrt(5.0) - 1.0)
+    c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
+    fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+    fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+    while b_t - a_t > CYLINDER_ANGLE_TOL:
+        if fc >= fd:
+            b_t, d_t, fd = d_t, c_t, fc
+            c_t = b_t - golden * (b_t - a_t)
+            fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+        else:
+            a_t, c_t, fc = c_t, d_t, fd
+            d_t = a_t + golden * (b_t - a_t)
+            fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+    mid = 0.5 * (a_t + b_t)
+    return _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, mid, inside)[0], mid
+
+
+@njit(cache=True, error_model="numpy")
 def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
     """Contact of a superquadric with the infinite cylinder of ``radius`` (m) about the
     axis through a with unit direction d, the particles ``inside`` it (a drum) or outside
@@ -654,8 +677,10 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
     least distance, max over n of c.n - h(-n) (the distance from a line to a convex body
     not crossing it). Both are maximised over the angle of n: CYLINDER_SAMPLES directions
     across the window the body can reach (half-angle asin(reach / distance of the centre),
-    reach = the corner radius of its box), then golden-section search around the best
-    (spheres: closed form)."""
+    reach = the corner radius of its box; CYLINDER_SAMPLES_AROUND around the circle when
+    the body reaches the axis), then golden-section search around the best two sampled
+    local maxima (spheres: closed form). A body that encloses a post's axis has no positive
+    extent: it is reported as touching with an overlap larger than the radius."""
     cx, cy, cz = x[0] - ax, x[1] - ay, x[2] - az
     t = cx * dx + cy * dy + cz * dz
     rx, ry, rz = cx - t * dx, cy - t * dy, cz - t * dz  # the centre's radial offset
@@ -680,30 +705,33 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
         sign = 1.0 if inside else -1.0
         px, py, pz = sign * r * nx, sign * r * ny, sign * r * nz
     else:
-        half = math.pi if rho <= reach else math.asin(reach / rho)  # the directions the body can reach
-        lo_t, hi_t = -half, half
-        step = (hi_t - lo_t) / (CYLINDER_SAMPLES - 1)
-        best_k, best = 0, -1e300
-        for k in range(CYLINDER_SAMPLES):
-            value = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, lo_t + k * step, inside)[0]
+        # the directions the body can reach; an odd count samples theta = 0, the centre's direction
+        full = rho <= reach
+        half = math.pi if full else math.asin(reach / rho)
+        count = CYLINDER_SAMPLES_AROUND if full else CYLINDER_SAMPLES
+        step = 2.0 * half / (count - 1)
+        values = np.empty(count)
+        for k in range(count):
+            values[k] = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + k * step, inside)[0]
+        # refine the two best sampled local maxima (an elongated body has one per end) and keep the larger
+        first, second = -1, -1
+        for k in range(count - 1 if full else count):  # (around the circle the last is the first again)
+            left = values[k - 1] if k > 0 else (values[count - 2] if full else -1e300)
+            right = values[k + 1] if k < count - 1 else (values[1] if full else -1e300)
+            if values[k] >= left and values[k] >= right:
+                if first < 0 or values[k] > values[first]:
+                    first, second = k, first
+                elif second < 0 or values[k] > values[second]:
+                    second = k
+        best, theta = -1e300, 0.0
+        for k in (first, second):
+            if k < 0:
+                continue
+            value, at = _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + (k - 1) * step,
+                                    -half + (k + 1) * step, inside)  # fmt: skip
             if value > best:
-                best_k, best = k, value
-        a_t, b_t = lo_t + max(best_k - 1, 0) * step, lo_t + min(best_k + 1, CYLINDER_SAMPLES - 1) * step
-        golden = 0.5 * (math.sqrt(5.0) - 1.0)
-        c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
-        fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
-        fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
-        while b_t - a_t > CYLINDER_ANGLE_TOL:
-            if fc >= fd:
-                b_t, d_t, fd = d_t, c_t, fc
-                c_t = b_t - golden * (b_t - a_t)
-                fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
-            else:
-                a_t, c_t, fc = c_t, d_t, fd
-                d_t = a_t + golden * (b_t - a_t)
-                fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
-        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, 0.5 * (a_t + b_t),
-                                                       inside)  # fmt: skip
+                best, theta = value, at
+        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside)
     overlap = best - radius if inside else radius - best
     if overlap <= 0.0:
         return APART

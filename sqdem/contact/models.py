@@ -366,6 +366,11 @@ def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
 gather_forces = kernel(_gather_forces)
 
 
+#: the least 1 + c r in a wall contact's effective radius r / sqrt(1 + c r) (c = -1/R in a
+#: drum): a blocky particle's Gaussian radius at a face can exceed the drum's radius
+MIN_WALL_CURVATURE_FACTOR = 0.25
+
+
 @njit(cache=True, error_model="numpy")
 def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, semi_axes, blockiness, mass,
                       r_volume, material, wall_motion, wall_material, e_star, g_star, beta, friction, rolling,
@@ -390,7 +395,10 @@ def apply_wall_forces(particle, wall, overlap, normal, point, x, v, omega, q, se
         r_eff, refreshed = springs[k, 3], 0
         if _radius_due(springs, k, step, keys):
             r_particle = _row_radius(q, i, si, nx, ny, nz, r_volume, radius_mode)
-            r_eff, refreshed = _held_radius(springs, k, r_particle / math.sqrt(1.0 + wall_motion[w, 9] * r_particle))
+            # (a drum: the particle's radius can exceed the drum's along the axis, where the relative curvature
+            # is the particle's alone; the factor is kept >= MIN_WALL_CURVATURE_FACTOR, so r_eff <= 2 r)
+            factor = max(1.0 + wall_motion[w, 9] * r_particle, MIN_WALL_CURVATURE_FACTOR)
+            r_eff, refreshed = _held_radius(springs, k, r_particle / math.sqrt(factor))
         refreshes += refreshed
         px, py, pz = point[k, 0], point[k, 1], point[k, 2]
         aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]

@@ -132,8 +132,8 @@ SCHEMA: dict[str, Key] = {
         "radius": Key("float", "radius", REQUIRED, "m", lo=0.0, lo_open=True),
         "side": Key("str", "where the particles are", "inside", choices=("inside", "outside")),
         "material": Key("str", "material name", REQUIRED),
-        "angular_velocity": Key("float", "rotation about the axis (counter-clockwise looking down it)", 0.0,
-                                "rad/s"),
+        "angular_velocity": Key("float", "rotation about the axis, right-handed (counter-clockwise seen from "
+                                "its tip)", 0.0, "rad/s"),
         "axial": Key("vec2", "optional range (t0, t1) along the axis from point where it acts", None, "m"),
     }),
     "parallel": Key("table", "MPI runs (mpiexec -n P sqdem run CASE): domain decomposition", {}, keys={
