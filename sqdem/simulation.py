@@ -396,12 +396,15 @@ class Simulation:
         """Time scales of the particles present (s): the smallest Rayleigh time (with each
         shape's smallest semi-axis as the radius, conservative for non-spheres), the
         shortest Hertz contact between equal particles (volume-equivalent radius) at
-        ``impact_speed`` (m/s), and dt as fractions of both."""
+        ``impact_speed`` (m/s), and dt as fractions of both (every rank's particles:
+        collective under MPI)."""
         if not self.shapes:
             return {}
         t_rayleigh, t_hertz = math.inf, math.inf
-        types, mats = self.store.array("type"), self.store.array("material")
-        for t, m in {(int(a), int(b)) for a, b in zip(types, mats, strict=True)}:
+        kinds = np.unique(np.column_stack([self.store.array("type"), self.store.array("material")]), axis=0)
+        if self.comm.size > 1:
+            kinds = np.unique(self.comm.allgather({"kinds": kinds.astype(np.int64)})["kinds"], axis=0)
+        for t, m in ((int(a), int(b)) for a, b in kinds):
             shape, mat = self.shapes[t], self.materials[m]
             t_rayleigh = min(t_rayleigh, models.rayleigh_time(min(shape.semi_axes), mat.density, mat.youngs_modulus,
                                                               mat.poisson_ratio))  # fmt: skip
@@ -413,8 +416,8 @@ class Simulation:
                 "dt_over_hertz": self.dt / t_hertz}  # fmt: skip
 
     def _check_time_step(self) -> None:
-        kinds = (len(self.shapes), len(self.materials))
-        if self._dt_checked == kinds or (self.store.n_local < 2 and not self.walls):
+        kinds = (len(self.shapes), len(self.materials))  # (the same on every rank)
+        if self._dt_checked == kinds or (self.n_particles < 2 and not self.walls):
             return  # checked for these particles already, or nothing can touch
         self._dt_checked = kinds
         g = self.time_step_guidance()

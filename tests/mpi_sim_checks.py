@@ -158,6 +158,7 @@ for _ in range(steps // every):
             crossings[1, axis] += (np.count_nonzero(changed & (way < 0)), np.count_nonzero(changed & (way > 0)))
     before = a
 
+assert parallel.time_step_guidance() == serial.time_step_guidance()  # every rank's particles' kinds
 extra = ""
 if case == "periodic":  # particles crossed every periodic face and every cut, both ways
     split = [d for d in range(3) if size > 1 and parallel.comm.dec.grid[d] > 1]
