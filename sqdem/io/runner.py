@@ -201,7 +201,8 @@ class Runner:
                 pass
 
         fresh = sim.step == 0
-        if fresh:  # the initial state
+        if fresh:  # the initial state, its contacts and wall loads computed (run(0) changes nothing else)
+            sim.run(0)
             say(self._thermo())
             self._frame()
         events = (self.thermo_every, self.frame_every, self.checkpoint_every)
