@@ -98,9 +98,6 @@ class SerialComm:
     def allgather(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return dict(arrays)
 
-    def gather(self, arrays: dict[str, np.ndarray], root: int = 0) -> dict[str, np.ndarray]:
-        return dict(arrays)
-
     def counts(self, n_local: int) -> np.ndarray:
         return np.array([n_local], dtype=np.int64)
 

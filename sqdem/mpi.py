@@ -1,4 +1,4 @@
-"""MPI spatial domain decomposition through mpi4py (first part of the MPI issue).
+"""MPI spatial domain decomposition through mpi4py.
 
 The box is cut into a grid of ``px x py x pz`` subdomains, one per rank
 (:func:`processor_grid` picks the grid of least subdomain surface, which is what the
@@ -38,27 +38,25 @@ import numpy as np
 from .comm import SerialComm
 from .domain import wrap_periodic
 
-#: environment variables in which mpiexec (MPICH / Hydra, Open MPI, PMIx) gives the number of processes
-_SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE")
+
+def _launched(what: str, default: int) -> int:
+    """``what`` ("RANK" or "SIZE") as mpiexec (MPICH / Hydra, Open MPI, PMIx) put it in the
+    environment, read without importing mpi4py (which would initialise MPI)."""
+    for prefix in ("PMI_", "OMPI_COMM_WORLD_", "PMIX_"):
+        value = os.environ.get(prefix + what, "")
+        if value.isdigit():
+            return int(value)
+    return default
 
 
 def launched_rank() -> int:
-    """This process's rank as mpiexec gave it (0 outside mpiexec), from the environment."""
-    for name in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
-        value = os.environ.get(name, "")
-        if value.isdigit():
-            return int(value)
-    return 0
+    """This process's rank as mpiexec gave it (0 outside mpiexec)."""
+    return _launched("RANK", 0)
 
 
 def launched_processes() -> int:
-    """The number of processes mpiexec started (1 outside mpiexec), read from the
-    environment, without importing mpi4py (which would initialise MPI)."""
-    for name in _SIZE_VARIABLES:
-        value = os.environ.get(name, "")
-        if value.isdigit():
-            return int(value)
-    return 1
+    """The number of processes mpiexec started (1 outside mpiexec)."""
+    return _launched("SIZE", 1)
 
 
 class _RankZeroOnly(logging.Filter):
@@ -219,8 +217,8 @@ class Decomposition:
 class _Swap:
     rows: np.ndarray  # rows sent (locals or earlier ghosts)
     shift: np.ndarray  # (3,) m, added to the positions sent
-    to_rank: int  # where they went (-1: a local copy)
-    from_rank: int  # where this swap's ghosts came from (-1: a local copy)
+    to_rank: int  # where they went (-1: a wall face, nothing sent; -2: a local copy)
+    from_rank: int  # where this swap's ghosts came from (as to_rank)
     first: int  # first ghost row filled
     count: int  # ghosts received
 
@@ -473,25 +471,14 @@ class MPIComm:
 
     def allgather(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Every rank's rows of each array, concatenated in rank order, on every rank."""
-        return {name: self._gatherv(a, root=None) for name, a in arrays.items()}
+        return {name: self._allgatherv(a) for name, a in arrays.items()}
 
-    def gather(self, arrays: dict[str, np.ndarray], root: int = 0) -> dict[str, np.ndarray] | None:
-        """As allgather, but only ``root`` receives (others get None)."""
-        out = {name: self._gatherv(a, root=root) for name, a in arrays.items()}
-        return out if self.rank == root else None
-
-    def _gatherv(self, a: np.ndarray, root: int | None) -> np.ndarray | None:
+    def _allgatherv(self, a: np.ndarray) -> np.ndarray:
         a = np.ascontiguousarray(a)
         row = int(np.prod(a.shape[1:])) if a.ndim > 1 else 1
         counts = np.array(self.comm.allgather(a.shape[0] * row), dtype=np.int64)
-        if root is not None and self.rank != root:
-            self.comm.Gatherv(a, None, root=root)
-            return None
         out = np.empty((int(counts.sum()) // max(row, 1), *a.shape[1:]), dtype=a.dtype)
-        if root is None:
-            self.comm.Allgatherv(a, (out, counts))
-        else:
-            self.comm.Gatherv(a, (out, counts), root=root)
+        self.comm.Allgatherv(a, (out, counts))
         return out
 
     def counts(self, n_local: int) -> np.ndarray:

@@ -501,9 +501,17 @@ class Simulation:
         s = self.store
         if self.comm.size == 1:
             return s.array("x"), s.array("q"), (self.shapes, s.array("type"))
-        rows = self.comm.allgather({"id": s.array("id"), "x": s.array("x"), "q": s.array("q"), "type": s.array("type")})
-        order = np.argsort(rows["id"], kind="stable")
-        return rows["x"][order], rows["q"][order], (self.shapes, rows["type"][order])
+        rows = self._all_by_id({"ids": s.array("id"), "x": s.array("x"), "q": s.array("q"), "type": s.array("type")})
+        return rows["x"], rows["q"], (self.shapes, rows["type"])
+
+    def _all_by_id(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Every rank's ``rows`` (per-particle arrays, one of them "ids"), gathered on every
+        rank and ordered by id (collective under MPI; as they are in one process)."""
+        if self.comm.size == 1:
+            return rows
+        rows = self.comm.allgather(rows)
+        order = np.argsort(rows["ids"], kind="stable")
+        return {k: v[order] for k, v in rows.items()}
 
     def _reneighbor(self) -> None:
         """Exchange (periodic wrap, lost particles), borders (ghosts), pair list."""
@@ -554,17 +562,6 @@ class Simulation:
         tables = self.comm.exchange(self.store, [self.history.table(), self.walls.table()])
         self.history.set_table(*tables[0])
         self.walls.set_table(*tables[1])
-
-    def _keep_owned(self) -> None:
-        """MPI restore: drop the particles other ranks own and the contact state that
-        belongs to them."""
-        s = self.store
-        s.remove(np.flatnonzero(~self.comm.owns(self.domain.wrapped(s.array("x")))))
-        ids = s.array("id")
-        for part in (self.history, self.walls):
-            keys, rows = part.table()
-            mine = np.isin(keys >> 32, ids)
-            part.set_table(keys[mine], rows[mine])
 
     def owned_part(self, part: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The rows of a checkpoint part (io.checkpoint) that this rank owns: its particles
@@ -768,9 +765,7 @@ class Simulation:
         parallel = self.comm.size > 1
         store = self.store.snapshot(ghosts=not parallel)
         history, walls = self.history.snapshot(), self.walls.snapshot()
-        stats = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
-        if parallel:
-            stats = np.array([v for v in self.global_stats().values()], dtype=np.int64)
+        stats = np.array(list(self.global_stats().values()), dtype=np.int64)  # (one process: self.stats)
         put("store", store)
         put("comm", self.comm.snapshot())
         put("history", history)
@@ -797,6 +792,12 @@ class Simulation:
         each rank keeps the particles it owns (``share``: the snapshot holds this rank's
         share already, see io.checkpoint.restore) and re-neighbours before the first step."""
 
+        if self.comm.size > 1 and not share:  # this rank's share: its locals (no ghosts) and their contacts
+            n_local, _, next_id = (int(v) for v in snap["store.counts"])
+            locals_ = {k: v[:n_local] if k.startswith("store.field.") else v for k, v in snap.items()}
+            owned = self.owned_part(locals_)
+            snap = {**snap, **owned, "store.counts": np.array([len(owned["store.field.id"]), 0, next_id])}
+
         def get(prefix: str) -> dict[str, np.ndarray]:
             n = len(prefix) + 1
             return {k[n:]: v for k, v in snap.items() if k.startswith(prefix + ".")}
@@ -812,14 +813,11 @@ class Simulation:
         self.store.restore(get("store"))
         self.comm.restore(get("comm"))
         self.history.restore(get("history"))
-        nb = get("neighbor")
+        nb = get("neighbor") if self.comm.size == 1 else {}  # (MPI: re-neighbour before the first step)
         self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
         step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
-        if self.comm.size > 1:  # keep this rank's share; re-neighbour before the first step
-            self.store.clear_ghosts()
-            if not share:
-                self._keep_owned()
-            self.neighbor, forces_current, ready = None, 0, 0
+        if self.comm.size > 1:
+            forces_current, ready = 0, 0
         self.step, self.lost_particles = step, lost
         self._forces_current, self._ready = bool(forces_current), bool(ready)
         self.time = float(snap["sim.time"][0])
@@ -855,11 +853,7 @@ class Simulation:
         collective under MPI): copies, all at the same whole step."""
         fields = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
                                   ("angular_velocities", "omega"), ("angular_momenta", "angmom"))  # fmt: skip
-        if self.comm.size > 1:
-            fields = self.comm.allgather(fields)
-            order = np.argsort(fields["ids"], kind="stable")
-            fields = {k: v[order] for k, v in fields.items()}
-        return State(time=self.time, step=self.step, **fields)
+        return State(time=self.time, step=self.step, **self._all_by_id(fields))
 
     def _local_rows(self, *fields: tuple[str, str]) -> dict[str, np.ndarray]:
         """Copies of this process's particles' store ``fields`` (output name, store name),
@@ -881,11 +875,7 @@ class Simulation:
         out = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
                                ("angular_velocities", "omega"), ("types", "type"), ("forces", "f"),
                                ("semi_axes", "semi_axes"), ("blockiness", "blockiness"))  # fmt: skip
-        if local or self.comm.size == 1:
-            return out
-        out = self.comm.allgather(out)
-        order = np.argsort(out["ids"], kind="stable")
-        return {k: v[order] for k, v in out.items()}
+        return out if local else self._all_by_id(out)
 
     def global_stats(self) -> dict[str, int]:
         """``stats`` of the whole run (collective under MPI): counts summed over ranks, the

@@ -86,14 +86,16 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     return path
 
 
-def _load(path: Path, main: bool) -> dict[str, np.ndarray]:
+def _load(path: Path, main: bool, names=None) -> dict[str, np.ndarray]:
+    """The arrays of a checkpoint file (only ``names`` when given), its format checked
+    when it is a ``main`` file."""
     try:
         with np.load(path, allow_pickle=False) as data:
             if main and ("format" not in data.files or str(data["format"]) != FORMAT):
                 raise ValueError(f"{path} is not a sqdem checkpoint")
             if main and int(data["version"]) != VERSION:
                 raise ValueError(f"{path} has checkpoint version {int(data['version'])}; this sqdem reads {VERSION}")
-            return {k: data[k] for k in data.files}
+            return {k: data[k] for k in (data.files if names is None else names)}
     except FileNotFoundError:
         raise ValueError(f"checkpoint {path} does not exist") from None
     except ValueError:
@@ -108,8 +110,8 @@ def is_main_file(path: str | Path) -> bool:
 
 
 def read_config(path: str | Path) -> dict:
-    """The simulation config a checkpoint was written with."""
-    return json.loads(str(_load(Path(path), main=True)["config"]))
+    """The simulation config a checkpoint was written with (read alone, not the particles)."""
+    return json.loads(str(_load(Path(path), main=True, names=("config",))["config"]))
 
 
 def read_checkpoint(
@@ -119,8 +121,11 @@ def read_checkpoint(
     under MPI, the per-particle arrays of its parts are concatenated: of the part indices
     ``parts`` (default all), each first passed through ``keep`` (a function of a part's
     snapshot dict returning the rows to keep, as such a dict) when given."""
-    path = Path(path)
-    data = _load(path, main=True)
+    return _assemble(Path(path), _load(Path(path), main=True), parts, keep)
+
+
+def _assemble(path: Path, data: dict[str, np.ndarray], parts, keep):
+    """read_checkpoint's result from the main file's arrays ``data`` (and the parts')."""
     config = json.loads(str(data["config"]))
     snap = {k[4:]: v for k, v in data.items() if k.startswith("sim/")}
     extra = {k[6:]: v for k, v in data.items() if k.startswith("extra/")}
@@ -174,12 +179,12 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
     meta = _load(path, main=True)
     same_grid = "sim/parts" in meta and tuple(meta["sim/grid"]) == tuple(comm.dec.grid)
     if same_grid:  # this rank's part, and the slab boundaries it was written with
-        _, snap, extra = read_checkpoint(path, parts=[comm.rank])
+        _, snap, extra = _assemble(path, meta, [comm.rank], None)
         edges = np.split(meta["sim/edges"], np.cumsum(np.array(comm.dec.grid) + 1)[:-1])
         comm.dec.set_edges(edges)
         sim.restore(snap, share=True)
     else:  # another grid, or a one-process checkpoint: keep what this rank owns
-        _, snap, extra = read_checkpoint(path, keep=sim.owned_part)
+        _, snap, extra = _assemble(path, meta, None, sim.owned_part)
         sim.restore(snap, share="sim/parts" in meta)
     return extra
 

@@ -27,18 +27,13 @@ import sys
 import time
 from pathlib import Path
 
+from ..mpi import launched_rank
 from . import checkpoint
 from .atomic import atomic_file
 from .case import Case, build
 from .plot import THERMO_COLUMNS
 
 __all__ = ["Runner", "THERMO_COLUMNS"]
-
-
-def _launched_rank() -> int:
-    from ..mpi import launched_rank
-
-    return launched_rank()
 
 
 def _every(value: int | None, steps: int, count: int) -> int:
@@ -83,7 +78,7 @@ class Runner:
                 self._truncate_outputs()
             self.sim.comm.any(False)  # no rank writes before rank 0 has tidied up
         else:
-            if _launched_rank() == 0:  # (before the simulation exists: the ranks' files must not be removed after)
+            if launched_rank() == 0:  # (before the simulation exists: the ranks' files must not be removed after)
                 self._clear_outputs()
             self.sim = build(case)
             self.rank = self.sim.comm.rank
