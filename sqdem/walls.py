@@ -67,6 +67,18 @@ class PlaneWall:
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    @property
+    def limited(self) -> bool:
+        """Whether the wall acts only within bounds."""
+        return self.bounds is not None
+
+    def acts_at(self, points: np.ndarray, time: float) -> np.ndarray:
+        """Whether the wall acts at each contact point (m) at ``time``: inside its bounds,
+        tested in its frame at t = 0."""
+        rot, centre = self.at(time)[2], self.origin + self.velocity * time
+        p0 = self.origin + (points - centre) @ rot
+        return np.all((p0 >= self.bounds[0]) & (p0 <= self.bounds[1]), axis=1)
+
     def rotation(self, time: float) -> np.ndarray:
         """R(t): the rotation (3 x 3) by |w| t about w (Rodrigues)."""
         speed = float(np.linalg.norm(self.angular_velocity))
@@ -142,6 +154,16 @@ class CylinderWall:
             span = (t0, t1)
         return cls(p, d / np.linalg.norm(d), radius, bool(inside), int(material), omega, span)
 
+    @property
+    def limited(self) -> bool:
+        """Whether the cylinder acts only over an axial range."""
+        return self.axial is not None
+
+    def acts_at(self, points: np.ndarray, time: float) -> np.ndarray:
+        """Whether the cylinder acts at each contact point (m): within its axial range."""
+        t = (points - self.point) @ self.axis
+        return (t >= self.axial[0]) & (t <= self.axial[1])
+
 
 class WallSet:
     """The plane walls of a simulation and their contacts' state between steps."""
@@ -194,20 +216,10 @@ class WallSet:
         wall = np.array(plane_ids + cylinder_ids, dtype=np.int64)[local] if count else local
         point = record[:, 4:7]
         keep = np.ones(len(particle), dtype=bool)
-        limited = [w for w, wl in enumerate(self.walls) if getattr(wl, "bounds", None) is not None
-                   or getattr(wl, "axial", None) is not None]  # fmt: skip
-        for w in limited:  # bounded planes and cylinders: where the contact point lies
-            wl = self.walls[w]
+        for w, wl in enumerate(self.walls):  # bounded planes and cylinders: where the contact point lies
             mine = wall == w
-            if not mine.any():
-                continue
-            if isinstance(wl, PlaneWall) and wl.bounds is not None:  # the contact point in the wall's frame at t = 0
-                rot, centre = placed[w][2], wl.origin + wl.velocity * time
-                p0 = wl.origin + (point[mine] - centre) @ rot
-                keep[mine] &= np.all((p0 >= wl.bounds[0]) & (p0 <= wl.bounds[1]), axis=1)
-            elif isinstance(wl, CylinderWall) and wl.axial is not None:
-                t = (point[mine] - wl.point) @ wl.axis
-                keep[mine] &= (t >= wl.axial[0]) & (t <= wl.axial[1])
+            if wl.limited and mine.any():
+                keep[mine] &= wl.acts_at(point[mine], time)
         if not keep.all():
             particle, wall, record = particle[keep], wall[keep], record[keep]
         ids = store.array("id")[particle]
