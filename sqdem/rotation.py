@@ -23,6 +23,7 @@ __all__ = [
     "quat_normalize",
     "random_quaternions",
     "rotation_matrix",
+    "turned",
     "world_to_body",
     "quat_multiply_scalar",
     "rotate_scalar",
@@ -97,6 +98,19 @@ def world_to_body(q, r_world, x=None) -> np.ndarray:
     if x is not None:
         r = r - np.asarray(x, dtype=float)
     return np.einsum("...ji,...j->...i", rotation_matrix(q), r)
+
+
+def turned(angular_velocity, time: float) -> np.ndarray:
+    """R(t) (3 x 3): the rotation by |w| t about a constant angular velocity w (rad/s),
+    time t (s) (Rodrigues' formula); the identity for w = 0."""
+    w = np.asarray(angular_velocity, dtype=float)
+    speed = float(np.linalg.norm(w))
+    if speed == 0.0:
+        return np.eye(3)
+    k = w / speed
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    angle = speed * time
+    return np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * cross @ cross
 
 
 def axis_angle_to_quat(axis, angle) -> np.ndarray:

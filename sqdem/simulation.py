@@ -33,7 +33,7 @@ from .neighbor import NeighborList
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric
-from .walls import CylinderWall, PlaneWall, WallSet
+from .walls import CylinderWall, MeshWall, PlaneWall, WallSet
 
 __all__ = ["Simulation", "State", "STAT_NAMES"]
 
@@ -333,10 +333,28 @@ class Simulation:
         self._forces_current = False
         return len(self.walls) - 1
 
+    def add_mesh(self, mesh, material: Material, scale: float = 1.0, offset=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
+                 angular_velocity=(0.0, 0.0, 0.0), origin=(0.0, 0.0, 0.0),
+                 merge_angle: float = 20.0) -> int:  # fmt: skip
+        """Add a triangle-mesh wall: ``mesh`` an STL file's path (ASCII or binary) or a
+        (vertices (n, 3), faces (m, 3)) pair; its coordinates times ``scale``, then moved by
+        ``offset`` (m), are its position at t = 0; it moves at constant ``velocity`` (m/s)
+        and turns at constant ``angular_velocity`` (rad/s, world) about ``origin`` (m at t =
+        0, moving with it; also the reference point of its torque). Contacts of one
+        particle whose normals are within ``merge_angle`` (degrees) are one (a flat or gently
+        curved surface). The mesh is validated (sqdem.mesh: degenerate and duplicate
+        triangles dropped with a warning; open, non-manifold and inconsistently wound
+        meshes reported in ``sim.walls.walls[k].report``). Returns its wall index."""
+        self.walls.add(MeshWall.make(mesh, self._material_index(material), scale, offset, velocity, angular_velocity,
+                                     origin, merge_angle))  # fmt: skip
+        self._tables = None
+        self._forces_current = False
+        return len(self.walls) - 1
+
     def wall_loads(self) -> np.ndarray:
-        """This step's load on each wall (in the order added, planes and cylinders): force
-        on the wall (N) and torque about its reference point (N m; a plane's point, a
-        cylinder's axis point), (n_walls, 6); all ranks' particles (collective under MPI)."""
+        """This step's load on each wall (in the order added: planes, cylinders, meshes):
+        force on the wall (N) and torque about its reference point (N m; a plane's point, a
+        cylinder's axis point, a mesh's origin), (n_walls, 6); all ranks' particles (collective under MPI)."""
         loads = self.walls.loads if len(self.walls.loads) == len(self.walls) else np.zeros((len(self.walls), 6))
         return self.comm.sum(np.ascontiguousarray(loads))
 
@@ -776,6 +794,7 @@ class Simulation:
         out["sim.materials"] = np.array([[m.density, m.youngs_modulus, m.poisson_ratio, m.restitution, m.friction,
                                           m.rolling_friction] for m in self.materials]).reshape(-1, 6)  # fmt: skip
         out["sim.walls"] = self.walls.definitions()
+        out.update({f"sim.{k}": v for k, v in self.walls.geometry().items()})
         out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
         out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current and not parallel),
                                         int(self._ready and not parallel)], dtype=np.int64)  # fmt: skip
@@ -804,7 +823,8 @@ class Simulation:
 
         self.shapes = [Superquadric(tuple(r[:3]), tuple(r[3:])) for r in snap["sim.shapes"]]
         self.materials = [Material(*r) for r in snap["sim.materials"]]
-        self.walls = WallSet.from_definitions(snap["sim.walls"])
+        self.walls = WallSet.from_definitions(snap["sim.walls"], {k[4:]: v for k, v in snap.items()
+                                                                   if k.startswith("sim.mesh")})  # fmt: skip
         self.walls.restore(get("walls"))
         self._pair_overrides = {(k[0], int(k[1]), int(k[2])): float(k[3])
                                 for k in json.loads(str(snap["sim.overrides"]))}  # fmt: skip

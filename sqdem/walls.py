@@ -34,9 +34,12 @@ import numpy as np
 
 from .contact import models
 from .contact.detect import detect_cylinders, detect_planes
-from .contact.history import match_keys
+from .contact.history import match_wall_contacts
+from .contact.triangle import detect_mesh
+from .mesh import MeshWall
+from .rotation import turned
 
-__all__ = ["PlaneWall", "CylinderWall", "WallSet"]
+__all__ = ["PlaneWall", "CylinderWall", "MeshWall", "WallSet"]
 
 _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
     "ids": np.empty(0, dtype=np.int64), "rows": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64),
@@ -81,13 +84,7 @@ class PlaneWall:
 
     def rotation(self, time: float) -> np.ndarray:
         """R(t): the rotation (3 x 3) by |w| t about w (Rodrigues)."""
-        speed = float(np.linalg.norm(self.angular_velocity))
-        if speed == 0.0:
-            return np.eye(3)
-        k = self.angular_velocity / speed
-        cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        angle = speed * time
-        return np.eye(3) + math.sin(angle) * cross + (1.0 - math.cos(angle)) * cross @ cross
+        return turned(self.angular_velocity, time)
 
     def at(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(point (m), unit normal, rotation R(t)) of the plane at ``time`` (s)."""
@@ -166,12 +163,14 @@ class CylinderWall:
 
 
 class WallSet:
-    """The plane walls of a simulation and their contacts' state between steps."""
+    """The walls of a simulation (planes, cylinders, meshes) and their contacts' state
+    between steps."""
 
     def __init__(self) -> None:
         self.walls: list[PlaneWall] = []
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
         self._state = np.empty((0, 4))  # per contact: tangential spring (m), held radius (m)
+        self._normals = np.empty((0, 3))  # per contact: its normal (to tell a mesh's contacts of one particle apart)
         self.contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
         #: this step's loads on each wall: force (N, on the wall) and torque about its
         #: reference point (N m), (n_walls, 6); this process's particles' share under MPI
@@ -182,7 +181,7 @@ class WallSet:
     def __len__(self) -> int:
         return len(self.walls)
 
-    def add(self, wall: PlaneWall | CylinderWall) -> int:
+    def add(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
         self.walls.append(wall)
         return len(self.walls) - 1
 
@@ -195,16 +194,20 @@ class WallSet:
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
         cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
+        mesh_ids = [k for k, w in enumerate(self.walls) if isinstance(w, MeshWall)]
         placed = {k: self.walls[k].at(time) for k in plane_ids}  # (point, normal, rotation) now
         planes = np.array([np.concatenate(placed[k][:2]) for k in plane_ids]).reshape(-1, 6)
         cylinders = np.array([[*self.walls[k].point, *self.walls[k].axis, self.walls[k].radius,
                                float(self.walls[k].inside)] for k in cylinder_ids]).reshape(-1, 8)  # fmt: skip
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
+        meshes = [self._mesh_arguments(k, time, rows[2][:n]) for k in mesh_ids] if n else []
 
         def detect() -> int:
             count = detect_planes(n, *rows, planes, *self._buffers) if len(planes) else 0
             if len(cylinders):
                 count = detect_cylinders(n, *rows, cylinders, len(plane_ids), *self._buffers, count)
+            for j, arguments in enumerate(meshes):
+                count = detect_mesh(n, *rows, *arguments, len(plane_ids) + len(cylinder_ids) + j, *self._buffers, count)
             return count
 
         count = detect()
@@ -213,7 +216,7 @@ class WallSet:
             self._buffers = (np.empty(m_new, dtype=np.int64), np.empty(m_new, dtype=np.int64), np.empty((m_new, 7)))
             detect()
         particle, local, record = (b[:count].copy() for b in self._buffers)
-        wall = np.array(plane_ids + cylinder_ids, dtype=np.int64)[local] if count else local
+        wall = np.array(plane_ids + cylinder_ids + mesh_ids, dtype=np.int64)[local] if count else local
         point = record[:, 4:7]
         keep = np.ones(len(particle), dtype=bool)
         for w, wl in enumerate(self.walls):  # bounded planes and cylinders: where the contact point lies
@@ -224,14 +227,16 @@ class WallSet:
             particle, wall, record = particle[keep], wall[keep], record[keep]
         ids = store.array("id")[particle]
         keys = (ids.astype(np.int64) << 32) | wall
-        if np.array_equal(keys, self._keys):  # the same contacts as last step (a resting bed): no matching
-            state = self._state
+        normal = record[:, 1:4]
+        if np.array_equal(keys, self._keys) and (len(keys) < 2 or (keys[1:] != keys[:-1]).all()):
+            state = self._state  # the same contacts as last step (a resting bed), one per key: no matching
         else:
             state = np.zeros((len(particle), 4))
-            hit, src = match_keys(self._keys, keys)
-            state[hit] = self._state[src]
+            src = match_wall_contacts(self._keys, self._normals, keys, normal, self._min_cos())
+            hit = src >= 0
+            state[hit] = self._state[src[hit]]
         force = np.empty(len(particle))
-        overlap, normal, point = record[:, 0], record[:, 1:4], record[:, 4:7]
+        overlap, point = record[:, 0], record[:, 4:7]
         motion = self._motion(time, placed)
         wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
         loads = np.zeros((m, 6))
@@ -239,11 +244,28 @@ class WallSet:
             particle, wall, overlap, normal, point, *common, motion, wall_material, *law, state, spring_dt, step,
             keys, store.full("f"), store.full("torque"), force, loads,
         )  # fmt: skip
-        self._keys, self._state = keys, state
+        self._keys, self._state, self._normals = keys, state, normal
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
         self.loads = loads
         return len(particle), refreshes
+
+    def _mesh_arguments(self, k: int, time: float, semi_axes: np.ndarray) -> tuple:
+        """The arguments of contact.triangle.detect_mesh for mesh wall k at ``time``, its
+        features binned for the local particles' largest reach."""
+        mesh = self.walls[k]
+        reach = float(np.sqrt((semi_axes * semi_axes).sum(axis=1).max()))
+        lo, cell, dims, start, items = mesh.bins(reach)
+        vertices, normals = mesh.placed(time)
+        return (vertices, normals, mesh.faces, mesh.edges, mesh.edge_faces, mesh.edge_opposite, mesh.corners,
+                mesh.neighbour_start, mesh.neighbour_list, lo, cell, dims, start, items, mesh.rotation(time),
+                mesh.centre(time), mesh.origin, math.cos(math.radians(mesh.merge_angle)))  # fmt: skip
+
+    def _min_cos(self) -> np.ndarray:
+        """Per wall: the least cosine between a contact's normal and last step's for the
+        contact to continue it (match_wall_contacts)."""
+        return np.array([math.cos(math.radians(w.merge_angle)) if isinstance(w, MeshWall) else -2.0
+                         for w in self.walls])  # fmt: skip
 
     def _motion(self, time: float, placed: dict) -> np.ndarray:
         """Per wall at ``time``: velocity, angular velocity, the point it turns about, its
@@ -253,6 +275,9 @@ class WallSet:
             if isinstance(wl, PlaneWall):
                 motion[w] = [*wl.velocity, *wl.angular_velocity, *(wl.origin + wl.velocity * time), 0.0,
                              *placed[w][0]]  # fmt: skip
+            elif isinstance(wl, MeshWall):
+                centre = wl.centre(time)
+                motion[w] = [*wl.velocity, *wl.angular_velocity, *centre, 0.0, *centre]
             else:
                 curvature = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
                 motion[w] = [0.0, 0.0, 0.0, *(wl.angular_velocity * wl.axis), *wl.point, curvature, *wl.point]
@@ -262,25 +287,41 @@ class WallSet:
         """The walls as rows of 23 numbers (for checkpoints): kind (0 plane, 1 cylinder),
         then a plane's point, normal, material, velocity, bounds (NaN: none), angular
         velocity, origin, or a cylinder's point, axis, radius, inside, material, angular
-        velocity, axial range (NaN: none)."""
+        velocity, axial range (NaN: none), or a mesh's material, velocity, angular velocity,
+        origin, merge angle (its vertices and faces: :meth:`geometry`)."""
         rows = []
         for w in self.walls:
             if isinstance(w, PlaneWall):
                 lo, hi = w.bounds if w.bounds is not None else ([np.nan] * 3, [np.nan] * 3)
                 rows.append([0.0, *w.point, *w.normal, w.material, *w.velocity, *lo, *hi, *w.angular_velocity,
                              *w.origin])  # fmt: skip
+            elif isinstance(w, MeshWall):
+                rows.append([2.0, w.material, *w.velocity, *w.angular_velocity, *w.origin, w.merge_angle,
+                             *[0.0] * 11])  # fmt: skip
             else:
                 t0, t1 = w.axial if w.axial is not None else (np.nan, np.nan)
                 rows.append([1.0, *w.point, *w.axis, w.radius, float(w.inside), w.material, w.angular_velocity, t0, t1,
                              *[0.0] * 10])  # fmt: skip
         return np.array(rows, dtype=float).reshape(-1, 23)
 
+    def geometry(self) -> dict[str, np.ndarray]:
+        """The meshes' vertices (m, at t = 0) and faces, by wall index (for checkpoints)."""
+        out = {}
+        for k, w in enumerate(self.walls):
+            if isinstance(w, MeshWall):
+                out[f"mesh{k}.vertices"], out[f"mesh{k}.faces"] = w.vertices, w.faces
+        return out
+
     @classmethod
-    def from_definitions(cls, rows: np.ndarray) -> WallSet:
-        """The walls of :meth:`definitions` (rows of 16: fixed-orientation planes, as
-        checkpoints before cylinders and rotating planes)."""
+    def from_definitions(cls, rows: np.ndarray, geometry: dict[str, np.ndarray] | None = None) -> WallSet:
+        """The walls of :meth:`definitions` and :meth:`geometry` (rows of 16: fixed-
+        orientation planes, as checkpoints before cylinders and rotating planes)."""
         out = cls()
-        for r in np.asarray(rows, dtype=float):
+        for k, r in enumerate(np.asarray(rows, dtype=float)):
+            if len(r) == 23 and r[0] == 2.0:
+                out.add(MeshWall(geometry[f"mesh{k}.vertices"], geometry[f"mesh{k}.faces"], int(r[1]), r[2:5],
+                                 r[5:8], r[8:11], float(r[11]), "checkpoint"))  # fmt: skip
+                continue
             if len(r) == 16:
                 r = np.concatenate([[0.0], r, [0.0] * 3, r[0:3]])
             if r[0] == 0.0:
@@ -292,15 +333,19 @@ class WallSet:
         return out
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
-        """(keys, state rows) of last step's contacts, for migration with their particles."""
-        return self._keys, self._state
+        """(keys, rows: state and normal) of last step's contacts, for migration with their particles."""
+        return self._keys, np.column_stack([self._state, self._normals]).reshape(-1, 7)
 
     def set_table(self, keys: np.ndarray, rows: np.ndarray) -> None:
-        self._keys, self._state = keys.astype(np.int64), np.ascontiguousarray(rows).reshape(-1, 4)
+        rows = np.asarray(rows).reshape(-1, 7)
+        self._keys = keys.astype(np.int64)
+        self._state, self._normals = np.ascontiguousarray(rows[:, :4]), np.ascontiguousarray(rows[:, 4:])
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The per-contact state carried between steps (for checkpoints)."""
-        return {"keys": self._keys.copy(), "state": self._state.copy()}
+        return {"keys": self._keys.copy(), "state": self._state.copy(), "normals": self._normals.copy()}
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         self._keys, self._state = snap["keys"].astype(np.int64), snap["state"].copy()
+        # (checkpoints before meshes kept no normals: NaN matches any)
+        self._normals = snap["normals"].copy() if "normals" in snap else np.full((len(self._keys), 3), np.nan)

@@ -4,6 +4,7 @@ tangential springs), keyed by the two particle ids (or a particle id and a wall)
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
@@ -22,6 +23,41 @@ def match_keys(old_keys: np.ndarray, new_keys: np.ndarray) -> tuple[np.ndarray, 
     pos = np.minimum(np.searchsorted(old_keys[order], new_keys), len(order) - 1)
     hit = old_keys[order][pos] == new_keys
     return hit, order[pos[hit]]
+
+
+@njit(cache=True, error_model="numpy")
+def _match_by_normal(sorted_keys, order, old_normals, new_keys, new_normals, min_cos, source):
+    for k in range(new_keys.shape[0]):
+        key = new_keys[k]
+        j = np.searchsorted(sorted_keys, key)
+        best, best_cos = -1, -2.0
+        while j < sorted_keys.shape[0] and sorted_keys[j] == key:
+            o = order[j]
+            cosine = 0.0
+            for col in range(3):
+                cosine += old_normals[o, col] * new_normals[k, col]
+            if cosine != cosine:  # no normal kept (an old checkpoint): any
+                cosine = 1.0
+            if cosine > best_cos:
+                best, best_cos = o, cosine
+            j += 1
+        if best >= 0 and best_cos >= min_cos[key & 0xFFFFFFFF]:
+            source[k] = best
+
+
+def match_wall_contacts(old_keys: np.ndarray, old_normals: np.ndarray, new_keys: np.ndarray,
+                        new_normals: np.ndarray, min_cos: np.ndarray) -> np.ndarray:  # fmt: skip
+    """For each new wall contact (key (particle id << 32) | wall, unit normal): the index
+    of last step's contact it continues, or -1. A particle may touch a mesh wall at
+    several places (several contacts of one key): a contact continues the old one of its
+    key with the nearest normal, if the cosine is at least min_cos[wall] (planes and
+    cylinders, one contact per key: -2, any)."""
+    source = np.full(len(new_keys), -1, dtype=np.int64)
+    if len(old_keys) and len(new_keys):
+        order = np.argsort(old_keys, kind="stable")
+        _match_by_normal(old_keys[order], order, np.ascontiguousarray(old_normals), new_keys,
+                         np.ascontiguousarray(new_normals), min_cos, source)  # fmt: skip
+    return source
 
 
 class PairHistory:

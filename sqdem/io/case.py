@@ -136,6 +136,19 @@ SCHEMA: dict[str, Key] = {
                                 "its tip)", 0.0, "rad/s"),
         "axial": Key("vec2", "optional range (t0, t1) along the axis from point where it acts", None, "m"),
     }),
+    "meshes": Key("table", "triangle-mesh walls from STL files (ASCII or binary): hoppers, chutes, drums", None, keys={
+        "file": Key("str", "the STL file (relative to the case file)", REQUIRED),
+        "material": Key("str", "material name", REQUIRED),
+        "scale": Key("float", "factor from the file's units to metres (e.g. 0.001 for mm)", 1.0, lo=0.0,
+                     lo_open=True),
+        "offset": Key("vec3", "translation after scaling", [0.0, 0.0, 0.0], "m"),
+        "velocity": Key("vec3", "constant velocity of the mesh", [0.0, 0.0, 0.0], "m/s"),
+        "angular_velocity": Key("vec3", "constant angular velocity of the mesh (world)", [0.0, 0.0, 0.0], "rad/s"),
+        "origin": Key("vec3", "the point (at t = 0) it turns about, and its torque's reference point",
+                      [0.0, 0.0, 0.0], "m"),
+        "merge_angle": Key("float", "contacts of one particle whose normals are closer than this are one (a flat or "
+                           "gently curved surface made of several triangles)", 20.0, "degrees", lo=0.0, hi=89.0),
+    }),
     "parallel": Key("table", "MPI runs (mpiexec -n P sqdem run CASE): domain decomposition", {}, keys={
         "grid": Key("ints3", "processor grid (px, py, pz) with px py pz = P (default: least subdomain surface)",
                     None, lo=1),
@@ -157,7 +170,7 @@ SCHEMA: dict[str, Key] = {
     }),
 }  # fmt: skip
 
-_ARRAYS_OF_TABLES = ("pairs", "insert", "walls", "cylinders")
+_ARRAYS_OF_TABLES = ("pairs", "insert", "walls", "cylinders", "meshes")
 _NAMED_TABLES = ("materials", "templates")
 
 
@@ -289,6 +302,9 @@ def _check_references(chk: Checker, data: dict) -> None:
             chk.fail(f"cylinders[{i}].axis", f"= {c['axis']!r} must be non-zero")
         if c["axial"] is not None and not c["axial"][0] < c["axial"][1]:
             chk.fail(f"cylinders[{i}].axial", f"= {c['axial']!r} must be [t0, t1] with t0 < t1 (m)")
+    for i, m in enumerate(data["meshes"]):
+        if m["material"] not in materials:
+            chk.fail(f"meshes[{i}].material", f"= {m['material']!r} is not a material ({_defined(materials)})")
 
 
 _REGION_KEYS = {"box": ("lo", "hi"), "cylinder": ("center", "axis", "radius", "length"), "sphere": ("center", "radius")}
@@ -411,6 +427,12 @@ def build(case: Case, insert: bool = True):
     for c in d["cylinders"]:
         sim.add_cylinder(c["point"], c["axis"], c["radius"], materials[c["material"]], c["side"] == "inside",
                          c["angular_velocity"], c["axial"])  # fmt: skip
+    for k, m in enumerate(d["meshes"]):
+        try:
+            sim.add_mesh(Path(case.path).parent / m["file"], materials[m["material"]], m["scale"], m["offset"],
+                         m["velocity"], m["angular_velocity"], m["origin"], m["merge_angle"])  # fmt: skip
+        except ValueError as exc:
+            raise CaseError(f"{case.path}: meshes[{k}].file: {exc}") from None
     for k, spec in enumerate(d["insert"]):
         where = f"{case.path}: insert[{k}]"
         shapes, fractions, mats = _mixture(case, spec)

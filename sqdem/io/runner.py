@@ -60,6 +60,7 @@ class Runner:
         self.progress = sys.stderr.isatty() if progress is None else progress
         self.quiet = quiet
         self.series = None
+        self._walls_series = None  # walls.pvd: the mesh walls
         self._wall_mark = (time.perf_counter(), 0)
         self.rank = 0
         if resume:
@@ -105,6 +106,11 @@ class Runner:
             kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
             with atomic_file(path, "w") as fh:
                 fh.write("".join(",".join(r) + "\n" for r in kept))
+        if (self.out_dir / "walls.pvd").exists():
+            from .vtk import PvdSeries
+
+            self._walls_series = PvdSeries(self.out_dir / "walls.pvd", existing=True)
+            self._walls_series.truncate_after(self.sim.time)
         if (self.out_dir / "particles.pvd").exists():
             from .vtk import PvdSeries
 
@@ -146,7 +152,7 @@ class Runner:
 
     def _wall_loads(self, loads) -> None:
         """One line of walls.csv: time, step, then each wall's force on it (N) and torque
-        about its reference point (N m), walls in the case's order (planes, then cylinders)."""
+        about its reference point (N m), walls in the case's order (planes, then cylinders, then meshes)."""
         path = self.out_dir / "walls.csv"
         new = not path.exists()
         with open(path, "a") as fh:
@@ -160,6 +166,7 @@ class Runner:
         from .vtk import add_pieces, write_frame
 
         out, sim = self.case.data["output"], self.sim
+        self._write_meshes()
         if sim.comm.size == 1:
             self.series = write_frame(self.out_dir, sim.step, sim.time, sim.frame(), self.series,
                                       resolution=out["resolution"], surfaces=out["surfaces"])  # fmt: skip
@@ -169,6 +176,21 @@ class Runner:
         sim.comm.any(False)  # every piece is on disk before the series lists it
         if self.rank == 0:
             self.series = add_pieces(self.out_dir, sim.step, sim.time, self.series, out["surfaces"], sim.comm.size)
+
+    def _write_meshes(self) -> None:
+        """Rank 0: the mesh walls where they are now, vtk/walls_STEP.vtp in walls.pvd."""
+        from ..walls import MeshWall
+        from .vtk import PvdSeries, write_walls_vtp
+
+        sim = self.sim
+        meshes = [(k, *w.surface(sim.time)) for k, w in enumerate(sim.walls.walls) if isinstance(w, MeshWall)]
+        if not meshes or self.rank != 0:
+            return
+        path = write_walls_vtp(self.out_dir / "vtk" / f"walls_{sim.step:08d}.vtp", meshes, time=sim.time,
+                               step=sim.step)  # fmt: skip
+        if self._walls_series is None:
+            self._walls_series = PvdSeries(self.out_dir / "walls.pvd", existing=(self.out_dir / "walls.pvd").exists())
+        self._walls_series.add(sim.time, [path.relative_to(self.out_dir)])
 
     def _checkpoint(self) -> None:
         folder = self.out_dir / "checkpoints"

@@ -270,6 +270,29 @@ def write_surfaces_vtp(
     return _write_atomic(vtkIOXML.vtkXMLPolyDataWriter(), poly, path)
 
 
+def write_walls_vtp(
+    path: str | os.PathLike,
+    surfaces: list[tuple[int, np.ndarray, np.ndarray]],
+    *,
+    time: float | None = None,
+    step: int | None = None,
+) -> Path:
+    """Write the mesh walls where they are now as one triangulated polydata (.vtp):
+    ``surfaces`` = [(wall index, vertices (m, world), faces)]; cell data ``wall``, the
+    wall's index. Written atomically."""
+    vtkCommonCore, vtkCommonDataModel, vtkIOXML, numpy_support = _vtk()
+    points = np.concatenate([v for _, v, _ in surfaces]).reshape(-1, 3)
+    starts = np.cumsum([0] + [len(v) for _, v, _ in surfaces[:-1]])
+    triangles = np.concatenate([f + s for (_, _, f), s in zip(surfaces, starts, strict=True)]).reshape(-1, 3)
+    poly = vtkCommonDataModel.vtkPolyData()
+    poly.SetPoints(_points(vtkCommonCore, numpy_support, points))
+    poly.SetPolys(_cell_array(vtkCommonDataModel, numpy_support, triangles.ravel().astype(np.int64), 3))
+    wall = np.concatenate([np.full(len(f), k, dtype=np.int32) for k, _, f in surfaces])
+    poly.GetCellData().AddArray(_to_vtk_array(numpy_support, "wall", wall))
+    _set_field_data(numpy_support, poly, time, step)
+    return _write_atomic(vtkIOXML.vtkXMLPolyDataWriter(), poly, path)
+
+
 def write_centres_vtu(
     path: str | os.PathLike,
     frame: Mapping[str, np.ndarray],

@@ -1,0 +1,395 @@
+"""Superquadric-triangle-mesh contact (walls made of triangles: sqdem.mesh).
+
+The mesh is the surface of a rigid solid, seen from either side: each face is two-sided
+(the particle's centre picks the side). Its features are the faces, the *active* edges
+(an edge between two faces that are not coplanar, or an edge of one face only: the rim
+of an open mesh) and the vertices at active edges. Every contact is a penetration depth
+(the smallest translation that separates the particle from the locally convex solid the
+feature bounds), found with the particle's support function h(m) (the support point P
+along -m is the particle's deepest point against a surface of outward normal m):
+
+* **face** f (unit normal n, on the particle's side): overlap h(-n) - (c - V0).n, the
+  plane's; a contact where P, moved onto the plane, lies inside the triangle.
+* **convex edge** A-B between faces of normals n1, n2 (seen from the particle; an edge is
+  convex when each face's far vertex lies behind the other face's plane; a rim edge is
+  convex, its second normal being the face's outward in-plane direction): the wedge
+  (the two faces' half-spaces) has outward normals on the arc from n1 to n2 only, and its
+  penetration depth is the least over that arc of g(m) = h(-m) - (c - A).m (a 1-D search:
+  EDGE_SAMPLES samples, then golden-section search around the best two local minima).
+  A contact where the least lies inside the arc (then P lies over the edge line:
+  (P - A).m' = 0) and P lies over the segment. At the arc's ends the faces answer.
+* **convex vertex** V: the depth of V inside the particle (the superquadric-superquadric
+  solver against a point), a contact where its normal m lies in V's normal cone
+  ((W - V).m <= 0 for every neighbour W: V is the solid's highest point along m).
+
+Concave edges and vertices need no test: there the faces on either side answer.
+
+**No double counting.** A face whose convex edge (or vertex) is in contact is dropped:
+for the same locally convex solid the edge's wedge depth is the smaller, right one (the
+face's plane depth counts the wedge as if the face went on); likewise an edge whose
+convex vertex is in contact. The remaining contacts of one particle with one mesh whose
+normals are within ``merge_angle`` of each other (a flat or gently curved surface made
+of several triangles) are one contact: the deepest. On a flat triangulated surface
+every particle's deepest point lies over some triangle, so the contact is exactly the
+plane's, with no jump at triangle edges.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..mesh import point_triangle_sq
+from ..rotation import rotate_inverse_scalar, rotate_scalar
+from ..shape import inside_outside_scalar, support_point_scalar
+from .detect import TOUCHING, WARM_NONE, superquadric_pair
+
+#: barycentric tolerance of "inside the triangle", and of "over the segment" (fraction of the edge)
+FACE_TOLERANCE = 1e-9
+#: samples of the edge's arc of normals before the golden-section refinement
+EDGE_SAMPLES = 9
+#: the refinement stops when the bracket is this narrow (rad)
+EDGE_ANGLE_TOL = 1e-10
+#: P lies over the edge line when |(P - A).m'| is below this times the particle's reach (loose: the support point
+#: of a blocky particle moves fast with m, and a P this near the edge line is the face's contact too)
+EDGE_LEVEL_TOL = 1e-3
+#: the vertex's cone test tolerance, relative to the neighbour's distance
+CONE_TOLERANCE = 1e-9
+#: candidate contacts of one particle with one mesh kept before merging
+MAX_CANDIDATES = 64
+#: the point's radius relative to the particle's least semi-axis in the vertex test
+POINT_RADIUS = 1e-7
+
+KIND_FACE, KIND_EDGE, KIND_VERTEX = 0, 1, 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _support_world(q, s, mx, my, mz):
+    """The particle's support point along the world direction -m (offset from its centre,
+    world) and h(-m) (m)."""
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], -mx, -my, -mz)
+    sx, sy, sz, h = support_point_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
+    px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
+    return px, py, pz, h
+
+
+@njit(cache=True, error_model="numpy")
+def face_contact(c, q, s, reach, a, b, d, n, out, cache):
+    """Face (a, b, d) of unit normal n (either side). Fills out[:7] = (overlap, normal
+    particle -> wall, contact point) when touching; returns True then. ``cache`` (8,)
+    holds the last support point computed for this particle (direction, offset, h, and
+    cache[7] > 0 when set): the coplanar faces of a flat surface reuse it."""
+    side = (c[0] - a[0]) * n[0] + (c[1] - a[1]) * n[1] + (c[2] - a[2]) * n[2]
+    sign = 1.0 if side >= 0.0 else -1.0
+    dist = sign * side
+    if dist > reach:
+        return False
+    if point_triangle_sq(c[0], c[1], c[2], a, b, d) > reach * reach:
+        return False
+    mx, my, mz = sign * n[0], sign * n[1], sign * n[2]
+    if cache[7] > 0.0 and abs(mx - cache[0]) + abs(my - cache[1]) + abs(mz - cache[2]) < 1e-14:
+        px, py, pz, h = cache[3], cache[4], cache[5], cache[6]
+    else:
+        px, py, pz, h = _support_world(q, s, mx, my, mz)
+        cache[0], cache[1], cache[2], cache[3], cache[4], cache[5], cache[6], cache[7] = mx, my, mz, px, py, pz, h, 1.0
+    overlap = h - dist
+    if overlap <= 0.0 or dist < 0.5 * h:
+        # (a centre this near the plane is beside the face, round its edge, not on it: the edges answer)
+        return False
+    # the deepest point moved onto the plane, and its barycentric coordinates
+    wx, wy, wz = c[0] + px + overlap * mx - a[0], c[1] + py + overlap * my - a[1], c[2] + pz + overlap * mz - a[2]
+    e0x, e0y, e0z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e1x, e1y, e1z = d[0] - a[0], d[1] - a[1], d[2] - a[2]
+    d00 = e0x * e0x + e0y * e0y + e0z * e0z
+    d01 = e0x * e1x + e0y * e1y + e0z * e1z
+    d11 = e1x * e1x + e1y * e1y + e1z * e1z
+    d20 = wx * e0x + wy * e0y + wz * e0z
+    d21 = wx * e1x + wy * e1y + wz * e1z
+    denom = d00 * d11 - d01 * d01
+    beta = (d11 * d20 - d01 * d21) / denom
+    gamma = (d00 * d21 - d01 * d20) / denom
+    if beta < -FACE_TOLERANCE or gamma < -FACE_TOLERANCE or beta + gamma > 1.0 + FACE_TOLERANCE:
+        return False
+    out[0] = overlap
+    out[1], out[2], out[3] = -mx, -my, -mz
+    out[4] = c[0] + px + 0.5 * overlap * mx
+    out[5] = c[1] + py + 0.5 * overlap * my
+    out[6] = c[2] + pz + 0.5 * overlap * mz
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _arc_value(c, q, s, a, m0, t, phi):
+    """g(m) = h(-m) - (c - A).m at m = cos(phi) m0 + sin(phi) t, with the support offset."""
+    cp, sp = math.cos(phi), math.sin(phi)
+    mx, my, mz = cp * m0[0] + sp * t[0], cp * m0[1] + sp * t[1], cp * m0[2] + sp * t[2]
+    px, py, pz, h = _support_world(q, s, mx, my, mz)
+    return h - (c[0] - a[0]) * mx - (c[1] - a[1]) * my - (c[2] - a[2]) * mz, px, py, pz, mx, my, mz
+
+
+@njit(cache=True, error_model="numpy")
+def _golden_min(c, q, s, a, m0, t, lo, hi):
+    """Golden-section search for the least g on [lo, hi] (rad); returns (value, angle)."""
+    golden = 0.5 * (math.sqrt(5.0) - 1.0)
+    u, v = hi - golden * (hi - lo), lo + golden * (hi - lo)
+    fu, fv = _arc_value(c, q, s, a, m0, t, u)[0], _arc_value(c, q, s, a, m0, t, v)[0]
+    while hi - lo > EDGE_ANGLE_TOL:
+        if fu <= fv:
+            hi, v, fv = v, u, fu
+            u = hi - golden * (hi - lo)
+            fu = _arc_value(c, q, s, a, m0, t, u)[0]
+        else:
+            lo, u, fu = u, v, fv
+            v = lo + golden * (hi - lo)
+            fv = _arc_value(c, q, s, a, m0, t, v)[0]
+    mid = 0.5 * (lo + hi)
+    return _arc_value(c, q, s, a, m0, t, mid)[0], mid
+
+
+@njit(cache=True, error_model="numpy")
+def edge_contact(c, q, s, reach, a, b, n1, o1, n2, o2, rim, out):
+    """Edge a-b of the face of normal n1 (far vertex o1) and, unless ``rim``, of the face
+    of normal n2 (far vertex o2). Fills out[:7] as face_contact when the edge is convex
+    seen from the particle and its wedge's least depth lies inside the arc, over the
+    segment; returns True then."""
+    ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    length = math.sqrt(ex * ex + ey * ey + ez * ez)
+    ex, ey, ez = ex / length, ey / length, ez / length
+    cx, cy, cz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    along = min(max(cx * ex + cy * ey + cz * ez, 0.0), length)
+    rx, ry, rz = cx - along * ex, cy - along * ey, cz - along * ez
+    if rx * rx + ry * ry + rz * rz > reach * reach:
+        return False
+    if rim:  # convex from either side: the particle's side, and the face's outward direction in its plane
+        s1 = 1.0 if cx * n1[0] + cy * n1[1] + cz * n1[2] >= 0.0 else -1.0
+        m0 = (s1 * n1[0], s1 * n1[1], s1 * n1[2])
+        ox, oy, oz = a[0] - o1[0], a[1] - o1[1], a[2] - o1[2]
+        k = ox * ex + oy * ey + oz * ez
+        ox, oy, oz = ox - k * ex, oy - k * ey, oz - k * ez
+        norm = math.sqrt(ox * ox + oy * oy + oz * oz)
+        m1 = (ox / norm, oy / norm, oz / norm)
+    else:
+        # the side from which the edge is convex: each face's far vertex behind the other face's plane
+        k1 = (o2[0] - a[0]) * n1[0] + (o2[1] - a[1]) * n1[1] + (o2[2] - a[2]) * n1[2]
+        k2 = (o1[0] - a[0]) * n2[0] + (o1[1] - a[1]) * n2[1] + (o1[2] - a[2]) * n2[2]
+        if abs(k1) < 1e-12 * length or abs(k2) < 1e-12 * length:
+            return False  # (flat)
+        s1, s2 = (-1.0 if k1 > 0.0 else 1.0), (-1.0 if k2 > 0.0 else 1.0)
+        m0 = (s1 * n1[0], s1 * n1[1], s1 * n1[2])
+        m1 = (s2 * n2[0], s2 * n2[1], s2 * n2[2])
+        if cx * m0[0] + cy * m0[1] + cz * m0[2] < 0.0 and cx * m1[0] + cy * m1[1] + cz * m1[2] < 0.0:
+            return False  # the centre is behind both faces: on the concave side, where the faces answer
+    cosine = m1[0] * m0[0] + m1[1] * m0[1] + m1[2] * m0[2]
+    tx, ty, tz = m1[0] - cosine * m0[0], m1[1] - cosine * m0[1], m1[2] - cosine * m0[2]
+    tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if tn < 1e-12:
+        return False
+    t = (tx / tn, ty / tn, tz / tn)
+    arc = math.atan2(tn, cosine)
+    step = arc / (EDGE_SAMPLES - 1)
+    values = np.empty(EDGE_SAMPLES)
+    for k in range(EDGE_SAMPLES):
+        values[k] = _arc_value(c, q, s, a, m0, t, k * step)[0]
+    first, second = -1, -1  # the two least sampled local minima
+    for k in range(EDGE_SAMPLES):
+        left = values[k - 1] if k > 0 else 1e300
+        right = values[k + 1] if k < EDGE_SAMPLES - 1 else 1e300
+        if values[k] <= left and values[k] <= right:
+            if first < 0 or values[k] < values[first]:
+                first, second = k, first
+            elif second < 0 or values[k] < values[second]:
+                second = k
+    best, phi = 1e300, 0.0
+    for k in (first, second):
+        if k < 0:
+            continue
+        value, at = _golden_min(c, q, s, a, m0, t, max(k - 1, 0) * step, min(k + 1, EDGE_SAMPLES - 1) * step)
+        if value < best:
+            best, phi = value, at
+    overlap, px, py, pz, mx, my, mz = _arc_value(c, q, s, a, m0, t, phi)
+    if overlap <= 0.0:
+        return False
+    # the least must lie inside the arc: the deepest point over the edge line, and over the segment
+    dpx, dpy, dpz = cx + px, cy + py, cz + pz
+    sp, cp = math.sin(phi), math.cos(phi)
+    level = dpx * (cp * t[0] - sp * m0[0]) + dpy * (cp * t[1] - sp * m0[1]) + dpz * (cp * t[2] - sp * m0[2])
+    if abs(level) > EDGE_LEVEL_TOL * reach:
+        return False
+    along = dpx * ex + dpy * ey + dpz * ez
+    if along < -FACE_TOLERANCE * length or along > (1.0 + FACE_TOLERANCE) * length:
+        return False
+    out[0] = overlap
+    out[1], out[2], out[3] = -mx, -my, -mz
+    out[4] = c[0] + px + 0.5 * overlap * mx
+    out[5] = c[1] + py + 0.5 * overlap * my
+    out[6] = c[2] + pz + 0.5 * overlap * mz
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def vertex_contact(c, q, s, reach, v, vertices, neighbours, scratch, obb_axes, out):
+    """Vertex v (neighbours: its neighbour vertices' rows in ``vertices``). Fills out[:7]
+    as face_contact when v lies inside the particle and the normal lies in v's normal
+    cone; returns True then."""
+    dx, dy, dz = v[0] - c[0], v[1] - c[1], v[2] - c[2]
+    if dx * dx + dy * dy + dz * dz > reach * reach:
+        return False
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], dx, dy, dz)
+    if inside_outside_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4]) >= 1.0:
+        return False
+    eps = POINT_RADIUS * min(s[0], s[1], s[2])
+    warm = np.zeros(3)
+    status = superquadric_pair(c, q, s, reach, (v[0], v[1], v[2]), (1.0, 0.0, 0.0, 0.0), (eps, eps, eps, 2.0, 2.0),
+                               eps, warm, WARM_NONE, obb_axes, scratch)[0]  # fmt: skip
+    if status != TOUCHING:
+        return False
+    overlap = scratch[0] - eps
+    nx, ny, nz = scratch[1], scratch[2], scratch[3]  # particle -> vertex; the wall's normal is -n
+    if overlap <= 0.0:
+        return False
+    for k in range(neighbours.shape[0]):
+        w = vertices[neighbours[k]]
+        wx, wy, wz = w[0] - v[0], w[1] - v[1], w[2] - v[2]
+        if -(wx * nx + wy * ny + wz * nz) > CONE_TOLERANCE * math.sqrt(wx * wx + wy * wy + wz * wz):
+            return False
+    out[0] = overlap
+    out[1], out[2], out[3] = nx, ny, nz
+    out[4] = v[0] + 0.5 * overlap * nx  # (the particle's deepest point is v + overlap n)
+    out[5] = v[1] + 0.5 * overlap * ny
+    out[6] = v[2] + 0.5 * overlap * nz
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _adjacent(kind_a, ids_a, kind_b, ids_b, faces):
+    """Whether candidate b (an edge or a vertex) is a convex feature of candidate a's
+    (a face, or an edge): its own edge or vertex. ids: a face's (face), an edge's (vertex,
+    vertex, face, face), a vertex's (vertex)."""
+    if kind_a == KIND_FACE:
+        f = ids_a[0]
+        if kind_b == KIND_EDGE:
+            return ids_b[2] == f or ids_b[3] == f
+        return faces[f, 0] == ids_b[0] or faces[f, 1] == ids_b[0] or faces[f, 2] == ids_b[0]
+    return kind_a == KIND_EDGE and kind_b == KIND_VERTEX and (ids_a[0] == ids_b[0] or ids_a[1] == ids_b[0])
+
+
+@njit(cache=True, error_model="numpy")
+def merge_candidates(count, records, kinds, ids, faces, merge_cos, keep):
+    """Mark in ``keep`` the candidate contacts (records[:count], 7 columns as face_contact's
+    out) that remain after dropping the faces and edges whose convex edge or vertex is in
+    contact and merging those of normals within acos(merge_cos) into the deepest."""
+    for k in range(count):
+        keep[k] = True
+    for k in range(count):
+        for j in range(count):
+            if j != k and kinds[j] > kinds[k] and _adjacent(kinds[k], ids[k], kinds[j], ids[j], faces):
+                keep[k] = False
+                break
+    for k in range(count):  # deepest first: a contact yields to a deeper one of a near normal
+        if not keep[k]:
+            continue
+        for j in range(count):
+            if j == k or not keep[j]:
+                continue
+            cosine = records[k, 1] * records[j, 1] + records[k, 2] * records[j, 2] + records[k, 3] * records[j, 3]
+            if cosine >= merge_cos and (records[j, 0] > records[k, 0] or (records[j, 0] == records[k, 0] and j < k)):
+                keep[k] = False
+                break
+
+
+@njit(cache=True, error_model="numpy")
+def detect_mesh(n, x, q, semi_axes, blockiness, vertices, normals, faces, edges, edge_faces, edge_opposite,
+                corner_ids, neighbour_start, neighbour_list, grid_lo, cell_size, dims, cell_start, cell_items,
+                rest_rotation, rest_centre, origin, merge_cos, wall, rows, walls, records, start):  # fmt: skip
+    """Rows 0..n-1 against one mesh, appending contacts after the first ``start`` of
+    rows/walls/records (as detect_planes; wall index ``wall``). ``vertices`` and
+    ``normals`` are world-frame now; the features are binned in the mesh's frame at t = 0,
+    where a particle's centre x is origin + R^T (x - rest_centre) (R = rest_rotation);
+    cell_items are feature codes: face f < n_faces, then active edges, then the corner
+    vertices (corner_ids). Returns the new total count."""
+    cap = rows.shape[0]
+    n_faces, n_edges = faces.shape[0], edges.shape[0]
+    cand = np.empty((MAX_CANDIDATES, 7))
+    kinds = np.empty(MAX_CANDIDATES, dtype=np.int64)
+    ids = np.empty((MAX_CANDIDATES, 4), dtype=np.int64)
+    keep = np.empty(MAX_CANDIDATES, dtype=np.bool_)
+    out = np.empty(13)
+    scratch = np.empty(13)
+    obb_axes = np.empty((15, 4))
+    cache = np.empty(8)
+    total = start
+    for i in range(n):
+        wx, wy, wz = x[i, 0] - rest_centre[0], x[i, 1] - rest_centre[1], x[i, 2] - rest_centre[2]
+        cell = 0
+        inside = True
+        for ax in range(3):
+            x0 = origin[ax] + rest_rotation[0, ax] * wx + rest_rotation[1, ax] * wy + rest_rotation[2, ax] * wz
+            k = int(math.floor((x0 - grid_lo[ax]) / cell_size))
+            if k < 0 or k >= dims[ax]:
+                inside = False
+                break
+            cell = cell * dims[ax] + k
+        if not inside or cell_start[cell] == cell_start[cell + 1]:
+            continue
+        c = (x[i, 0], x[i, 1], x[i, 2])
+        qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+        s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        reach = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+        count = 0
+        cache[7] = 0.0
+        for slot in range(cell_start[cell], cell_start[cell + 1]):
+            code = cell_items[slot]
+            hit = False
+            if code < n_faces:
+                f = faces[code]
+                hit = face_contact(
+                    c, qi, s, reach, vertices[f[0]], vertices[f[1]], vertices[f[2]], normals[code], out, cache
+                )
+                kind = KIND_FACE
+                id0, id1, id2, id3 = code, -1, -1, -1
+            elif code < n_faces + n_edges:
+                e = code - n_faces
+                f1, f2 = edge_faces[e, 0], edge_faces[e, 1]
+                rim = f2 < 0
+                f2_or_f1 = f1 if rim else f2
+                hit = edge_contact(c, qi, s, reach, vertices[edges[e, 0]], vertices[edges[e, 1]], normals[f1],
+                                   vertices[edge_opposite[e, 0]], normals[f2_or_f1],
+                                   vertices[edge_opposite[e, 0 if rim else 1]], rim, out)  # fmt: skip
+                kind = KIND_EDGE
+                id0, id1, id2, id3 = edges[e, 0], edges[e, 1], f1, f2
+            else:
+                vtx = corner_ids[code - n_faces - n_edges]
+                hit = vertex_contact(c, qi, s, reach, vertices[vtx], vertices,
+                                     neighbour_list[neighbour_start[vtx]:neighbour_start[vtx + 1]], scratch, obb_axes,
+                                     out)  # fmt: skip
+                kind = KIND_VERTEX
+                id0, id1, id2, id3 = vtx, -1, -1, -1
+            if not hit:
+                continue
+            slot_k = count
+            if count == MAX_CANDIDATES:  # full (never seen): replace the shallowest if this one is deeper
+                slot_k = 0
+                for j in range(1, MAX_CANDIDATES):
+                    if cand[j, 0] < cand[slot_k, 0]:
+                        slot_k = j
+                if cand[slot_k, 0] >= out[0]:
+                    continue
+            else:
+                count += 1
+            for col in range(7):
+                cand[slot_k, col] = out[col]
+            kinds[slot_k] = kind
+            ids[slot_k, 0], ids[slot_k, 1], ids[slot_k, 2], ids[slot_k, 3] = id0, id1, id2, id3
+        if count == 0:
+            continue
+        merge_candidates(count, cand, kinds, ids, faces, merge_cos, keep)
+        for k in range(count):
+            if keep[k]:
+                if total < cap:
+                    rows[total], walls[total] = i, wall
+                    for col in range(7):
+                        records[total, col] = cand[k, col]
+                total += 1
+    return total

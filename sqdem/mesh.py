@@ -1,0 +1,381 @@
+"""Triangle-mesh walls: reading (STL, ASCII or binary, through trimesh; or arrays),
+validation, topology and the binning of the features for the wall neighbour search.
+
+A mesh wall is rigid: its vertices V0 (m at t = 0: the file's coordinates times
+``scale``, then moved by ``offset``) move at a constant velocity u and turn at a constant
+angular velocity w about an origin o (m at t = 0, moving with the mesh), like a plane
+wall: at time t a vertex is at o + u t + R(t) (V0 - o). Its faces are two-sided, so the
+winding of an open sheet (a hopper, a chute) does not matter. Contact:
+sqdem.contact.triangle.
+
+Validation, on reading: vertices closer than 1e-9 of the mesh's size are merged (STL
+stores each triangle's corners); degenerate triangles (repeated corners, or an area below
+1e-12 of the size squared) and duplicates are dropped, with a warning naming them; open
+meshes (rim edges), inconsistent winding and non-manifold edges (more than two faces;
+each face then has its own rim there) are reported in :attr:`MeshWall.report` and logged.
+
+Neighbour search: the faces, the active edges and the corner vertices are binned once,
+in the mesh's frame at t = 0, on a grid of cells one particle reach wide. A
+feature goes into every cell whose centre lies within reach + the cell's half-diagonal
+of it, so a particle needs only its centre's cell, and the cost per step scales with the
+particles near the mesh, not with the mesh's size.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from .rotation import turned
+
+__all__ = ["MeshWall", "read_mesh"]
+
+log = logging.getLogger("sqdem")
+
+#: an edge whose faces' normals differ by less than this (sine of the angle) is flat: not a feature
+FLAT_SINE = 1e-7
+#: the most cells of a mesh's grid; the cells grow to stay below it
+MAX_CELLS = 4_000_000
+
+
+def _vector(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"mesh {name} = {np.asarray(value).tolist()!r} must be a finite 3-vector")
+    return arr
+
+
+def read_mesh(source, scale: float = 1.0, offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, str]:
+    """(vertices (m), faces, name) of an STL file (path) or of a (vertices, faces) pair:
+    vertices (n, 3) times ``scale``, plus ``offset`` (m); faces (m, 3) vertex indices."""
+    scale = float(scale)
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise ValueError(f"mesh scale = {scale!r} is out of range: it must be finite and > 0")
+    shift = _vector("offset", offset)
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        name = path.name
+        if not path.is_file():
+            raise ValueError(f"mesh file = '{path}' does not exist")
+        if path.suffix.lower() != ".stl":
+            raise ValueError(f"mesh file = '{path}' must be an STL file (.stl, ASCII or binary)")
+        import trimesh
+
+        try:
+            loaded = trimesh.load_mesh(str(path), file_type="stl", process=False)
+        except Exception as exc:  # trimesh raises many kinds on a malformed file
+            raise ValueError(f"mesh file = '{path}' could not be read as STL: {exc}") from None
+        if isinstance(loaded, trimesh.Scene):  # an ASCII STL of several solids
+            loaded = loaded.to_mesh()
+        vertices, faces = np.asarray(loaded.vertices, dtype=float), np.asarray(loaded.faces)
+        if not len(faces):
+            raise ValueError(f"mesh file = '{path}' holds no triangles")
+    else:
+        name = "arrays"
+        try:
+            vertices, faces = source
+        except (TypeError, ValueError):
+            raise ValueError("mesh = must be an STL file's path or a (vertices, faces) pair") from None
+        vertices, faces = np.asarray(vertices, dtype=float), np.asarray(faces)
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or not len(vertices):
+            raise ValueError(f"mesh vertices of shape {vertices.shape} must be (n, 3) with n >= 1")
+        if faces.ndim != 2 or faces.shape[1] != 3 or not len(faces):
+            raise ValueError(f"mesh faces of shape {faces.shape} must be (m, 3) with m >= 1")
+        if not np.issubdtype(faces.dtype, np.integer):
+            raise ValueError(f"mesh faces must be integer vertex indices, not {faces.dtype}")
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise ValueError(f"mesh faces index vertices {faces.min()}..{faces.max()}: they must lie in "
+                             f"0..{len(vertices) - 1}")  # fmt: skip
+    if not np.all(np.isfinite(vertices)):
+        raise ValueError(f"mesh '{name}' has non-finite vertex coordinates")
+    return vertices * scale + shift, faces.astype(np.int64), name
+
+
+def _merge_vertices(vertices: np.ndarray, faces: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    keys = np.round((vertices - vertices.min(axis=0)) / tol).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return vertices[first], inverse.reshape(-1)[faces]
+
+
+def _listed(indices: np.ndarray) -> str:
+    shown = ", ".join(str(int(i)) for i in indices[:8])
+    return shown + (f", ... ({len(indices)} in all)" if len(indices) > 8 else "")
+
+
+@dataclass(eq=False)
+class MeshWall:
+    """A triangle-mesh wall; see the module docstring. Build it with :meth:`make`."""
+
+    vertices: np.ndarray  # (n, 3) m at t = 0
+    faces: np.ndarray  # (m, 3) vertex indices
+    material: int
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    merge_angle: float = 20.0  # degrees
+    name: str = "arrays"
+    report: dict = field(default_factory=dict)
+
+    limited = False
+
+    @classmethod
+    def make(cls, source, material: int, scale: float = 1.0, offset=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
+             angular_velocity=(0.0, 0.0, 0.0), origin=(0.0, 0.0, 0.0),
+             merge_angle: float = 20.0) -> MeshWall:  # fmt: skip
+        """Read, validate and clean a mesh (see the module docstring); ``merge_angle``
+        (degrees, in [0, 90)): contacts of one particle whose normals are closer than this
+        are one contact (a flat or gently curved surface)."""
+        vertices, faces, name = read_mesh(source, scale, offset)
+        merge_angle = float(merge_angle)
+        if not 0.0 <= merge_angle < 90.0:
+            raise ValueError(f"mesh merge_angle = {merge_angle!r} is out of range: it must be in [0, 90) degrees")
+        size = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+        if size == 0.0:
+            raise ValueError(f"mesh '{name}' has all its vertices at one point")
+        vertices, faces = _merge_vertices(vertices, faces, 1e-9 * size)
+        a, b, c = (vertices[faces[:, k]] for k in range(3))
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+        degenerate = np.flatnonzero(repeated | (area <= 1e-12 * size * size))
+        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+        duplicate = np.setdiff1d(np.arange(len(faces)), np.union1d(first, degenerate))
+        if len(degenerate):
+            log.warning("mesh '%s': dropped %d degenerate triangles (repeated corners or zero area): faces %s", name,
+                        len(degenerate), _listed(degenerate))  # fmt: skip
+        if len(duplicate):
+            log.warning("mesh '%s': dropped %d duplicate triangles: faces %s", name, len(duplicate), _listed(duplicate))
+        good = np.setdiff1d(np.arange(len(faces)), np.union1d(degenerate, duplicate))
+        if not len(good):
+            raise ValueError(f"mesh '{name}' has no non-degenerate triangles")
+        report = {"degenerate_dropped": len(degenerate), "duplicates_dropped": len(duplicate)}
+        wall = cls(vertices, faces[good], int(material), _vector("velocity", velocity),
+                   _vector("angular_velocity", angular_velocity), _vector("origin", origin), merge_angle, name,
+                   report)  # fmt: skip
+        return wall
+
+    def __post_init__(self) -> None:
+        self.vertices = np.ascontiguousarray(self.vertices, dtype=float)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+        self._topology()
+        self._bins: tuple | None = None
+        self._bins_reach = 0.0
+        self._placed: tuple | None = None
+
+    # --- topology -------------------------------------------------------------------------
+    def _topology(self) -> None:
+        """Face normals; edges with their faces and far vertices (a rim edge: second face
+        -1); the active edges (not flat) and the corner vertices; vertex neighbours."""
+        v, f = self.vertices, self.faces
+        nf = len(f)
+        normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        self.normals = normal / np.linalg.norm(normal, axis=1)[:, None]
+        directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        face_of = np.tile(np.arange(nf), 3)
+        far = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+        key = np.sort(directed, axis=1)
+        _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.reshape(-1)
+        order = np.argsort(inverse, kind="stable")
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        pair = counts == 2
+        a, b = order[starts[pair]], order[starts[pair] + 1]
+        single = order[starts[counts == 1]]
+        multi = np.flatnonzero(counts[inverse] > 2)  # non-manifold: each face gets its own rim there
+        rims = np.concatenate([single, multi])
+        edges = np.concatenate([key[a], key[rims]])
+        edge_faces = np.concatenate([np.column_stack([face_of[a], face_of[b]]),
+                                     np.column_stack([face_of[rims], np.full(len(rims), -1)])])  # fmt: skip
+        edge_far = np.concatenate([np.column_stack([far[a], far[b]]), np.column_stack([far[rims], far[rims]])])
+        n1, n2 = self.normals[face_of[a]], self.normals[face_of[b]]
+        sine = np.linalg.norm(np.cross(n1, n2), axis=1)
+        fold = np.flatnonzero((sine < FLAT_SINE) & (np.einsum("ij,ij->i", n1, n2) < 0.0))
+        active = np.ones(len(edges), dtype=bool)
+        active[: len(a)] = sine >= FLAT_SINE  # flat edges are no features
+        if len(fold):  # a sheet folded back onto itself: a rim for each face
+            active[fold] = True
+            edge_faces[fold, 1] = -1
+            edges = np.concatenate([edges, key[a[fold]]])
+            edge_faces = np.concatenate([edge_faces, np.column_stack([face_of[b[fold]], np.full(len(fold), -1)])])
+            edge_far = np.concatenate([edge_far, np.column_stack([far[b[fold]], far[b[fold]]])])
+            active = np.concatenate([active, np.ones(len(fold), dtype=bool)])
+        self.edges = np.ascontiguousarray(edges[active])
+        self.edge_faces = np.ascontiguousarray(edge_faces[active])
+        self.edge_opposite = np.ascontiguousarray(edge_far[active])
+        self.corners = np.unique(self.edges).astype(np.int64)
+        # every vertex's neighbours (all edges, flat ones too), as a CSR list
+        both = np.unique(key, axis=0)
+        src = np.concatenate([both[:, 0], both[:, 1]])
+        dst = np.concatenate([both[:, 1], both[:, 0]])
+        order = np.argsort(src, kind="stable")
+        self.neighbour_list = dst[order].astype(np.int64)
+        self.neighbour_start = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=len(v)))]).astype(np.int64)
+        consistent = (directed[a, 0] == directed[b, 1]) & (directed[a, 1] == directed[b, 0])
+        self.report.update({
+            "vertices": len(v), "faces": nf, "rim_edges": len(single), "non_manifold_edges": int((counts > 2).sum()),
+            "inconsistent_edges": int((~consistent).sum()), "feature_edges": len(self.edges),
+            "corner_vertices": len(self.corners),
+        })  # fmt: skip
+        if len(single):
+            log.info("mesh '%s': open, with %d rim edges (particles touch its rims as edges)", self.name, len(single))
+        if (counts > 2).any():
+            log.warning("mesh '%s': %d non-manifold edges (shared by more than two triangles; each triangle has its "
+                        "own rim there)", self.name, int((counts > 2).sum()))  # fmt: skip
+        if (~consistent).any():
+            log.info("mesh '%s': the winding of %d edges' triangles is inconsistent (harmless: faces are two-sided)",
+                     self.name, int((~consistent).sum()))  # fmt: skip
+
+    # --- motion ---------------------------------------------------------------------------
+    @property
+    def moving(self) -> bool:
+        return bool(self.velocity.any() or self.angular_velocity.any())
+
+    def rotation(self, time: float) -> np.ndarray:
+        return turned(self.angular_velocity, time)
+
+    def centre(self, time: float) -> np.ndarray:
+        """Where the origin is at ``time`` (m)."""
+        return self.origin + self.velocity * time
+
+    def placed(self, time: float) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices (m), unit face normals) at ``time`` (s), world frame."""
+        if not self.moving:
+            return self.vertices, self.normals
+        if self._placed is not None and self._placed[0] == time:
+            return self._placed[1], self._placed[2]
+        rot = self.rotation(time)
+        vertices = np.ascontiguousarray(self.centre(time) + (self.vertices - self.origin) @ rot.T)
+        normals = np.ascontiguousarray(self.normals @ rot.T)
+        self._placed = (time, vertices, normals)
+        return vertices, normals
+
+    # --- neighbour search -----------------------------------------------------------------
+    def bins(self, reach: float) -> tuple:
+        """The features binned for particles of bounding radius up to ``reach`` (m):
+        (grid lower corner (m, frame at t = 0), cell size (m), dims, cell start, items);
+        rebuilt when a larger reach is asked for."""
+        if self._bins is None or reach > self._bins_reach:
+            self._bins_reach = max(reach, 1e-300)
+            self._bins = _bin_features(self.vertices, self.faces, self.edges, self.corners, self._bins_reach)
+        return self._bins
+
+    def surface(self, time: float) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices (m), faces) at ``time``, for output."""
+        return self.placed(time)[0], self.faces
+
+
+def _bin_features(vertices, faces, edges, corners, reach: float) -> tuple:
+    lo_v, hi_v = vertices.min(axis=0), vertices.max(axis=0)
+    cell = reach
+    for _ in range(64):
+        lo, hi = lo_v - reach - cell, hi_v + reach + cell
+        dims = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64), 1)
+        if int(np.prod(dims)) <= MAX_CELLS:
+            break
+        cell *= (float(np.prod(dims)) / MAX_CELLS) ** (1.0 / 3.0) * 1.01
+    margin = reach + 0.5 * math.sqrt(3.0) * cell
+    counts = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+    _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, counts, np.empty(0, dtype=np.int64), False)
+    start = np.concatenate([[0], np.cumsum(counts[:-1])]).astype(np.int64)
+    items = np.empty(int(start[-1]), dtype=np.int64)
+    fill = start[:-1].copy()
+    _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, fill, items, True)
+    return lo, cell, dims, start, items
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _dot(ax, ay, az, bx, by, bz):
+    return ax * bx + ay * by + az * bz
+
+
+@njit(cache=True, error_model="numpy")
+def point_triangle_sq(px, py, pz, a, b, c):
+    """Squared distance (m^2) from the point p to the triangle abc (Ericson, Real-Time
+    Collision Detection, 2005, 5.1.5: the closest point by Voronoi regions)."""
+    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    apx, apy, apz = px - a[0], py - a[1], pz - a[2]
+    d1, d2 = _dot(abx, aby, abz, apx, apy, apz), _dot(acx, acy, acz, apx, apy, apz)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return _dot(apx, apy, apz, apx, apy, apz)
+    bpx, bpy, bpz = px - b[0], py - b[1], pz - b[2]
+    d3, d4 = _dot(abx, aby, abz, bpx, bpy, bpz), _dot(acx, acy, acz, bpx, bpy, bpz)
+    if d3 >= 0.0 and d4 <= d3:
+        return _dot(bpx, bpy, bpz, bpx, bpy, bpz)
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3)
+        rx, ry, rz = apx - t * abx, apy - t * aby, apz - t * abz
+        return _dot(rx, ry, rz, rx, ry, rz)
+    cpx, cpy, cpz = px - c[0], py - c[1], pz - c[2]
+    d5, d6 = _dot(abx, aby, abz, cpx, cpy, cpz), _dot(acx, acy, acz, cpx, cpy, cpz)
+    if d6 >= 0.0 and d5 <= d6:
+        return _dot(cpx, cpy, cpz, cpx, cpy, cpz)
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6)
+        rx, ry, rz = apx - t * acx, apy - t * acy, apz - t * acz
+        return _dot(rx, ry, rz, rx, ry, rz)
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        rx, ry, rz = bpx - t * (c[0] - b[0]), bpy - t * (c[1] - b[1]), bpz - t * (c[2] - b[2])
+        return _dot(rx, ry, rz, rx, ry, rz)
+    denom = 1.0 / (va + vb + vc)
+    v, w = vb * denom, vc * denom
+    rx, ry, rz = apx - v * abx - w * acx, apy - v * aby - w * acy, apz - v * abz - w * acz
+    return _dot(rx, ry, rz, rx, ry, rz)
+
+
+@njit(cache=True, error_model="numpy")
+def _point_segment_sq(p, a, b):
+    ab, ap = b - a, p - a
+    t = min(max((ab @ ap) / (ab @ ab), 0.0), 1.0)
+    r = ap - t * ab
+    return r @ r
+
+
+@njit(cache=True, error_model="numpy")
+def _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, slots, items, fill):
+    """Count (fill False: slots[cell] += 1) or write (items[slots[cell]++] = code) every
+    feature into the cells whose centre lies within ``margin`` of it."""
+    nf, ne = faces.shape[0], edges.shape[0]
+    centre = np.empty(3)
+    for code in range(nf + ne + corners.shape[0]):
+        if code < nf:
+            pts = vertices[faces[code]]
+        elif code < nf + ne:
+            pts = vertices[edges[code - nf]]
+        else:
+            pts = vertices[corners[code - nf - ne] : corners[code - nf - ne] + 1]
+        k_lo = np.empty(3, dtype=np.int64)
+        k_hi = np.empty(3, dtype=np.int64)
+        for ax in range(3):
+            lo_f, hi_f = pts[:, ax].min() - margin, pts[:, ax].max() + margin
+            k_lo[ax] = max(int(math.floor((lo_f - lo[ax]) / cell)), 0)
+            k_hi[ax] = min(int(math.floor((hi_f - lo[ax]) / cell)), dims[ax] - 1)
+        for i in range(k_lo[0], k_hi[0] + 1):
+            centre[0] = lo[0] + (i + 0.5) * cell
+            for j in range(k_lo[1], k_hi[1] + 1):
+                centre[1] = lo[1] + (j + 0.5) * cell
+                for k in range(k_lo[2], k_hi[2] + 1):
+                    centre[2] = lo[2] + (k + 0.5) * cell
+                    if code < nf:
+                        d2 = point_triangle_sq(centre[0], centre[1], centre[2], pts[0], pts[1], pts[2])
+                    elif code < nf + ne:
+                        d2 = _point_segment_sq(centre, pts[0], pts[1])
+                    else:
+                        r = centre - pts[0]
+                        d2 = r @ r
+                    if d2 <= margin * margin:
+                        index = (i * dims[1] + j) * dims[2] + k
+                        if fill:
+                            items[slots[index]] = code
+                            slots[index] += 1
+                        else:
+                            slots[index] += 1
