@@ -7,6 +7,7 @@ validation; checkpoints and output."""
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from sqdem.contact.detect import TOUCHING, plane_contact
 from sqdem.mesh import MeshWall
 from sqdem.rotation import axis_angle_to_quat, random_quaternions, rotation_matrix
 
+EXAMPLES_DIR = Path(__file__).parents[1] / "examples"
 SHAPES = [((0.003, 0.002, 0.0015), (2.0, 2.0)), ((0.002, 0.002, 0.002), (6.0, 6.0)),
           ((0.003, 0.0015, 0.0015), (8.0, 3.0)), ((0.002, 0.002, 0.002), (2.0, 2.0))]  # fmt: skip
 
@@ -443,3 +445,48 @@ checkpoint_every = 1000
         bad = case.read_text().replace('file = "floor.stl"', 'file = "nothing.stl"')
         (tmp_path / "bad.toml").write_text(bad)
         Simulation.from_case(tmp_path / "bad.toml")
+
+
+def _drum_run(case, seed):
+    """The drum example (cylinder wall or 96-facet mesh) with ``seed``: the free surface's
+    slope (degrees: the highest particle in each of 8 bins across the middle 4 cm, a line
+    fit) every 0.05 s from 0.65 s to 1 s, and the torque on the drum (N m) every 250
+    steps; their means."""
+    from sqdem.io.case import build, load_case
+
+    loaded = load_case(case)
+    loaded.data["simulation"]["seed"] = seed
+    sim = build(loaded)
+    slopes, torques = [], []
+    sim.run(32500)
+    for _ in range(8):
+        for _ in range(10):  # (the torque fluctuates from step to step: its mean over the window)
+            sim.run(250)
+            torques.append(sim.wall_loads()[2, 5])
+        x = sim.state().positions
+        xs, ys = [], []
+        for a in np.linspace(-0.02, 0.02, 9)[:-1]:
+            inside = (x[:, 0] >= a) & (x[:, 0] < a + 0.005)
+            if inside.any():
+                top = np.argmax(np.where(inside, x[:, 1], -np.inf))
+                xs.append(x[top, 0])
+                ys.append(x[top, 1])
+        slopes.append(math.degrees(math.atan(np.polyfit(xs, ys, 1)[0])))
+    return np.mean(slopes), np.mean(torques)
+
+
+@pytest.mark.slow
+def test_drum_with_a_mesh_repeats_the_cylinder_drum():
+    """examples/drum_mesh.toml (a 96-facet STL drum turning at 2 rad/s) against
+    examples/drum.toml (the cylinder wall), two seeds each, 1 s: the dynamic angle of
+    repose of the two differs by no more than it differs between seeds of one (plus 1
+    degree), and the torque on the drum agrees within 15%."""
+    examples = EXAMPLES_DIR
+    cylinder = [_drum_run(examples / "drum.toml", seed) for seed in (11, 12)]
+    mesh = [_drum_run(examples / "drum_mesh.toml", seed) for seed in (11, 12)]
+    spread = max(abs(cylinder[0][0] - cylinder[1][0]), abs(mesh[0][0] - mesh[1][0]))
+    slope_cylinder, slope_mesh = np.mean([c[0] for c in cylinder]), np.mean([m[0] for m in mesh])
+    assert 10.0 < slope_cylinder < 30.0
+    assert abs(slope_mesh - slope_cylinder) <= spread + 1.0, (cylinder, mesh)
+    torque_cylinder, torque_mesh = np.mean([c[1] for c in cylinder]), np.mean([m[1] for m in mesh])
+    assert torque_cylinder < 0 and torque_mesh == pytest.approx(torque_cylinder, rel=0.15), (cylinder, mesh)
