@@ -293,17 +293,18 @@ def _dot(ax, ay, az, bx, by, bz):
     return ax * bx + ay * by + az * bz
 
 
-@njit(cache=True, error_model="numpy")
-def point_triangle_sq(px, py, pz, a, b, c):
-    """Squared distance (m^2) from the point p to the triangle abc (Ericson, Real-Time
-    Collision Detection, 2005, 5.1.5: the closest point by Voronoi regions)."""
-    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-    apx, apy, apz = px - a[0], py - a[1], pz - a[2]
+@njit(cache=True, error_model="numpy", inline="always")
+def point_triangle_sq(px, py, pz, ax, ay, az, bx, by, bz, cx_, cy_, cz_):
+    """Squared distance (m^2) from the point p to the triangle abc, all as scalars
+    (Ericson, Real-Time Collision Detection, 2005, 5.1.5: the closest point by Voronoi
+    regions)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx_ - ax, cy_ - ay, cz_ - az
+    apx, apy, apz = px - ax, py - ay, pz - az
     d1, d2 = _dot(abx, aby, abz, apx, apy, apz), _dot(acx, acy, acz, apx, apy, apz)
     if d1 <= 0.0 and d2 <= 0.0:
         return _dot(apx, apy, apz, apx, apy, apz)
-    bpx, bpy, bpz = px - b[0], py - b[1], pz - b[2]
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
     d3, d4 = _dot(abx, aby, abz, bpx, bpy, bpz), _dot(acx, acy, acz, bpx, bpy, bpz)
     if d3 >= 0.0 and d4 <= d3:
         return _dot(bpx, bpy, bpz, bpx, bpy, bpz)
@@ -312,7 +313,7 @@ def point_triangle_sq(px, py, pz, a, b, c):
         t = d1 / (d1 - d3)
         rx, ry, rz = apx - t * abx, apy - t * aby, apz - t * abz
         return _dot(rx, ry, rz, rx, ry, rz)
-    cpx, cpy, cpz = px - c[0], py - c[1], pz - c[2]
+    cpx, cpy, cpz = px - cx_, py - cy_, pz - cz_
     d5, d6 = _dot(abx, aby, abz, cpx, cpy, cpz), _dot(acx, acy, acz, cpx, cpy, cpz)
     if d6 >= 0.0 and d5 <= d6:
         return _dot(cpx, cpy, cpz, cpx, cpy, cpz)
@@ -324,7 +325,7 @@ def point_triangle_sq(px, py, pz, a, b, c):
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
         t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        rx, ry, rz = bpx - t * (c[0] - b[0]), bpy - t * (c[1] - b[1]), bpz - t * (c[2] - b[2])
+        rx, ry, rz = bpx - t * (cx_ - bx), bpy - t * (cy_ - by), bpz - t * (cz_ - bz)
         return _dot(rx, ry, rz, rx, ry, rz)
     denom = 1.0 / (va + vb + vc)
     v, w = vb * denom, vc * denom
@@ -366,7 +367,8 @@ def _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, slots, it
                 for k in range(k_lo[2], k_hi[2] + 1):
                     centre[2] = lo[2] + (k + 0.5) * cell
                     if code < nf:
-                        d2 = point_triangle_sq(centre[0], centre[1], centre[2], pts[0], pts[1], pts[2])
+                        d2 = point_triangle_sq(centre[0], centre[1], centre[2], pts[0, 0], pts[0, 1], pts[0, 2],
+                                               pts[1, 0], pts[1, 1], pts[1, 2], pts[2, 0], pts[2, 1], pts[2, 2])
                     elif code < nf + ne:
                         d2 = _point_segment_sq(centre, pts[0], pts[1])
                     else:

@@ -351,6 +351,11 @@ class Simulation:
         self._forces_current = False
         return len(self.walls) - 1
 
+    def _largest_reach(self) -> float:
+        """The largest bounding-box corner radius (m) of the particle kinds (the same on
+        every rank: the meshes' bins, and so their contacts, do not depend on the ranks)."""
+        return max((float(np.linalg.norm(sh.semi_axes)) for sh in self.shapes), default=0.0)
+
     def wall_loads(self) -> np.ndarray:
         """This step's load on each wall (in the order added: planes, cylinders, meshes):
         force on the wall (N) and torque about its reference point (N m; a plane's point, a
@@ -673,7 +678,8 @@ class Simulation:
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:
-            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt, self.step)
+            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt, self.step,
+                                                      self._largest_reach())  # fmt: skip
             self.stats["wall_contacts"] += contacts
             self.stats["radius_refreshes"] += refreshes
 

@@ -185,12 +185,14 @@ class WallSet:
         self.walls.append(wall)
         return len(self.walls) - 1
 
-    def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int) -> tuple[int, int]:
+    def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int,
+              reach: float | None = None) -> tuple[int, int]:  # fmt: skip
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
         forces and torques to the store; sum each wall's loads. ``common`` and ``law`` are
         the per-particle arrays and the contact law's tables of models.apply_wall_forces;
-        ``step`` staggers the radius checks (models._radius_due). Returns (contacts, held
-        radii refreshed)."""
+        ``step`` staggers the radius checks (models._radius_due); ``reach`` (m) is the
+        largest particle's bounding-box corner radius (default: the local particles').
+        Returns (contacts, held radii refreshed)."""
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
         cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
@@ -200,7 +202,9 @@ class WallSet:
         cylinders = np.array([[*self.walls[k].point, *self.walls[k].axis, self.walls[k].radius,
                                float(self.walls[k].inside)] for k in cylinder_ids]).reshape(-1, 8)  # fmt: skip
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
-        meshes = [self._mesh_arguments(k, time, rows[2][:n]) for k in mesh_ids] if n else []
+        if mesh_ids and n and reach is None:
+            reach = float(np.sqrt((rows[2][:n] ** 2).sum(axis=1).max()))
+        meshes = [self._mesh_arguments(k, time, reach) for k in mesh_ids] if n else []
 
         def detect() -> int:
             count = detect_planes(n, *rows, planes, *self._buffers) if len(planes) else 0
@@ -250,11 +254,10 @@ class WallSet:
         self.loads = loads
         return len(particle), refreshes
 
-    def _mesh_arguments(self, k: int, time: float, semi_axes: np.ndarray) -> tuple:
+    def _mesh_arguments(self, k: int, time: float, reach: float) -> tuple:
         """The arguments of contact.triangle.detect_mesh for mesh wall k at ``time``, its
-        features binned for the local particles' largest reach."""
+        features binned for particles of bounding-box corner radius up to ``reach`` (m)."""
         mesh = self.walls[k]
-        reach = float(np.sqrt((semi_axes * semi_axes).sum(axis=1).max()))
         lo, cell, dims, start, items = mesh.bins(reach)
         vertices, normals = mesh.placed(time)
         return (vertices, normals, mesh.faces, mesh.edges, mesh.edge_faces, mesh.edge_opposite, mesh.corners,

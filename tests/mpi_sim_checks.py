@@ -22,6 +22,14 @@ Cases:
   enough that particles cross every subdomain and periodic face, in every direction;
 * ``lost``: particles thrown out of an open-topped box on every side, from every
   subdomain: the same ones are lost, counted on every rank;
+* ``mesh``: mixed superquadrics dropped just above a V-shaped trough made of triangles
+  (its crease concave, its ends rims) that moves along x at 0.1 m/s, carrying them by
+  friction along the cuts between the subdomains: mesh contacts (faces, edges), their
+  histories migrating with the particles, and the mesh loads. The most chaotic case: the
+  one-ulp run grows from 1e-13 (step 1000) to 4e-3 (step 3750); the parallel run stays
+  within 1e-10 to step 3500, then a contact decision flipped by round-off puts it at
+  2e-4 to 4e-3. Hence a floor of 1e-8 (not 3e-5), three times the envelope, and the
+  contact counts compared while the runs agree to 1e-6;
 * ``slide``: a flat slab slides across the subdomain boundary on a frictional floor,
   carrying a cube held on it by static friction: the stretched tangential spring of the
   pair (and the slab's wall contact) must migrate with their particles. Run again with
@@ -91,6 +99,29 @@ def build(comm, **extra):
         sim.add_particles(slab, grain, [[0.085, 0.025, 0.004 - 2e-6]], velocities=[[1.5, 0.0, 0.0]])
         sim.add_particles(cube, grain, [[0.08, 0.025, 0.008 + 0.005 - 4e-6]], velocities=[[1.5, 0.0, 0.0]])
         return sim
+    if case == "mesh":
+        damped = Material(2500.0, 5e7, 0.3, 0.1, 0.5)
+        sim = Simulation(((0.0, 0.0, -0.01), (0.16, 0.06, 0.08)), dt=2e-5, comm=comm, debug_checks=True,
+                         processor_grid=(size, 1, 1) if comm.size > 1 else None, **extra)  # fmt: skip
+        u = np.linspace(0.0, 0.12, 13)
+        rows = [[(x, 0.0, z), (x, 0.06, z)] for x, z in zip(u, 0.4 * np.abs(u - 0.06), strict=True)]
+        vertices = np.array(rows, dtype=float).reshape(-1, 3)
+        faces = [[2 * k, 2 * k + 2, 2 * k + 1] for k in range(12)]
+        faces += [[2 * k + 1, 2 * k + 2, 2 * k + 3] for k in range(12)]
+        sim.add_mesh((vertices, np.array(faces)), damped, offset=(0.01, 0.0, 0.0), velocity=(0.1, 0.0, 0.0))
+        for point, normal in (((0, 0, 0), (0, 1, 0)), ((0, 0.06, 0), (0, -1, 0))):
+            sim.add_wall(point, normal, damped)
+        grid = np.stack(np.meshgrid(np.arange(8), np.arange(3), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+        x = (0.0175, 0.01, 0.0) + grid * (0.015, 0.02, 0.012)
+        x[:, 2] += 0.4 * np.abs(x[:, 0] - 0.07) + 0.008 + rng.uniform(0.0, 1e-3, len(x))  # just above the trough
+        q = rng.standard_normal((len(x), 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        shapes = [Superquadric((0.005, 0.005, 0.005), (4.0, 4.0)), Superquadric((0.006, 0.004, 0.004), (2.0, 2.0)),
+                  Superquadric((0.005, 0.004, 0.003), (6.0, 3.0))]  # fmt: skip
+        for k, shape in enumerate(shapes):
+            chosen = np.arange(len(x)) % len(shapes) == k
+            sim.add_particles(shape, damped, x[chosen], q[chosen])
+        return sim
     if case == "lost":  # particles thrown out of an open box from every subdomain
         sim = Simulation(((0.0, 0.0, 0.0), (0.1, 0.1, 0.05)), dt=2e-5, comm=comm, debug_checks=True, **extra)
         sim.add_wall((0, 0, 0), (0, 0, 1), grain)
@@ -102,8 +133,8 @@ def build(comm, **extra):
     raise SystemExit(f"unknown case {case!r}")
 
 
-steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4),
-                           "slide": (4000, 500, 1e-9), "lost": (1000, 100, 1e-5)}[case]  # fmt: skip
+steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4), "slide": (4000, 500, 1e-9),
+                           "lost": (1000, 100, 1e-5), "mesh": (4000, 250, 1e-8)}[case]  # fmt: skip
 parallel, serial, perturbed = build(world), build(MPI.COMM_SELF), build(MPI.COMM_SELF)
 assert serial.comm.size == 1 and parallel.comm.size == size
 x = perturbed.store.array("x")  # the envelope of round-off growth: one ulp in every position
@@ -124,6 +155,11 @@ def difference(a, b) -> float:
 
 
 worst, envelope = 0.0, 0.0
+# (the one-ulp run is one sample of round-off growth; where it grows fast (mesh: particles tumbling in a
+# moving trough, its rims), a contact decision flipped by round-off can put the parallel run a few times
+# above it for a while: three times the envelope, and the contact counts compared while the runs agree)
+growth = 3.0 if case == "mesh" else 1.0
+most_wall_contacts, least_trough_fz = 0, 0.0
 crossings = np.zeros((2, 3, 2), dtype=np.int64)  # (periodic face, subdomain face) x axis x (down, up)
 before = parallel.state()
 for _ in range(steps // every):
@@ -135,14 +171,17 @@ for _ in range(steps // every):
     worst = max(worst, difference(a, b))
     if np.array_equal(c.ids, b.ids):
         envelope = max(envelope, difference(c, b))
-    assert worst < max(tolerance, envelope), (
+    assert worst < max(tolerance, growth * envelope), (
         f"{case}: parallel and serial differ by {worst:.3g} (scaled) at step "
         f"{parallel.step}; a one-ulp perturbation: {envelope:.3g}"
     )
     t_par, t_ser = parallel.totals(), serial.totals()
-    assert t_par["contacts"] == t_ser["contacts"], (t_par, t_ser)
-    assert t_par["wall_contacts"] == t_ser["wall_contacts"], (t_par, t_ser)
+    if case != "mesh" or worst < 1e-6:
+        assert t_par["contacts"] == t_ser["contacts"], (t_par, t_ser)
+        assert t_par["wall_contacts"] == t_ser["wall_contacts"], (t_par, t_ser)
     loads_par, loads_ser = parallel.wall_loads(), serial.wall_loads()  # summed over ranks
+    most_wall_contacts = max(most_wall_contacts, t_par["wall_contacts"])
+    least_trough_fz = min(least_trough_fz, float(loads_par[0, 2])) if case == "mesh" else 0.0
     if worst < 1e-9:  # (impulsive loads follow a state that has drifted further only loosely)
         assert np.allclose(loads_par, loads_ser, rtol=1e-6, atol=1e-12), (loads_par, loads_ser)
     assert t_par["lost"] == t_ser["lost"] and parallel.lost_ids == serial.lost_ids
@@ -171,6 +210,9 @@ if case == "settle" and size > 1:  # the bed sank into the lower subdomains: the
     counts = parallel.comm.counts(parallel.n_local)
     assert parallel.rebalances >= 1 and counts.max() <= 1.3 * counts.mean(), (parallel.rebalances, counts)
     extra = f" particles per rank {counts.tolist()}, z edges {np.round(parallel.comm.dec.edges[2], 4).tolist()}"
+if case == "mesh":  # the particles rest in the moving trough, on every rank, and cross the cut with it
+    assert most_wall_contacts > 20 and least_trough_fz < 0, (most_wall_contacts, least_trough_fz)
+    extra = f" up to {most_wall_contacts} wall contacts, trough load fz down to {least_trough_fz:.3g} N"
 if case == "slide":
     st = parallel.state()
     x_slab = st.positions[0, 0]

@@ -75,20 +75,25 @@ def _support_world(q, s, mx, my, mz):
     return px, py, pz, h
 
 
-@njit(cache=True, error_model="numpy")
-def face_contact(c, q, s, reach, a, b, d, n, out, cache):
-    """Face (a, b, d) of unit normal n (either side). Fills out[:7] = (overlap, normal
+@njit(cache=True, error_model="numpy", inline="always")
+def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
+    """Face f, corners vertices[i0], [i1], [i2], unit normal normals[f] (either side). Fills out[:7] = (overlap, normal
     particle -> wall, contact point) when touching; returns True then. ``cache`` (8,)
     holds the last support point computed for this particle (direction, offset, h, and
     cache[7] > 0 when set): the coplanar faces of a flat surface reuse it."""
-    side = (c[0] - a[0]) * n[0] + (c[1] - a[1]) * n[1] + (c[2] - a[2]) * n[2]
+    # (scalars, not array views: a view's reference counting costs more than the test)
+    ax, ay, az = vertices[i0, 0], vertices[i0, 1], vertices[i0, 2]
+    n0, n1, n2 = normals[f, 0], normals[f, 1], normals[f, 2]
+    side = (c[0] - ax) * n0 + (c[1] - ay) * n1 + (c[2] - az) * n2
     sign = 1.0 if side >= 0.0 else -1.0
     dist = sign * side
     if dist > reach:
         return False
-    if point_triangle_sq(c[0], c[1], c[2], a, b, d) > reach * reach:
+    bx, by, bz = vertices[i1, 0], vertices[i1, 1], vertices[i1, 2]
+    dx, dy, dz = vertices[i2, 0], vertices[i2, 1], vertices[i2, 2]
+    if point_triangle_sq(c[0], c[1], c[2], ax, ay, az, bx, by, bz, dx, dy, dz) > reach * reach:
         return False
-    mx, my, mz = sign * n[0], sign * n[1], sign * n[2]
+    mx, my, mz = sign * n0, sign * n1, sign * n2
     if cache[7] > 0.0 and abs(mx - cache[0]) + abs(my - cache[1]) + abs(mz - cache[2]) < 1e-14:
         px, py, pz, h = cache[3], cache[4], cache[5], cache[6]
     else:
@@ -99,9 +104,9 @@ def face_contact(c, q, s, reach, a, b, d, n, out, cache):
         # (a centre this near the plane is beside the face, round its edge, not on it: the edges answer)
         return False
     # the deepest point moved onto the plane, and its barycentric coordinates
-    wx, wy, wz = c[0] + px + overlap * mx - a[0], c[1] + py + overlap * my - a[1], c[2] + pz + overlap * mz - a[2]
-    e0x, e0y, e0z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    e1x, e1y, e1z = d[0] - a[0], d[1] - a[1], d[2] - a[2]
+    wx, wy, wz = c[0] + px + overlap * mx - ax, c[1] + py + overlap * my - ay, c[2] + pz + overlap * mz - az
+    e0x, e0y, e0z = bx - ax, by - ay, bz - az
+    e1x, e1y, e1z = dx - ax, dy - ay, dz - az
     d00 = e0x * e0x + e0y * e0y + e0z * e0z
     d01 = e0x * e1x + e0y * e1y + e0z * e1z
     d11 = e1x * e1x + e1y * e1y + e1z * e1z
@@ -148,12 +153,19 @@ def _golden_min(c, q, s, a, m0, t, lo, hi):
     return _arc_value(c, q, s, a, m0, t, mid)[0], mid
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _row(array, i):
+    return array[i, 0], array[i, 1], array[i, 2]
+
+
 @njit(cache=True, error_model="numpy")
-def edge_contact(c, q, s, reach, a, b, n1, o1, n2, o2, rim, out):
-    """Edge a-b of the face of normal n1 (far vertex o1) and, unless ``rim``, of the face
-    of normal n2 (far vertex o2). Fills out[:7] as face_contact when the edge is convex
+def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, rim, out):
+    """Edge a-b (vertices[ia], [ib]) of face f1 (far vertex vertices[io1]) and, unless
+    ``rim``, of face f2 (far vertex vertices[io2]). Fills out[:7] as face_contact when the edge is convex
     seen from the particle and its wedge's least depth lies inside the arc, over the
     segment; returns True then."""
+    a, b, o1, n1 = _row(vertices, ia), _row(vertices, ib), _row(vertices, io1), _row(normals, f1)
+    o2, n2 = _row(vertices, io2), _row(normals, f2)
     ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     length = math.sqrt(ex * ex + ey * ey + ez * ez)
     ex, ey, ez = ex / length, ey / length, ez / length
@@ -229,10 +241,11 @@ def edge_contact(c, q, s, reach, a, b, n1, o1, n2, o2, rim, out):
 
 
 @njit(cache=True, error_model="numpy")
-def vertex_contact(c, q, s, reach, v, vertices, neighbours, scratch, obb_axes, out):
-    """Vertex v (neighbours: its neighbour vertices' rows in ``vertices``). Fills out[:7]
-    as face_contact when v lies inside the particle and the normal lies in v's normal
-    cone; returns True then."""
+def vertex_contact(c, q, s, reach, vertices, iv, neighbours, first, last, scratch, obb_axes, out):
+    """Vertex v = vertices[iv] (its neighbours' rows: neighbours[first:last]). Fills
+    out[:7] as face_contact when v lies inside the particle and the normal lies in v's
+    normal cone; returns True then."""
+    v = _row(vertices, iv)
     dx, dy, dz = v[0] - c[0], v[1] - c[1], v[2] - c[2]
     if dx * dx + dy * dy + dz * dz > reach * reach:
         return False
@@ -241,7 +254,7 @@ def vertex_contact(c, q, s, reach, v, vertices, neighbours, scratch, obb_axes, o
         return False
     eps = POINT_RADIUS * min(s[0], s[1], s[2])
     warm = np.zeros(3)
-    status = superquadric_pair(c, q, s, reach, (v[0], v[1], v[2]), (1.0, 0.0, 0.0, 0.0), (eps, eps, eps, 2.0, 2.0),
+    status = superquadric_pair(c, q, s, reach, v, (1.0, 0.0, 0.0, 0.0), (eps, eps, eps, 2.0, 2.0),
                                eps, warm, WARM_NONE, obb_axes, scratch)[0]  # fmt: skip
     if status != TOUCHING:
         return False
@@ -249,9 +262,9 @@ def vertex_contact(c, q, s, reach, v, vertices, neighbours, scratch, obb_axes, o
     nx, ny, nz = scratch[1], scratch[2], scratch[3]  # particle -> vertex; the wall's normal is -n
     if overlap <= 0.0:
         return False
-    for k in range(neighbours.shape[0]):
-        w = vertices[neighbours[k]]
-        wx, wy, wz = w[0] - v[0], w[1] - v[1], w[2] - v[2]
+    for k in range(first, last):
+        w = neighbours[k]
+        wx, wy, wz = vertices[w, 0] - v[0], vertices[w, 1] - v[1], vertices[w, 2] - v[2]
         if -(wx * nx + wy * ny + wz * nz) > CONE_TOLERANCE * math.sqrt(wx * wx + wy * wy + wz * wz):
             return False
     out[0] = overlap
@@ -343,27 +356,23 @@ def detect_mesh(n, x, q, semi_axes, blockiness, vertices, normals, faces, edges,
             code = cell_items[slot]
             hit = False
             if code < n_faces:
-                f = faces[code]
-                hit = face_contact(
-                    c, qi, s, reach, vertices[f[0]], vertices[f[1]], vertices[f[2]], normals[code], out, cache
-                )
+                hit = face_contact(c, qi, s, reach, vertices, faces[code, 0], faces[code, 1], faces[code, 2], normals,
+                                   code, out, cache)  # fmt: skip
                 kind = KIND_FACE
                 id0, id1, id2, id3 = code, -1, -1, -1
             elif code < n_faces + n_edges:
                 e = code - n_faces
                 f1, f2 = edge_faces[e, 0], edge_faces[e, 1]
                 rim = f2 < 0
-                f2_or_f1 = f1 if rim else f2
-                hit = edge_contact(c, qi, s, reach, vertices[edges[e, 0]], vertices[edges[e, 1]], normals[f1],
-                                   vertices[edge_opposite[e, 0]], normals[f2_or_f1],
-                                   vertices[edge_opposite[e, 0 if rim else 1]], rim, out)  # fmt: skip
+                hit = edge_contact(c, qi, s, reach, vertices, normals, edges[e, 0], edges[e, 1], f1,
+                                   edge_opposite[e, 0], f1 if rim else f2, edge_opposite[e, 0 if rim else 1], rim,
+                                   out)  # fmt: skip
                 kind = KIND_EDGE
                 id0, id1, id2, id3 = edges[e, 0], edges[e, 1], f1, f2
             else:
                 vtx = corner_ids[code - n_faces - n_edges]
-                hit = vertex_contact(c, qi, s, reach, vertices[vtx], vertices,
-                                     neighbour_list[neighbour_start[vtx]:neighbour_start[vtx + 1]], scratch, obb_axes,
-                                     out)  # fmt: skip
+                hit = vertex_contact(c, qi, s, reach, vertices, vtx, neighbour_list, neighbour_start[vtx],
+                                     neighbour_start[vtx + 1], scratch, obb_axes, out)  # fmt: skip
                 kind = KIND_VERTEX
                 id0, id1, id2, id3 = vtx, -1, -1, -1
             if not hit:
