@@ -69,8 +69,15 @@ def main() -> None:
         n = len(xs)
         t = timed(lambda xs=xs, qs=qs, ss=ss, bs=bs, n=n: detect_planes(n, xs, qs, ss, bs, plane, *buffers))
         rows.append({"wall": "plane", "triangles": 0, "particles": label, "ns_per_particle": 1e9 * t / n})
-        for series, cells, size in (("size", 20, 0.05), ("size", 80, 0.2), ("size", 240, 0.6), ("refinement", 1, half),
-                                    ("refinement", 10, half), ("refinement", 100, half), ("refinement", 316, half)):
+        for series, cells, size in (
+            ("size", 20, 0.05),
+            ("size", 80, 0.2),
+            ("size", 240, 0.6),
+            ("refinement", 1, half),
+            ("refinement", 10, half),
+            ("refinement", 100, half),
+            ("refinement", 316, half),
+        ):
             vertices, faces = floor(cells, size)
             mesh = MeshWall.make((vertices, faces), 0)
             lo, cell, dims, start, items = mesh.bins(float(np.linalg.norm(semi[0])))
@@ -84,9 +91,11 @@ def main() -> None:
                          "particles": label, "ns_per_particle": 1e9 * t / n, "contacts": int(count),
                          "bin_entries": int(len(items)), "cells": int(np.prod(dims))})  # fmt: skip
     for r in rows:
-        print(f"{r['wall']:5s} {r.get('series', ''):10s} {r.get('width_m', 0):4.2f} m {r['triangles']:7d} triangles  "
-              f"{r['particles']:8s}  {r['ns_per_particle']:8.1f} ns"
-              + (f"  contacts {r['contacts']}  bin entries {r['bin_entries']}" if "contacts" in r else ""))
+        print(
+            f"{r['wall']:5s} {r.get('series', ''):10s} {r.get('width_m', 0):4.2f} m {r['triangles']:7d} triangles  "
+            f"{r['particles']:8s}  {r['ns_per_particle']:8.1f} ns"
+            + (f"  contacts {r['contacts']}  bin entries {r['bin_entries']}" if "contacts" in r else "")
+        )
     meta = {"cpu": platform.processor() or platform.machine(), "threads": 1, "python": platform.python_version(),
             "cores": os.cpu_count(), "n_touching": n_touch, "n_above": n_bulk}  # fmt: skip
     (Path(__file__).parent / "mesh_floor.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
