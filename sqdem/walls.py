@@ -1,5 +1,6 @@
 """Walls: rigid plane walls, infinite or bounded, moving at constant velocity; cylinders
-(drums and posts), optionally rotating about their axis.
+(drums and posts), optionally rotating about their axis; triangle meshes (sqdem.mesh,
+contact: sqdem.contact.triangle), translating and turning.
 
 A plane wall is a point p (m, at t = 0), a unit normal n pointing into the particles'
 side, a material, a velocity u (m/s) and an angular velocity w (rad/s) about an origin o
@@ -20,8 +21,9 @@ angular velocity (rad/s; right-handed about d: counter-clockwise seen from its t
 surface at omega d x (x - a) (sqdem.contact.detect.cylinder_contact).
 
 Contact state (tangential spring, held radius) is carried from step to step by the key
-(particle id, wall index). The loads on each wall (force, and torque about its reference
-point: a plane's point, a cylinder's axis point) are summed every step
+(particle id, wall index); a particle touching a mesh at several places has several
+contacts of one key, told apart by their normals (contact.history.match_wall_contacts). The loads on each wall (force, and torque about its reference
+point: a plane's point, a cylinder's axis point, a mesh's origin) are summed every step
 (:attr:`WallSet.loads`).
 """
 
@@ -167,7 +169,7 @@ class WallSet:
     between steps."""
 
     def __init__(self) -> None:
-        self.walls: list[PlaneWall] = []
+        self.walls: list[PlaneWall | CylinderWall | MeshWall] = []
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
         self._state = np.empty((0, 4))  # per contact: tangential spring (m), held radius (m)
         self._normals = np.empty((0, 3))  # per contact: its normal (to tell a mesh's contacts of one particle apart)

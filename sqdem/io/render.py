@@ -214,7 +214,7 @@ def _time_text(time: float | None, step: int | None) -> str:
     return "   ".join(parts)
 
 
-def _render_pyvista(vtp: Path, png: Path, size: tuple[int, int], text: str) -> None:
+def _render_pyvista(vtp: Path, png: Path, size: tuple[int, int], text: str, walls: Path | None = None) -> None:
     try:
         import pyvista as pv
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -249,6 +249,8 @@ def _render_pyvista(vtp: Path, png: Path, size: tuple[int, int], text: str) -> N
             plotter.add_mesh(mesh.outline(), color="grey")
         else:
             text = f"{text}   (no particles)"
+        if walls is not None:  # the mesh walls at this step, translucent
+            plotter.add_mesh(pv.read(str(walls)), color="lightgrey", opacity=0.35, show_edges=False)
         plotter.add_text(text, position="upper_left", color="black", font_size=12)
         plotter.show_axes()
         plotter.view_isometric()
@@ -320,7 +322,8 @@ def render_frame(
 
     ``step`` picks ``vtk/particles_{step:08d}.vtp`` (default: the latest in ``particles.pvd``;
     ValueError naming the available steps when missing). Coloured by speed (m/s), isometric
-    view of the whole scene, a scalar bar and the time. ``resolution`` is (width, height) in
+    view of the whole scene, a scalar bar and the time; the mesh walls of that step
+    (``vtk/walls_STEP.vtp``), translucent, with the PyVista renderer. ``resolution`` is (width, height) in
     pixels; ``backend`` as in the module docstring. Returns the PNG's path.
     """
     width, height = (int(v) for v in resolution)
@@ -334,18 +337,21 @@ def render_frame(
     png.parent.mkdir(parents=True, exist_ok=True)
     surf = read_surfaces(vtp)
     time = surf["time"] if surf["time"] is not None else pvd_time
-    text = _time_text(time, step if step is not None else _step_of(vtp))
+    shown = step if step is not None else _step_of(vtp)
+    text = _time_text(time, shown)
+    walls = Path(out_dir) / "vtk" / f"walls_{shown:08d}.vtp" if shown is not None else None
+    walls = walls if walls is not None and walls.exists() else None
     if backend == "auto":
         backend = offscreen_backend()
         if backend == "pyvista":
             try:
-                _render_pyvista(vtp, png, (width, height), text)
+                _render_pyvista(vtp, png, (width, height), text, walls)
                 return png
             except Exception as exc:  # any VTK failure: draw with matplotlib instead
                 log.warning("PyVista rendering failed (%s); using the matplotlib renderer", exc)
                 backend = "matplotlib"
     if backend == "pyvista":
-        _render_pyvista(vtp, png, (width, height), text)
+        _render_pyvista(vtp, png, (width, height), text, walls)
     else:
         _render_matplotlib(surf, png, (width, height), text)
     return png
