@@ -22,9 +22,9 @@ surface at omega d x (x - a) (sqdem.contact.detect.cylinder_contact).
 
 Contact state (tangential spring, held radius) is carried from step to step by the key
 (particle id, wall index); a particle touching a mesh at several places has several
-contacts of one key, told apart by their normals (contact.history.match_wall_contacts). The loads on each wall (force, and torque about its reference
-point: a plane's point, a cylinder's axis point, a mesh's origin) are summed every step
-(:attr:`WallSet.loads`).
+contacts of one key, told apart by their normals (contact.history.match_wall_contacts).
+The loads on each wall (force, and torque about its reference point: a plane's point, a
+cylinder's axis point, a mesh's origin) are summed every step (:attr:`WallSet.loads`).
 """
 
 from __future__ import annotations
