@@ -80,16 +80,17 @@ def main() -> None:
         ):
             vertices, faces = floor(cells, size)
             mesh = MeshWall.make((vertices, faces), 0)
-            lo, cell, dims, start, items = mesh.bins(float(np.linalg.norm(semi[0])))
+            bins = mesh.bins(float(np.linalg.norm(semi[0])))
+            items, cells = bins[-1], bins[-2][:-1]
             args = (mesh.vertices, mesh.normals, mesh.faces, mesh.edges, mesh.edge_faces, mesh.edge_opposite,
-                    mesh.corners, mesh.neighbour_start, mesh.neighbour_list, lo, cell, dims, start, items, np.eye(3),
+                    mesh.corners, mesh.neighbour_start, mesh.neighbour_list, *bins, np.eye(3),
                     mesh.origin, mesh.origin, math.cos(math.radians(20.0)))  # fmt: skip
             t = timed(lambda xs=xs, qs=qs, ss=ss, bs=bs, n=n, args=args: detect_mesh(n, xs, qs, ss, bs, *args, 0,
                                                                                      *buffers, 0))  # fmt: skip
             count = detect_mesh(n, xs, qs, ss, bs, *args, 0, *buffers, 0)
             rows.append({"wall": "mesh", "series": series, "width_m": 2 * size, "triangles": len(faces),
                          "particles": label, "ns_per_particle": 1e9 * t / n, "contacts": int(count),
-                         "bin_entries": int(len(items)), "cells": int(np.prod(dims))})  # fmt: skip
+                         "bin_entries": int(len(items)), "cells": int(len(cells))})  # fmt: skip
     for r in rows:
         print(
             f"{r['wall']:5s} {r.get('series', ''):10s} {r.get('width_m', 0):4.2f} m {r['triangles']:7d} triangles  "

@@ -15,9 +15,10 @@ meshes (rim edges), inconsistent winding and non-manifold edges (more than two f
 each face then has its own rim there) are reported in :attr:`MeshWall.report` and logged.
 
 Neighbour search: the faces, the active edges and the corner vertices are binned once,
-in the mesh's frame at t = 0, on a grid of cells one particle reach wide. A
-feature goes into every cell whose centre lies within reach + the cell's half-diagonal
-of it, so a particle needs only its centre's cell, and the cost per step scales with the
+in the mesh's frame at t = 0, on a sparse grid of cells one particle reach wide (only the
+cells near the mesh are stored, in a hash table: a particle finds its cell in O(1)). A
+feature goes into every cell whose centre lies within reach + the cell's half-diagonal of
+it, so a particle needs only its centre's cell, and the cost per step scales with the
 particles near the mesh, not with the mesh's size.
 """
 
@@ -40,8 +41,9 @@ log = logging.getLogger("sqdem")
 
 #: an edge whose faces' normals differ by less than this (sine of the angle) is flat: not a feature
 FLAT_SINE = 1e-7
-#: the most cells of a mesh's grid; the cells grow to stay below it
-MAX_CELLS = 4_000_000
+#: the most (cell, feature) entries of a mesh's bins (16 bytes each while binning, 8 after); cells
+#: grow beyond one particle reach to stay below it (a floor of many square metres under small particles)
+MAX_ENTRIES = 20_000_000
 
 
 def _vector(name: str, value) -> np.ndarray:
@@ -256,9 +258,11 @@ class MeshWall:
 
     # --- neighbour search -----------------------------------------------------------------
     def bins(self, reach: float) -> tuple:
-        """The features binned for particles of bounding radius up to ``reach`` (m):
-        (grid lower corner (m, frame at t = 0), cell size (m), dims, cell start, items);
-        rebuilt when a larger reach is asked for."""
+        """The features binned for particles of bounding radius up to ``reach`` (m): (grid
+        lower corner (m, frame at t = 0), cell size (m), dims, the hash table of the
+        occupied cells (their indices, -1 empty) and of their numbers k, the cells' first
+        entries (k: start[k]..start[k + 1]), the entries' feature codes); rebuilt when a
+        larger reach is asked for."""
         if self._bins is None or reach > self._bins_reach:
             self._bins_reach = max(reach, 1e-300)
             self._bins = _bin_features(self.vertices, self.faces, self.edges, self.corners, self._bins_reach)
@@ -270,22 +274,56 @@ class MeshWall:
 
 
 def _bin_features(vertices, faces, edges, corners, reach: float) -> tuple:
+    """See MeshWall.bins."""
     lo_v, hi_v = vertices.min(axis=0), vertices.max(axis=0)
+    # every feature's box of corners (m), to bound the cells the passes visit
+    boxes = [vertices[faces], vertices[edges], vertices[corners][:, None, :]]
+    box_lo = np.concatenate([b.min(axis=1) for b in boxes])
+    box_hi = np.concatenate([b.max(axis=1) for b in boxes])
     cell = reach
-    for _ in range(64):
-        lo, hi = lo_v - reach - cell, hi_v + reach + cell
-        dims = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64), 1)
-        if int(np.prod(dims)) <= MAX_CELLS:
+    none = np.empty(0, dtype=np.int64)
+    while True:  # cells twice as large while the entries would pass MAX_ENTRIES (a floor of many m^2)
+        lo = lo_v - reach - cell
+        dims = np.maximum(np.ceil((hi_v + reach + cell - lo) / cell).astype(np.int64), 1)
+        margin = reach + 0.5 * math.sqrt(3.0) * cell
+        visited = np.prod(np.floor((box_hi - box_lo + 2.0 * margin) / cell) + 1.0, axis=1).sum()
+        if float(np.prod(dims.astype(float))) >= 2.0**62 or visited > 8.0 * MAX_ENTRIES:
+            cell *= 2.0
+            continue
+        total = _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, none, none, False)
+        if total <= MAX_ENTRIES:
             break
-        cell *= (float(np.prod(dims)) / MAX_CELLS) ** (1.0 / 3.0) * 1.01
-    margin = reach + 0.5 * math.sqrt(3.0) * cell
-    counts = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
-    _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, counts, np.empty(0, dtype=np.int64), False)
-    start = np.concatenate([[0], np.cumsum(counts[:-1])]).astype(np.int64)
-    items = np.empty(int(start[-1]), dtype=np.int64)
-    fill = start[:-1].copy()
-    _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, fill, items, True)
-    return lo, cell, dims, start, items
+        cell *= 2.0
+    keys, items = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.int64)
+    _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, keys, items, True)
+    order = np.argsort(keys, kind="stable")
+    keys, items = keys[order], items[order]
+    cells, first = np.unique(keys, return_index=True)
+    table = np.full(max(4, 1 << int(2 * len(cells)).bit_length()), -1, dtype=np.int64)  # load factor <= 1/2
+    slots = np.empty(len(table), dtype=np.int64)
+    _fill_table(cells, table, slots)
+    return lo, cell, dims, table, slots, np.append(first, total).astype(np.int64), items
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def table_slot(key, size):
+    """The first slot of ``key`` in an open-addressing table of ``size`` (a power of 2)
+    slots (Fibonacci hashing: the high bits of key times 2^64 / golden ratio)."""
+    mixed = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
+    return np.int64((mixed >> np.uint64(20)) & np.uint64(size - 1))
+
+
+@njit(cache=True, error_model="numpy")
+def _fill_table(cells, table, slots):
+    """Store cell k (index cells[k]) in the table with linear probing: table[s] = the
+    cell's index, slots[s] = k."""
+    size = table.shape[0]
+    for k in range(cells.shape[0]):
+        s = table_slot(cells[k], size)
+        while table[s] != -1:
+            s = (s + 1) & (size - 1)
+        table[s] = cells[k]
+        slots[s] = k
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -342,10 +380,12 @@ def _point_segment_sq(p, a, b):
 
 
 @njit(cache=True, error_model="numpy")
-def _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, slots, items, fill):
-    """Count (fill False: slots[cell] += 1) or write (items[slots[cell]++] = code) every
-    feature into the cells whose centre lies within ``margin`` of it."""
+def _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, keys, items, fill):
+    """Count (fill False) or write (keys[c], items[c] = cell index, feature code) the
+    (cell, feature) pairs of every feature and the cells whose centre lies within
+    ``margin`` of it; returns their number."""
     nf, ne = faces.shape[0], edges.shape[0]
+    count = 0
     centre = np.empty(3)
     for code in range(nf + ne + corners.shape[0]):
         if code < nf:
@@ -375,9 +415,8 @@ def _bin_pass(vertices, faces, edges, corners, lo, cell, dims, margin, slots, it
                         r = centre - pts[0]
                         d2 = r @ r
                     if d2 <= margin * margin:
-                        index = (i * dims[1] + j) * dims[2] + k
                         if fill:
-                            items[slots[index]] = code
-                            slots[index] += 1
-                        else:
-                            slots[index] += 1
+                            keys[count] = (i * dims[1] + j) * dims[2] + k
+                            items[count] = code
+                        count += 1
+    return count

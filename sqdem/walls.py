@@ -260,10 +260,9 @@ class WallSet:
         """The arguments of contact.triangle.detect_mesh for mesh wall k at ``time``, its
         features binned for particles of bounding-box corner radius up to ``reach`` (m)."""
         mesh = self.walls[k]
-        lo, cell, dims, start, items = mesh.bins(reach)
         vertices, normals = mesh.placed(time)
         return (vertices, normals, mesh.faces, mesh.edges, mesh.edge_faces, mesh.edge_opposite, mesh.corners,
-                mesh.neighbour_start, mesh.neighbour_list, lo, cell, dims, start, items, mesh.rotation(time),
+                mesh.neighbour_start, mesh.neighbour_list, *mesh.bins(reach), mesh.rotation(time),
                 mesh.centre(time), mesh.origin, math.cos(math.radians(mesh.merge_angle)))  # fmt: skip
 
     def _min_cos(self) -> np.ndarray:

@@ -61,13 +61,13 @@ def detect(mesh, x, q, shape, merge_angle=20.0):
     n = len(x)
     semi = np.tile(shape[0], (n, 1))
     blk = np.tile(shape[1], (n, 1))
-    lo, cell, dims, start, items = mesh.bins(float(np.linalg.norm(shape[0])))
+    bins = mesh.bins(float(np.linalg.norm(shape[0])))
     cap = 8 * n + 8
     rows, walls, records = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty((cap, 7))
     count = triangle.detect_mesh(n, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(q, dtype=float), semi,
                                  blk, mesh.vertices, mesh.normals, mesh.faces, mesh.edges, mesh.edge_faces,
-                                 mesh.edge_opposite, mesh.corners, mesh.neighbour_start, mesh.neighbour_list, lo, cell,
-                                 dims, start, items, np.eye(3), mesh.origin, mesh.origin,
+                                 mesh.edge_opposite, mesh.corners, mesh.neighbour_start, mesh.neighbour_list, *bins,
+                                 np.eye(3), mesh.origin, mesh.origin,
                                  math.cos(math.radians(merge_angle)), 0, rows, walls, records, 0)  # fmt: skip
     return rows[:count], records[:count]
 
@@ -381,14 +381,36 @@ def test_bad_meshes_are_reported(tmp_path, caplog):
 
 def test_bins_hold_only_the_features_near_each_cell():
     """The binned features of a cell lie within reach + half a cell diagonal of it, so a
-    particle far from most of a large mesh tests only the few triangles near it."""
+    particle far from most of a large mesh tests only the few triangles near it; only the
+    cells near the mesh are stored; and a floor 2 km wide under 2 mm particles (10^15
+    cells of its bounding box) is binned within MAX_ENTRIES and still gives the plane's
+    contacts."""
     vertices, faces, _ = tilted_grid(40, 0.2, 0.0, jitter=0.0)
     mesh = MeshWall.make((vertices, faces), 0)
     reach = 0.002
-    lo, cell, dims, start, items = mesh.bins(reach)
-    per_cell = np.diff(start)
-    assert per_cell.max() <= 20  # of 3200 triangles (each 10 mm wide, cells 2 mm)
+    lo, cell, dims, table, _, start, items = mesh.bins(reach)
+    assert cell == reach and np.diff(start).max() <= 20  # of 3200 triangles (each 10 mm wide, cells 2 mm)
     assert mesh.report["faces"] == 3200
+    box = MeshWall.make(box_mesh(np.array([0.1, 0.1, 0.1]), np.eye(3), np.zeros(3)), 0)
+    _, _, dims, table, _, start, _ = box.bins(reach)
+    occupied = np.count_nonzero(table >= 0)
+    assert occupied == len(start) - 1 and occupied < 0.25 * np.prod(dims)  # hollow: 4-5 layers of cells at its faces
+    vast, faces, normal = tilted_grid(4, 1000.0, 0.2, jitter=0.0)
+    floor = MeshWall.make((vast, faces), 0)
+    from sqdem import mesh as mesh_module
+
+    assert len(floor.bins(reach)[-1]) <= mesh_module.MAX_ENTRIES
+    shape = ((0.002, 0.0015, 0.001), (4.0, 4.0))
+    rng = np.random.default_rng(5)
+    q = random_quaternions(50, rng)
+    x = np.column_stack([rng.uniform(-900.0, 900.0, (50, 2)), np.zeros(50)]) @ _rot_y(0.2).T
+    x += normal * np.array([0.9 * support_h(qi, shape, normal) for qi in q])[:, None]
+    rows, records = detect(floor, x, q, shape)
+    assert sorted(rows.tolist()) == list(range(50))
+    out = np.empty(13)
+    for i, rec in zip(rows, records, strict=True):
+        assert plane_contact(tuple(x[i]), tuple(q[i]), (*shape[0], *shape[1]), 0.0, 0.0, 0.0, *normal, out) == TOUCHING
+        np.testing.assert_allclose(rec, out[:7], rtol=0, atol=1e-9)
 
 
 def test_mesh_checkpoint_and_output(tmp_path):

@@ -41,7 +41,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..mesh import point_triangle_sq
+from ..mesh import point_triangle_sq, table_slot
 from ..rotation import rotate_inverse_scalar, rotate_scalar
 from ..shape import inside_outside_scalar, support_point_scalar
 from .detect import TOUCHING, WARM_NONE, superquadric_pair
@@ -314,13 +314,16 @@ def merge_candidates(count, records, kinds, ids, faces, merge_cos, keep):
 
 @njit(cache=True, error_model="numpy")
 def detect_mesh(n, x, q, semi_axes, blockiness, vertices, normals, faces, edges, edge_faces, edge_opposite,
-                corner_ids, neighbour_start, neighbour_list, grid_lo, cell_size, dims, cell_start, cell_items,
-                rest_rotation, rest_centre, origin, merge_cos, wall, rows, walls, records, start):  # fmt: skip
+                corner_ids, neighbour_start, neighbour_list, grid_lo, cell_size, dims, table, table_cells, cell_start,
+                cell_items, rest_rotation, rest_centre, origin, merge_cos, wall, rows, walls, records,
+                start):  # fmt: skip
     """Rows 0..n-1 against one mesh, appending contacts after the first ``start`` of
     rows/walls/records (as detect_planes; wall index ``wall``). ``vertices`` and
     ``normals`` are world-frame now; the features are binned in the mesh's frame at t = 0,
     where a particle's centre x is origin + R^T (x - rest_centre) (R = rest_rotation);
-    cell_items are feature codes: face f < n_faces, then active edges, then the corner
+    ``table``/``table_cells`` the hash table of the occupied cells (sqdem.mesh.MeshWall.bins),
+    cell_start[k]..cell_start[k + 1] the entries of cell number k, cell_items their
+    feature codes: face f < n_faces, then active edges, then the corner
     vertices (corner_ids). Returns the new total count."""
     cap = rows.shape[0]
     n_faces, n_edges = faces.shape[0], edges.shape[0]
@@ -344,15 +347,21 @@ def detect_mesh(n, x, q, semi_axes, blockiness, vertices, normals, faces, edges,
                 inside = False
                 break
             cell = cell * dims[ax] + k
-        if not inside or cell_start[cell] == cell_start[cell + 1]:
+        if not inside:
             continue
+        probe = table_slot(cell, table.shape[0])  # (the occupied cells' hash table, linear probing)
+        while table[probe] != cell and table[probe] != -1:
+            probe = (probe + 1) & (table.shape[0] - 1)
+        if table[probe] == -1:
+            continue
+        slot_of_cell = table_cells[probe]
         c = (x[i, 0], x[i, 1], x[i, 2])
         qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
         s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         reach = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
         count = 0
         cache[7] = 0.0
-        for slot in range(cell_start[cell], cell_start[cell + 1]):
+        for slot in range(cell_start[slot_of_cell], cell_start[slot_of_cell + 1]):
             code = cell_items[slot]
             hit = False
             if code < n_faces:
