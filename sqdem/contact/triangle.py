@@ -44,7 +44,7 @@ from numba import njit
 from ..mesh import point_triangle_sq, table_slot
 from ..rotation import rotate_inverse_scalar, rotate_scalar
 from ..shape import inside_outside_scalar, support_point_scalar
-from .detect import TOUCHING, WARM_NONE, superquadric_pair
+from .detect import TOUCHING, WARM_NONE, _fill, superquadric_pair
 
 #: barycentric tolerance of "inside the triangle", and of "over the segment" (fraction of the edge)
 FACE_TOLERANCE = 1e-9
@@ -77,10 +77,11 @@ def _support_world(q, s, mx, my, mz):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
-    """Face f, corners vertices[i0], [i1], [i2], unit normal normals[f] (either side). Fills out[:7] = (overlap, normal
-    particle -> wall, contact point) when touching; returns True then. ``cache`` (8,)
-    holds the last support point computed for this particle (direction, offset, h, and
-    cache[7] > 0 when set): the coplanar faces of a flat surface reuse it."""
+    """Face f, corners vertices[i0], [i1], [i2], unit normal normals[f] (either side).
+    Fills out (13,) as detect.plane_contact (overlap, normal particle -> wall, contact
+    point, deepest point, its projection on the wall) when touching; returns True then.
+    ``cache`` (8,) holds the last support point computed for this particle (direction,
+    offset, h, and cache[7] > 0 when set): the coplanar faces of a flat surface reuse it."""
     # (scalars, not array views: a view's reference counting costs more than the test)
     ax, ay, az = vertices[i0, 0], vertices[i0, 1], vertices[i0, 2]
     n0, n1, n2 = normals[f, 0], normals[f, 1], normals[f, 2]
@@ -117,11 +118,8 @@ def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
     gamma = (d00 * d21 - d01 * d20) / denom
     if beta < -FACE_TOLERANCE or gamma < -FACE_TOLERANCE or beta + gamma > 1.0 + FACE_TOLERANCE:
         return False
-    out[0] = overlap
-    out[1], out[2], out[3] = -mx, -my, -mz
-    out[4] = c[0] + px + 0.5 * overlap * mx
-    out[5] = c[1] + py + 0.5 * overlap * my
-    out[6] = c[2] + pz + 0.5 * overlap * mz
+    # the deepest point P = c + p, and P + overlap m on the wall
+    _fill(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
     return True
 
 
@@ -161,7 +159,7 @@ def _row(array, i):
 @njit(cache=True, error_model="numpy")
 def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, rim, out):
     """Edge a-b (vertices[ia], [ib]) of face f1 (far vertex vertices[io1]) and, unless
-    ``rim``, of face f2 (far vertex vertices[io2]). Fills out[:7] as face_contact when the edge is convex
+    ``rim``, of face f2 (far vertex vertices[io2]). Fills out as face_contact when the edge is convex
     seen from the particle and its wedge's least depth lies inside the arc, over the
     segment; returns True then."""
     a, b, o1, n1 = _row(vertices, ia), _row(vertices, ib), _row(vertices, io1), _row(normals, f1)
@@ -232,18 +230,15 @@ def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, ri
     along = dpx * ex + dpy * ey + dpz * ez
     if along < -FACE_TOLERANCE * length or along > (1.0 + FACE_TOLERANCE) * length:
         return False
-    out[0] = overlap
-    out[1], out[2], out[3] = -mx, -my, -mz
-    out[4] = c[0] + px + 0.5 * overlap * mx
-    out[5] = c[1] + py + 0.5 * overlap * my
-    out[6] = c[2] + pz + 0.5 * overlap * mz
+    # the deepest point P = c + p, and P + overlap m on the wall
+    _fill(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
     return True
 
 
 @njit(cache=True, error_model="numpy")
 def vertex_contact(c, q, s, reach, vertices, iv, neighbours, first, last, scratch, obb_axes, out):
     """Vertex v = vertices[iv] (its neighbours' rows: neighbours[first:last]). Fills
-    out[:7] as face_contact when v lies inside the particle and the normal lies in v's
+    out as face_contact when v lies inside the particle and the normal lies in v's
     normal cone; returns True then."""
     v = _row(vertices, iv)
     dx, dy, dz = v[0] - c[0], v[1] - c[1], v[2] - c[2]
@@ -267,11 +262,9 @@ def vertex_contact(c, q, s, reach, vertices, iv, neighbours, first, last, scratc
         wx, wy, wz = vertices[w, 0] - v[0], vertices[w, 1] - v[1], vertices[w, 2] - v[2]
         if -(wx * nx + wy * ny + wz * nz) > CONE_TOLERANCE * math.sqrt(wx * wx + wy * wy + wz * wz):
             return False
-    out[0] = overlap
-    out[1], out[2], out[3] = nx, ny, nz
-    out[4] = v[0] + 0.5 * overlap * nx  # (the particle's deepest point is v + overlap n)
-    out[5] = v[1] + 0.5 * overlap * ny
-    out[6] = v[2] + 0.5 * overlap * nz
+    # the particle's deepest point is v + overlap n, the wall's v
+    _fill(out, overlap, nx, ny, nz, c, v[0] + overlap * nx - c[0], v[1] + overlap * ny - c[1],
+          v[2] + overlap * nz - c[2], v[0] - c[0], v[1] - c[1], v[2] - c[2])  # fmt: skip
     return True
 
 
