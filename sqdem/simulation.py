@@ -314,11 +314,8 @@ class Simulation:
         wall; default ``point``); infinite, or acting only where the contact point lies in
         ``bounds`` = ((x0, y0, z0), (x1, y1, z1)) (m, a world box at t = 0 that moves and
         turns with the wall; +-inf leaves an axis open). Returns its index."""
-        self.walls.add(PlaneWall.make(point, normal, self._material_index(material), velocity, bounds,
-                                      angular_velocity, origin))  # fmt: skip
-        self._tables = None
-        self._forces_current = False
-        return len(self.walls) - 1
+        return self._add_wall(PlaneWall.make(point, normal, self._material_index(material), velocity, bounds,
+                                             angular_velocity, origin))  # fmt: skip
 
     def add_cylinder(self, point, axis, radius: float, material: Material, inside: bool = True,
                      angular_velocity: float = 0.0, axial=None) -> int:  # fmt: skip
@@ -327,11 +324,8 @@ class Simulation:
         axis at ``angular_velocity`` (rad/s, right-handed about ``axis``: counter-clockwise seen from its tip), acting
         where the contact point's coordinate along the axis from ``point`` lies in ``axial``
         = (t0, t1) m (default: everywhere). Returns its wall index."""
-        self.walls.add(CylinderWall.make(point, axis, radius, inside, self._material_index(material), angular_velocity,
-                                         axial))  # fmt: skip
-        self._tables = None
-        self._forces_current = False
-        return len(self.walls) - 1
+        return self._add_wall(CylinderWall.make(point, axis, radius, inside, self._material_index(material),
+                                                angular_velocity, axial))  # fmt: skip
 
     def add_mesh(self, mesh, material: Material, scale: float = 1.0, offset=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
                  angular_velocity=(0.0, 0.0, 0.0), origin=(0.0, 0.0, 0.0),
@@ -345,11 +339,14 @@ class Simulation:
         curved surface). The mesh is validated (sqdem.mesh: degenerate and duplicate
         triangles dropped with a warning; open, non-manifold and inconsistently wound
         meshes reported in ``sim.walls.walls[k].report``). Returns its wall index."""
-        self.walls.add(MeshWall.make(mesh, self._material_index(material), scale, offset, velocity, angular_velocity,
-                                     origin, merge_angle))  # fmt: skip
+        return self._add_wall(MeshWall.make(mesh, self._material_index(material), scale, offset, velocity,
+                                            angular_velocity, origin, merge_angle))  # fmt: skip
+
+    def _add_wall(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
+        """Add a validated wall (the contact-law tables are rebuilt before the next step); returns its index."""
         self._tables = None
         self._forces_current = False
-        return len(self.walls) - 1
+        return self.walls.add(wall)
 
     def _largest_reach(self) -> float:
         """The largest bounding-box corner radius (m) of the particle kinds (the same on
@@ -679,7 +676,7 @@ class Simulation:
             c["force"] = force
         if self.walls:
             contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt, self.step,
-                                                      self._largest_reach())  # fmt: skip
+                                                   self._largest_reach())  # fmt: skip
             self.stats["wall_contacts"] += contacts
             self.stats["radius_refreshes"] += refreshes
 

@@ -188,12 +188,12 @@ class WallSet:
         return len(self.walls) - 1
 
     def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int,
-              reach: float | None = None) -> tuple[int, int]:  # fmt: skip
+              reach: float) -> tuple[int, int]:  # fmt: skip
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
         forces and torques to the store; sum each wall's loads. ``common`` and ``law`` are
         the per-particle arrays and the contact law's tables of models.apply_wall_forces;
         ``step`` staggers the radius checks (models._radius_due); ``reach`` (m) is the
-        largest particle's bounding-box corner radius (default: the local particles').
+        largest particle kind's bounding-box corner radius (the meshes' bins).
         Returns (contacts, held radii refreshed)."""
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
@@ -204,8 +204,6 @@ class WallSet:
         cylinders = np.array([[*self.walls[k].point, *self.walls[k].axis, self.walls[k].radius,
                                float(self.walls[k].inside)] for k in cylinder_ids]).reshape(-1, 8)  # fmt: skip
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
-        if mesh_ids and n and reach is None:
-            reach = float(np.sqrt((rows[2][:n] ** 2).sum(axis=1).max()))
         meshes = [self._mesh_arguments(k, time, reach) for k in mesh_ids] if n else []
 
         def detect() -> int:

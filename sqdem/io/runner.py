@@ -106,14 +106,12 @@ class Runner:
             kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
             with atomic_file(path, "w") as fh:
                 fh.write("".join(",".join(r) + "\n" for r in kept))
-        if (self.out_dir / "walls.pvd").exists():
-            from .vtk import PvdSeries
+        from .vtk import PvdSeries
 
+        if (self.out_dir / "walls.pvd").exists():
             self._walls_series = PvdSeries(self.out_dir / "walls.pvd", existing=True)
             self._walls_series.truncate_after(self.sim.time)
         if (self.out_dir / "particles.pvd").exists():
-            from .vtk import PvdSeries
-
             self.series = {}
             for key in ("particles", "centres"):
                 pvd = self.out_dir / f"{key}.pvd"
