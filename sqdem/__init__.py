@@ -3,9 +3,9 @@
 Conventions (SI units, frames, quaternions): docs/conventions.md and DESIGN.md §3.
 """
 
-from .contact import Contact, detect_contact, detect_wall_contact
+from .contact.query import Contact, detect_contact, detect_wall_contact
 from .io.checkpoint import load_state
-from .material import Material
+from .materials import Material
 from .particles import ParticleStore
 from .rotation import rotation_matrix
 from .shape import Superquadric

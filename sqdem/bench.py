@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from .material import Material
+from .materials import Material
 from .rotation import random_quaternions
 from .shape import Superquadric
 from .simulation import TIMING_PHASES, Simulation

@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .contact.detect import DETECT_CHUNKS, N_COUNTS, detect_pairs
+from .contact.pairloop import overlapping
 from .rotation import random_quaternions
 from .shape import Superquadric
 
@@ -600,17 +600,7 @@ class _Placer:
 
     def detect(self, rows_i: np.ndarray, rows_j: np.ndarray) -> np.ndarray:
         """Exact contact test for pairs of rows: True where they overlap."""
-        m = len(rows_i)
-        if m == 0:
-            return np.zeros(0, dtype=bool)
-        touching = np.empty(m, dtype=np.bool_)
-        detect_pairs(
-            m, rows_i.astype(np.int64), rows_j.astype(np.int64), self.x, self.q, self.semi, self.blk, self.rad,
-            np.zeros((m, 3)), np.zeros(m, dtype=np.int8), np.empty((m, 7)), touching, np.empty(m, dtype=np.int32),
-            np.empty(m, dtype=np.int8), np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64), 0,
-            np.empty(0, dtype=np.int64),
-        )  # fmt: skip
-        return touching
+        return overlapping(rows_i, rows_j, self.x, self.q, self.semi, self.blk, self.rad)
 
     def start_grid(self, region, queue_templates: np.ndarray) -> None:
         """Switch to drawing candidates from a void grid (see :class:`_VoidGrid`)."""

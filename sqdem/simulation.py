@@ -13,7 +13,6 @@ One step (DESIGN.md §4)::
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -23,11 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import forces, integrate
-from .contact import models
-from .contact.detect import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
+from .contact import laws
 from .contact.history import PairHistory
+from .contact.loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces
+from .contact.pairloop import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
+from .contact.radius import RADIUS_MODES
 from .domain import Domain
-from .material import Material
+from .materials import Material, MaterialTable, time_step_guidance
 from .mpi import make_comm
 from .neighbor import NeighborList
 from .particles import ParticleStore
@@ -125,11 +126,9 @@ TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communicatio
 
 log = logging.getLogger("sqdem")
 
-_RADIUS_MODES = {"curvature": models.RADIUS_CURVATURE, "volume_equivalent": models.RADIUS_VOLUME_EQUIVALENT}
-
 _NO_CONTACTS: dict[str, np.ndarray] = {
-    name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point")
-                   else np.int64)
+    name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point",
+                                                                                          "force") else np.int64)
     for name in ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
 }  # fmt: skip
 
@@ -148,7 +147,7 @@ class Simulation:
     neighbor_skin : m, > 0; default 0.3 x the largest bounding radius (set when the run
         starts). The pair list is rebuilt when a particle has moved skin/2.
     contact_radius : "curvature" (default: Gaussian radius of curvature of each surface at
-        the contact) or "volume_equivalent" (LIGGGHTS' default); see sqdem.contact.models.
+        the contact) or "volume_equivalent" (LIGGGHTS' default); see sqdem.contact.radius.
     damping : "calibrated" (default: the restitution achieved equals the one requested) or
         "liggghts" (LIGGGHTS' closed-form damping coefficient).
     normal_model : "hertz" (default) or "hooke" (linear spring, LIGGGHTS' hooke: the
@@ -207,7 +206,8 @@ class Simulation:
         self._scheme = integrate.ROTATION_SCHEMES[rotation_integrator]
 
         self.store = ParticleStore()
-        self.materials: list[Material] = []
+        #: the materials, their pair overrides and the contact laws' parameter table
+        self.material_table = MaterialTable()
         self.shapes: list[Superquadric] = []
         self._external: list[forces.ExternalForce] = []
         self.step = 0
@@ -231,8 +231,8 @@ class Simulation:
         self.rebalances = 0
         self.debug_checks = bool(debug_checks)
         self._cutoff = 0.0  # the ghost cut-off of the last re-neighbouring (m)
-        # per listed pair: warm-start normal (columns 0-2), tangential spring (3-5, m), held radius (6, m)
-        self.history = PairHistory(7, scalar_columns=(6,))
+        # per listed pair: the warm-start normal, then the contact law's state (PairHistory.STATE on)
+        self.history = PairHistory.for_pairs()
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         # per listed pair, reused from step to step: the pair loop's results (overlap, normal,
         # point), then, once compacted into self.contacts, the force and the two torques
@@ -241,34 +241,32 @@ class Simulation:
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
         self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
-        if contact_radius not in _RADIUS_MODES:
-            raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(_RADIUS_MODES)}")
-        self._radius_mode = _RADIUS_MODES[contact_radius]
+        if contact_radius not in RADIUS_MODES:
+            raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(RADIUS_MODES)}")
+        self.contact_radius = contact_radius
         if damping not in ("calibrated", "liggghts"):
             raise ValueError(f"damping = {damping!r} is not one of 'calibrated', 'liggghts'")
         self.damping = damping
-        if normal_model not in models.NORMAL_MODELS:
-            raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(models.NORMAL_MODELS)}")
+        if normal_model not in laws.NORMAL_LAWS:
+            raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(laws.NORMAL_LAWS)}")
         self.normal_model = normal_model
         hooke_velocity = float(hooke_velocity)
         if not math.isfinite(hooke_velocity) or hooke_velocity <= 0.0:
             raise ValueError(f"hooke_velocity = {hooke_velocity!r} is out of range: it must be finite and > 0 (m/s)")
         self.hooke_velocity = hooke_velocity
-        self._pair_overrides: dict[tuple[str, int, int], float] = {}
-        self._tables: tuple[np.ndarray, ...] | None = None  # see _material_tables
+        self.law_settings = laws.LawSettings(damping, hooke_velocity)
         self.walls = WallSet()
         self.pours: list[_PourJob] = []
         self._dt_checked: tuple[int, int] | None = None
 
     # -- set-up ------------------------------------------------------------------------------
+    @property
+    def materials(self) -> list[Material]:
+        """The materials in use (each once), in the order of their indices."""
+        return self.material_table.materials
+
     def _material_index(self, material: Material) -> int:
-        if not isinstance(material, Material):
-            raise ValueError(f"material = {material!r} must be a sqdem.Material")
-        for k, m in enumerate(self.materials):
-            if m == material:
-                return k
-        self.materials.append(material)
-        return len(self.materials) - 1
+        return self.material_table.index(material)
 
     def add_particles(
         self,
@@ -343,8 +341,7 @@ class Simulation:
                                             angular_velocity, origin, merge_angle))  # fmt: skip
 
     def _add_wall(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
-        """Add a validated wall (the contact-law tables are rebuilt before the next step); returns its index."""
-        self._tables = None
+        """Add a validated wall; returns its index."""
         self._forces_current = False
         return self.walls.add(wall)
 
@@ -371,43 +368,25 @@ class Simulation:
         """Override the mixing rules for one pair of materials: restitution in (0, 1],
         friction and rolling_friction >= 0."""
         a, b = self._material_index(material_a), self._material_index(material_b)
-        key = (min(a, b), max(a, b))
-        if restitution is not None:
-            models.damping_beta(restitution)  # validates
-            self._pair_overrides[("restitution", *key)] = float(restitution)
-        for name, value in (("friction", friction), ("rolling_friction", rolling_friction)):
-            if value is None:
-                continue
-            value = float(value)
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} = {value!r} is out of range: it must be finite and >= 0")
-            self._pair_overrides[(name, *key)] = value
-        self._tables = None
+        self.material_table.set_pair(a, b, restitution=restitution, friction=friction,
+                                     rolling_friction=rolling_friction)  # fmt: skip
 
     def pair_property(self, name: str, a: int, b: int) -> float:
-        """Restitution, friction or rolling_friction between materials a and b (indices): an override
-        if set, else the geometric mean of the two materials' values."""
-        key = (name, min(a, b), max(a, b))
-        if key in self._pair_overrides:
-            return self._pair_overrides[key]
-        return math.sqrt(getattr(self.materials[a], name) * getattr(self.materials[b], name))
+        """Restitution, friction or rolling_friction between materials a and b (indices): an
+        override if set, else the geometric mean of the two materials' values."""
+        return self.material_table.pair_property(name, a, b)
 
-    def _material_tables(self) -> tuple[np.ndarray, ...]:
-        """(E*, G*, beta, friction, rolling friction) for every pair of materials."""
-        if self._tables is None or len(self._tables[0]) != len(self.materials):
-            m = len(self.materials)
-            tables = np.empty((5, m, m))
-            for a, ma in enumerate(self.materials):
-                for b, mb in enumerate(self.materials):
-                    elastic = (ma.youngs_modulus, ma.poisson_ratio, mb.youngs_modulus, mb.poisson_ratio)
-                    tables[0, a, b] = models.effective_modulus(*elastic)
-                    tables[1, a, b] = models.effective_shear_modulus(*elastic)
-                    tables[2, a, b] = models.damping_beta(self.pair_property("restitution", a, b), self.damping,
-                                                         self.normal_model)  # fmt: skip
-                    tables[3, a, b] = self.pair_property("friction", a, b)
-                    tables[4, a, b] = self.pair_property("rolling_friction", a, b)
-            self._tables = tuple(tables)
-        return self._tables
+    @property
+    def contact_law(self) -> laws.ContactLaw:
+        """The contact law of this simulation's materials: its normal model, Mindlin
+        friction, rolling resistance where some pair has it."""
+        mt = self.material_table
+        return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off")
+
+    def _law_table(self) -> tuple[laws.ContactLaw, np.ndarray]:
+        """The contact law and its material table (laws.PairParams columns)."""
+        law = self.contact_law
+        return law, self.material_table.table(law, self.law_settings, laws.PairParams._fields)
 
     #: dt above this fraction of the Rayleigh time draws a warning
     RAYLEIGH_FRACTION = 0.2
@@ -417,23 +396,14 @@ class Simulation:
         shape's smallest semi-axis as the radius, conservative for non-spheres), the
         shortest Hertz contact between equal particles (volume-equivalent radius) at
         ``impact_speed`` (m/s), and dt as fractions of both (every rank's particles:
-        collective under MPI)."""
+        collective under MPI). See sqdem.materials.time_step_guidance."""
         if not self.shapes:
             return {}
-        t_rayleigh, t_hertz = math.inf, math.inf
         kinds = np.unique(np.column_stack([self.store.array("type"), self.store.array("material")]), axis=0)
         if self.comm.size > 1:
             kinds = np.unique(self.comm.allgather({"kinds": kinds.astype(np.int64)})["kinds"], axis=0)
-        for t, m in ((int(a), int(b)) for a, b in kinds):
-            shape, mat = self.shapes[t], self.materials[m]
-            t_rayleigh = min(t_rayleigh, models.rayleigh_time(min(shape.semi_axes), mat.density, mat.youngs_modulus,
-                                                              mat.poisson_ratio))  # fmt: skip
-            r = (3.0 * shape.volume / (4.0 * math.pi)) ** (1.0 / 3.0)
-            e_star = models.effective_modulus(mat.youngs_modulus, mat.poisson_ratio, mat.youngs_modulus,
-                                              mat.poisson_ratio)  # fmt: skip
-            t_hertz = min(t_hertz, models.hertz_reference(r / 2, e_star, shape.mass(mat.density) / 2, impact_speed)[1])
-        return {"rayleigh_time": t_rayleigh, "hertz_time": t_hertz, "dt_over_rayleigh": self.dt / t_rayleigh,
-                "dt_over_hertz": self.dt / t_hertz}  # fmt: skip
+        pairs = [(self.shapes[int(t)], self.materials[int(m)]) for t, m in kinds]
+        return time_step_guidance(pairs, self.dt, impact_speed, lambda *a: laws.NORMAL_LAWS["hertz"].reference(*a)[1])
 
     def _check_time_step(self) -> None:
         kinds = (len(self.shapes), len(self.materials))  # (the same on every rank)
@@ -657,26 +627,26 @@ class Simulation:
         s, c = self.store, self.contacts
         if not len(c["overlap"]) and not self.walls:
             return
-        tables = self._material_tables()
-        common = (s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-                  s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
-        law = (*tables, self._radius_mode, models.NORMAL_MODELS[self.normal_model], self.hooke_velocity)
+        law, table = self._law_table()
+        bodies = Bodies(s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"),
+                        s.full("blockiness"), s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
+        radius_mode = RADIUS_MODES[self.contact_radius]
         if len(c["overlap"]):  # (the shared empty record is never written)
             m, nb = len(c["overlap"]), self.neighbor
             force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
-            args = (c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"], *common, *law,
-                    self.history.data[:, 3:], self._spring_dt, self.step, self.history.keys)  # fmt: skip
+            contacts = PairContacts(c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"])
+            ctx = StepContext(self._spring_dt, self.step, self.history.keys, radius_mode)
             # race-free in parallel: per-pair results, then gathered per particle in pair order
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
             buf, touching = self._pair_buffers
-            models.pair_forces(m, *args, buf, force, refreshed)
-            models.gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"),
-                                 s.full("torque"))  # fmt: skip
+            pair_forces(law)(m, contacts, bodies, table, ctx, self.history.data[:, PairHistory.STATE:], buf, force,
+                             refreshed)  # fmt: skip
+            gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"), s.full("torque"))
             self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
             c["force"] = force
         if self.walls:
-            contacts, refreshes = self.walls.apply(s, self.time, common, law, self._spring_dt, self.step,
-                                                   self._largest_reach())  # fmt: skip
+            contacts, refreshes = self.walls.apply(s, self.time, bodies, law, table, self._spring_dt, self.step,
+                                                   radius_mode, self._largest_reach())  # fmt: skip
             self.stats["wall_contacts"] += contacts
             self.stats["radius_refreshes"] += refreshes
 
@@ -745,7 +715,7 @@ class Simulation:
             "gravity": self.gravity.tolist(),
             "rotation_integrator": self.rotation_integrator,
             "neighbor_skin": self._skin,
-            "contact_radius": {v: k for k, v in _RADIUS_MODES.items()}[self._radius_mode],
+            "contact_radius": self.contact_radius,
             "damping": self.damping,
             "normal_model": self.normal_model,
             "hooke_velocity": self.hooke_velocity,
@@ -794,11 +764,10 @@ class Simulation:
         if self.neighbor is not None and not parallel:
             put("neighbor", self.neighbor.snapshot())
         out["sim.shapes"] = np.array([[*sh.semi_axes, *sh.blockiness] for sh in self.shapes]).reshape(-1, 5)
-        out["sim.materials"] = np.array([[m.density, m.youngs_modulus, m.poisson_ratio, m.restitution, m.friction,
-                                          m.rolling_friction] for m in self.materials]).reshape(-1, 6)  # fmt: skip
+        out["sim.materials"] = self.material_table.rows()
         out["sim.walls"] = self.walls.definitions()
         out.update({f"sim.{k}": v for k, v in self.walls.geometry().items()})
-        out["sim.overrides"] = np.array(json.dumps([[*k, v] for k, v in self._pair_overrides.items()]))
+        out["sim.overrides"] = np.array(self.material_table.overrides_json())
         out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current and not parallel),
                                         int(self._ready and not parallel)], dtype=np.int64)  # fmt: skip
         out["sim.time"] = np.array([self.time, self._skin_from_particles or 0.0])
@@ -825,13 +794,10 @@ class Simulation:
             return {k[n:]: v for k, v in snap.items() if k.startswith(prefix + ".")}
 
         self.shapes = [Superquadric(tuple(r[:3]), tuple(r[3:])) for r in snap["sim.shapes"]]
-        self.materials = [Material(*r) for r in snap["sim.materials"]]
+        self.material_table = MaterialTable.from_rows(snap["sim.materials"], str(snap["sim.overrides"]))
         self.walls = WallSet.from_definitions(snap["sim.walls"], {k[4:]: v for k, v in snap.items()
                                                                    if k.startswith("sim.mesh")})  # fmt: skip
         self.walls.restore(get("walls"))
-        self._pair_overrides = {(k[0], int(k[1]), int(k[2])): float(k[3])
-                                for k in json.loads(str(snap["sim.overrides"]))}  # fmt: skip
-        self._tables = None
         self.store = ParticleStore()
         self.store.restore(get("store"))
         self.comm.restore(get("comm"))

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .laws import STATE_RADIUS, STATE_WIDTH
+
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
     """Order-independent int64 key of each pair of ids (ids < 2^31)."""
@@ -68,13 +70,25 @@ class PairHistory:
     ``scalar_columns`` (e.g. a radius) are carried over unchanged.
     """
 
+    #: the pair list's history: the warm start (columns WARM to WARM + 2: last step's normal or
+    #: separating direction, sqdem.contact.narrow.WARM_*), then the contact law's state
+    #: (columns STATE on: contact.laws.STATE_*)
+    WARM = 0
+    STATE = 3
+
+    @classmethod
+    def for_pairs(cls) -> PairHistory:
+        """The history of the pair list: the warm-start direction and the contact law's
+        state; the held radius is a scalar (not flipped with the listing order)."""
+        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS,))
+
     def __init__(self, width: int, scalar_columns: tuple[int, ...] = ()) -> None:
         self.width = width
         self._flips = np.ones(width)
         self._flips[list(scalar_columns)] = 0.0
         self.keys = np.empty(0, dtype=np.int64)
         self.data = np.empty((0, width))
-        self.valid = np.empty(0, dtype=np.int8)  # kind of warm start (contact.detect.WARM_*)
+        self.valid = np.empty(0, dtype=np.int8)  # kind of warm start (contact.narrow.WARM_*)
         self.sign = np.empty(0, dtype=np.int8)  # +1 where the pair is listed lower id first, else -1
 
     def rebuild(self, ids_i: np.ndarray, ids_j: np.ndarray) -> None:

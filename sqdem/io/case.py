@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import integrate
-from ..material import Material
+from ..materials import Material
 from ..shape import Superquadric
 from .schema import REQUIRED, CaseError, Checker, Key, markdown
 

@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from .rotation import turned
+from ..rotation import turned
+from .common import vector3
 
 __all__ = ["MeshWall", "read_mesh"]
 
@@ -46,20 +47,13 @@ FLAT_SINE = 1e-7
 MAX_ENTRIES = 20_000_000
 
 
-def _vector(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"mesh {name} = {np.asarray(value).tolist()!r} must be a finite 3-vector")
-    return arr
-
-
 def read_mesh(source, scale: float = 1.0, offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, str]:
     """(vertices (m), faces, name) of an STL file (path) or of a (vertices, faces) pair:
     vertices (n, 3) times ``scale``, plus ``offset`` (m); faces (m, 3) vertex indices."""
     scale = float(scale)
     if not (math.isfinite(scale) and scale > 0.0):
         raise ValueError(f"mesh scale = {scale!r} is out of range: it must be finite and > 0")
-    shift = _vector("offset", offset)
+    shift = vector3("mesh", "offset", offset)
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
         name = path.name
@@ -156,8 +150,9 @@ class MeshWall:
         if not len(good):
             raise ValueError(f"mesh '{name}' has no non-degenerate triangles")
         report = {"degenerate_dropped": len(degenerate), "duplicates_dropped": len(duplicate)}
-        wall = cls(vertices, faces[good], int(material), _vector("velocity", velocity),
-                   _vector("angular_velocity", angular_velocity), _vector("origin", origin), merge_angle, name,
+        wall = cls(vertices, faces[good], int(material), vector3("mesh", "velocity", velocity),
+                   vector3("mesh", "angular_velocity", angular_velocity), vector3("mesh", "origin", origin),
+                   merge_angle, name,
                    report)  # fmt: skip
         return wall
 

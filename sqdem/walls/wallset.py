@@ -1,167 +1,34 @@
-"""Walls: rigid plane walls, infinite or bounded, moving at constant velocity; cylinders
-(drums and posts), optionally rotating about their axis; triangle meshes (sqdem.mesh,
-contact: sqdem.contact.triangle), translating and turning.
-
-A plane wall is a point p (m, at t = 0), a unit normal n pointing into the particles'
-side, a material, a velocity u (m/s) and an angular velocity w (rad/s) about an origin o
-(m, at t = 0; it moves with the wall): at time t it is the plane through
-o + u t + R(t) (p - o) with normal R(t) n, R(t) the rotation by |w| t about w, and its
-surface moves at u + w x (x - o - u t). A
-particle touches it where its support point in -n lies behind the plane (sqdem.contact.
-detect.plane_contact); the overlap is that depth. A *bounded* wall acts only where the
-contact point lies inside an axis-aligned world box (m, at t = 0, moving with the wall),
-for example the four pieces of a floor around a hopper's outlet. Its rim is not a contact
-of its own: a particle whose contact point passes the bound stops feeling the wall (use a
-triangle mesh, where the rim is made of edges, when that matters).
-
-A cylinder wall is an axis (a point a and a unit direction d), a radius R and a side:
-particles inside it (a drum) or outside (a post), optionally only where the contact
-point's axial coordinate (x - a).d lies in a range; it may turn about its axis at an
-angular velocity (rad/s; right-handed about d: counter-clockwise seen from its tip), which moves its
-surface at omega d x (x - a) (sqdem.contact.detect.cylinder_contact).
-
-Contact state (tangential spring, held radius) is carried from step to step by the key
-(particle id, wall index); a particle touching a mesh at several places has several
-contacts of one key, told apart by their normals (contact.history.match_wall_contacts).
-The loads on each wall (force, and torque about its reference point: a plane's point, a
-cylinder's axis point, a mesh's origin) are summed every step (:attr:`WallSet.loads`).
-"""
+"""WallSet: the walls of a simulation, their per-step contact detection, the contacts'
+state carried between steps and the loads on each wall (see sqdem.walls)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contact import models
-from .contact.detect import detect_cylinders, detect_planes
-from .contact.history import match_wall_contacts
-from .contact.triangle import detect_mesh
+from ..contact.history import match_wall_contacts
+from ..contact.loops import (
+    MOTION_ANGULAR_VELOCITY,
+    MOTION_CENTRE,
+    MOTION_CURVATURE,
+    MOTION_TORQUE_POINT,
+    MOTION_VELOCITY,
+    MOTION_WIDTH,
+    StepContext,
+    WallContacts,
+    wall_forces,
+)
+from .cylinder import CylinderWall, detect_cylinders
 from .mesh import MeshWall
-from .rotation import turned
-
-__all__ = ["PlaneWall", "CylinderWall", "MeshWall", "WallSet"]
+from .plane import PlaneWall, detect_planes
+from .triangle import detect_mesh
 
 _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
     "ids": np.empty(0, dtype=np.int64), "rows": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64),
     "overlap": np.empty(0), "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
 }  # fmt: skip
 
-
-def _vector(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"wall {name} = {np.asarray(value).tolist()!r} must be a finite 3-vector")
-    return arr
-
-
-_IDENTITY = np.eye(3)
-
-
-@dataclass(frozen=True)
-class PlaneWall:
-    """A plane wall; see the module docstring. ``bounds`` = (lo, hi) world box (m) at
-    t = 0, or None for an infinite plane."""
-
-    point: np.ndarray
-    normal: np.ndarray
-    material: int
-    velocity: np.ndarray
-    bounds: tuple[np.ndarray, np.ndarray] | None = None
-    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
-
-    @property
-    def limited(self) -> bool:
-        """Whether the wall acts only within bounds."""
-        return self.bounds is not None
-
-    def acts_at(self, points: np.ndarray, time: float) -> np.ndarray:
-        """Whether the wall acts at each contact point (m) at ``time``: inside its bounds,
-        tested in its frame at t = 0."""
-        rot, centre = self.at(time)[2], self.origin + self.velocity * time
-        p0 = self.origin + (points - centre) @ rot
-        return np.all((p0 >= self.bounds[0]) & (p0 <= self.bounds[1]), axis=1)
-
-    def rotation(self, time: float) -> np.ndarray:
-        """R(t): the rotation (3 x 3) by |w| t about w (Rodrigues)."""
-        return turned(self.angular_velocity, time)
-
-    def at(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(point (m), unit normal, rotation R(t)) of the plane at ``time`` (s)."""
-        if not self.angular_velocity.any():  # (most walls: no matrix work)
-            return self.point + self.velocity * time, self.normal, _IDENTITY
-        rot = self.rotation(time)
-        centre = self.origin + self.velocity * time
-        return centre + rot @ (self.point - self.origin), rot @ self.normal, rot
-
-    @classmethod
-    def make(cls, point, normal, material: int, velocity=(0.0, 0.0, 0.0), bounds=None, angular_velocity=(0.0, 0.0, 0.0),
-             origin=None) -> PlaneWall:  # fmt: skip
-        """Validated wall: finite 3-vectors, a non-zero normal (normalised), bounds a pair
-        of 3-vectors with lo <= hi (an axis may be unbounded: -inf/inf); origin defaults to
-        the point."""
-        p, n, u = _vector("point", point), _vector("normal", normal), _vector("velocity", velocity)
-        w = _vector("angular_velocity", angular_velocity)
-        o = p.copy() if origin is None else _vector("origin", origin)
-        if not np.linalg.norm(n) > 0.0:
-            raise ValueError("wall normal = [0.0, 0.0, 0.0] must be non-zero")
-        box = None
-        if bounds is not None:
-            try:
-                lo, hi = (np.asarray(b, dtype=float) for b in bounds)
-            except (TypeError, ValueError):
-                raise ValueError(f"wall bounds = {bounds!r} must be ((x0, y0, z0), (x1, y1, z1))") from None
-            if lo.shape != (3,) or hi.shape != (3,) or np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
-                raise ValueError(f"wall bounds = {bounds!r} must be ((x0, y0, z0), (x1, y1, z1)) with x0 <= x1, ...")
-            box = (lo, hi)
-        return cls(p, n / np.linalg.norm(n), int(material), u, box, w, o)
-
-
-@dataclass(frozen=True)
-class CylinderWall:
-    """A cylinder wall; see the module docstring. ``axial`` = (t0, t1) m along the axis
-    from ``point`` where it acts, or None (infinite)."""
-
-    point: np.ndarray
-    axis: np.ndarray
-    radius: float
-    inside: bool
-    material: int
-    angular_velocity: float = 0.0
-    axial: tuple[float, float] | None = None
-
-    @classmethod
-    def make(cls, point, axis, radius: float, inside: bool, material: int, angular_velocity: float = 0.0,
-             axial=None) -> CylinderWall:  # fmt: skip
-        """Validated cylinder: finite vectors, a non-zero axis (normalised), radius > 0,
-        axial = (t0, t1) with t0 < t1 (or None)."""
-        p, d = _vector("point", point), _vector("axis", axis)
-        if not np.linalg.norm(d) > 0.0:
-            raise ValueError("cylinder axis = [0.0, 0.0, 0.0] must be non-zero")
-        radius, omega = float(radius), float(angular_velocity)
-        if not (np.isfinite(radius) and radius > 0.0):
-            raise ValueError(f"cylinder radius = {radius!r} is out of range: it must be finite and > 0 (m)")
-        if not np.isfinite(omega):
-            raise ValueError(f"cylinder angular_velocity = {omega!r} must be finite (rad/s)")
-        span = None
-        if axial is not None:
-            t0, t1 = (float(v) for v in axial)
-            if not t0 < t1:
-                raise ValueError(f"cylinder axial = {tuple(axial)!r} must be (t0, t1) with t0 < t1 (m along the axis)")
-            span = (t0, t1)
-        return cls(p, d / np.linalg.norm(d), radius, bool(inside), int(material), omega, span)
-
-    @property
-    def limited(self) -> bool:
-        """Whether the cylinder acts only over an axial range."""
-        return self.axial is not None
-
-    def acts_at(self, points: np.ndarray, time: float) -> np.ndarray:
-        """Whether the cylinder acts at each contact point (m): within its axial range."""
-        t = (points - self.point) @ self.axis
-        return (t >= self.axial[0]) & (t <= self.axial[1])
 
 
 class WallSet:
@@ -187,14 +54,15 @@ class WallSet:
         self.walls.append(wall)
         return len(self.walls) - 1
 
-    def apply(self, store, time: float, common: tuple, law: tuple, spring_dt: float, step: int,
+    def apply(self, store, time: float, bodies, law, table, spring_dt: float, step: int, radius_mode: int,
               reach: float) -> tuple[int, int]:  # fmt: skip
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
-        forces and torques to the store; sum each wall's loads. ``common`` and ``law`` are
-        the per-particle arrays and the contact law's tables of models.apply_wall_forces;
-        ``step`` staggers the radius checks (models._radius_due); ``reach`` (m) is the
-        largest particle kind's bounding-box corner radius (the meshes' bins).
-        Returns (contacts, held radii refreshed)."""
+        forces and torques to the store; sum each wall's loads. ``bodies`` are the
+        per-particle arrays (contact.loops.Bodies), ``law`` and ``table`` the contact law
+        and its material table, ``spring_dt`` (s) the springs' time step, ``step`` staggers
+        the radius checks (contact.radius.radius_due), ``radius_mode`` the contact radius's
+        (contact.radius); ``reach`` (m) is the largest particle kind's bounding-box corner
+        radius (the meshes' bins). Returns (contacts, held radii refreshed)."""
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
         cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
@@ -241,13 +109,11 @@ class WallSet:
             state[hit] = self._state[src[hit]]
         force = np.empty(len(particle))
         overlap, point = record[:, 0], record[:, 4:7]
-        motion = self._motion(time, placed)
         wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
+        contacts = WallContacts(particle, wall, overlap, normal, point, self._motion(time, placed), wall_material)
         loads = np.zeros((m, 6))
-        refreshes = models.apply_wall_forces(
-            particle, wall, overlap, normal, point, *common, motion, wall_material, *law, state, spring_dt, step,
-            keys, store.full("f"), store.full("torque"), force, loads,
-        )  # fmt: skip
+        refreshes = wall_forces(law)(contacts, bodies, table, StepContext(spring_dt, step, keys, radius_mode), state,
+                                     store.full("f"), store.full("torque"), force, loads)  # fmt: skip
         self._keys, self._state, self._normals = keys, state, normal
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
@@ -255,7 +121,7 @@ class WallSet:
         return len(particle), refreshes
 
     def _mesh_arguments(self, k: int, time: float, reach: float) -> tuple:
-        """The arguments of contact.triangle.detect_mesh for mesh wall k at ``time``, its
+        """The arguments of walls.triangle.detect_mesh for mesh wall k at ``time``, its
         features binned for particles of bounding-box corner radius up to ``reach`` (m)."""
         mesh = self.walls[k]
         vertices, normals = mesh.placed(time)
@@ -270,19 +136,21 @@ class WallSet:
                          for w in self.walls])  # fmt: skip
 
     def _motion(self, time: float, placed: dict) -> np.ndarray:
-        """Per wall at ``time``: velocity, angular velocity, the point it turns about, its
-        curvature (1/m) and its torque's reference point, as models.apply_wall_forces takes them."""
-        motion = np.zeros((len(self.walls), 13))
+        """Per wall at ``time``: its motion record (contact.loops.MOTION_*): velocity, angular
+        velocity, the point it turns about, its curvature (1/m) and its torque's reference point."""
+        motion = np.zeros((len(self.walls), MOTION_WIDTH))
+        u, w_, c, k, t = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY, MOTION_CENTRE, MOTION_CURVATURE, MOTION_TORQUE_POINT
         for w, wl in enumerate(self.walls):
+            row = motion[w]
             if isinstance(wl, PlaneWall):
-                motion[w] = [*wl.velocity, *wl.angular_velocity, *(wl.origin + wl.velocity * time), 0.0,
-                             *placed[w][0]]  # fmt: skip
+                row[u:u + 3], row[w_:w_ + 3] = wl.velocity, wl.angular_velocity
+                row[c:c + 3], row[t:t + 3] = wl.origin + wl.velocity * time, placed[w][0]
             elif isinstance(wl, MeshWall):
-                centre = wl.centre(time)
-                motion[w] = [*wl.velocity, *wl.angular_velocity, *centre, 0.0, *centre]
+                row[u:u + 3], row[w_:w_ + 3] = wl.velocity, wl.angular_velocity
+                row[c:c + 3] = row[t:t + 3] = wl.centre(time)
             else:
-                curvature = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
-                motion[w] = [0.0, 0.0, 0.0, *(wl.angular_velocity * wl.axis), *wl.point, curvature, *wl.point]
+                row[w_:w_ + 3], row[c:c + 3], row[t:t + 3] = wl.angular_velocity * wl.axis, wl.point, wl.point
+                row[k] = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
         return motion
 
     def definitions(self) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Superquadric-triangle-mesh contact (walls made of triangles: sqdem.mesh).
+"""Superquadric-triangle-mesh contact (walls made of triangles: sqdem.walls.mesh).
 
 The mesh is the surface of a rigid solid, seen from either side: each face is two-sided
 (the particle's centre picks the side). Its features are the faces, the *active* edges
@@ -41,10 +41,11 @@ import math
 import numpy as np
 from numba import njit
 
-from ..mesh import point_triangle_sq, table_slot
-from ..rotation import rotate_inverse_scalar, rotate_scalar
-from ..shape import inside_outside_scalar, support_point_scalar
-from .detect import TOUCHING, WARM_NONE, _fill, superquadric_pair
+from ..contact.narrow import TOUCHING, WARM_NONE, fill_record, superquadric_pair
+from ..contact.support import support_world
+from ..rotation import rotate_inverse_scalar
+from ..shape import inside_outside_scalar
+from .mesh import point_triangle_sq, table_slot
 
 #: barycentric tolerance of "inside the triangle", and of "over the segment" (fraction of the edge)
 FACE_TOLERANCE = 1e-9
@@ -63,16 +64,6 @@ MAX_CANDIDATES = 64
 POINT_RADIUS = 1e-7
 
 KIND_FACE, KIND_EDGE, KIND_VERTEX = 0, 1, 2
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _support_world(q, s, mx, my, mz):
-    """The particle's support point along the world direction -m (offset from its centre,
-    world) and h(-m) (m)."""
-    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], -mx, -my, -mz)
-    sx, sy, sz, h = support_point_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4])
-    px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
-    return px, py, pz, h
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -98,7 +89,7 @@ def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
     if cache[7] > 0.0 and abs(mx - cache[0]) + abs(my - cache[1]) + abs(mz - cache[2]) < 1e-14:
         px, py, pz, h = cache[3], cache[4], cache[5], cache[6]
     else:
-        px, py, pz, h = _support_world(q, s, mx, my, mz)
+        px, py, pz, h = support_world(q, s, -mx, -my, -mz)
         cache[0], cache[1], cache[2], cache[3], cache[4], cache[5], cache[6], cache[7] = mx, my, mz, px, py, pz, h, 1.0
     overlap = h - dist
     if overlap <= 0.0 or dist < 0.5 * h:
@@ -119,7 +110,7 @@ def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
     if beta < -FACE_TOLERANCE or gamma < -FACE_TOLERANCE or beta + gamma > 1.0 + FACE_TOLERANCE:
         return False
     # the deepest point P = c + p, and P + overlap m on the wall
-    _fill(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
+    fill_record(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
     return True
 
 
@@ -128,7 +119,7 @@ def _arc_value(c, q, s, a, m0, t, phi):
     """g(m) = h(-m) - (c - A).m at m = cos(phi) m0 + sin(phi) t, with the support offset."""
     cp, sp = math.cos(phi), math.sin(phi)
     mx, my, mz = cp * m0[0] + sp * t[0], cp * m0[1] + sp * t[1], cp * m0[2] + sp * t[2]
-    px, py, pz, h = _support_world(q, s, mx, my, mz)
+    px, py, pz, h = support_world(q, s, -mx, -my, -mz)
     return h - (c[0] - a[0]) * mx - (c[1] - a[1]) * my - (c[2] - a[2]) * mz, px, py, pz, mx, my, mz
 
 
@@ -231,7 +222,7 @@ def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, ri
     if along < -FACE_TOLERANCE * length or along > (1.0 + FACE_TOLERANCE) * length:
         return False
     # the deepest point P = c + p, and P + overlap m on the wall
-    _fill(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
+    fill_record(out, overlap, -mx, -my, -mz, c, px, py, pz, px + overlap * mx, py + overlap * my, pz + overlap * mz)
     return True
 
 
@@ -263,7 +254,7 @@ def vertex_contact(c, q, s, reach, vertices, iv, neighbours, first, last, scratc
         if -(wx * nx + wy * ny + wz * nz) > CONE_TOLERANCE * math.sqrt(wx * wx + wy * wy + wz * wz):
             return False
     # the particle's deepest point is v + overlap n, the wall's v
-    _fill(out, overlap, nx, ny, nz, c, v[0] + overlap * nx - c[0], v[1] + overlap * ny - c[1],
+    fill_record(out, overlap, nx, ny, nz, c, v[0] + overlap * nx - c[0], v[1] + overlap * ny - c[1],
           v[2] + overlap * nz - c[2], v[0] - c[0], v[1] - c[1], v[2] - c[2])  # fmt: skip
     return True
 

@@ -1,0 +1,57 @@
+"""Contact laws as plug-in evaluators (DESIGN.md §8).
+
+A contact law is composed of four parts, each one module of this package holding its
+parameters (how a pair of materials mixes them, calibrations such as the restitution's
+damping coefficient) and one jitted scalar function:
+
+* a **normal** law (``hertz``, ``hooke``): the repulsive normal force of the overlap and
+  its rate, and the tangential stiffness scale and damping factor that go with it;
+* a **tangential** law (``mindlin``): the tangential spring with damping and Coulomb's
+  limit, its per-contact state the spring;
+* a **rolling** law (``rolling``: LIGGGHTS' constant directional torque, or ``off``);
+* a **cohesion** law (``off``).
+
+:func:`compose` builds from them one jitted ``evaluate(geometry, motion, params, state,
+row, dt)`` of a single contact; ``sqdem.contact.loops`` builds the pair and wall loops
+generic over it (a kernel factory: each combination is compiled, and cached on disk,
+once). The records a law sees are named:
+
+* :class:`Geometry`: overlap (m), unit normal (i -> j; particle -> wall), effective
+  radius R* (m), effective mass m* (kg);
+* :class:`Motion`: velocity of j's contact point relative to i's (m/s) and the relative
+  angular velocity omega_i - omega_j (rad/s; a wall's for j);
+* :class:`PairParams`: the mixed parameters of the two materials, one row of the material
+  table (sqdem.materials.MaterialTable), a column per field;
+* the per-contact state: a row of ``state`` with the columns STATE_SPRING (3, m) and
+  STATE_RADIUS (the held effective radius, m), zeroed when the contact ends.
+
+Adding a law: write its module (its ``pair_parameters`` and its jitted function), add its
+parameters to PairParams and to sqdem.Material if they are material properties, and
+register it in the dictionary of its part below (and in the case-file schema).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+from . import hertz, hooke, mindlin, off, rolling
+
+#: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
+STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
+STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
+STATE_WIDTH = 4
+
+Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff"])
+Motion = namedtuple("Motion", ["vx", "vy", "vz", "wx", "wy", "wz"])
+#: the fields of a material pair's parameters, in the order of the material table's columns
+PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity"])
+
+NORMAL_LAWS = {"hertz": hertz, "hooke": hooke}
+TANGENTIAL_LAWS = {"mindlin": mindlin}
+ROLLING_LAWS = {"off": off, "cdt": rolling}
+COHESION_LAWS = {"off": off}
+
+from .compose import ContactLaw, LawSettings, pair_params  # noqa: E402  (needs the records above)
+
+__all__ = ["ContactLaw", "LawSettings", "Geometry", "Motion", "PairParams", "pair_params", "NORMAL_LAWS",
+           "TANGENTIAL_LAWS", "ROLLING_LAWS", "COHESION_LAWS", "STATE_SPRING", "STATE_RADIUS", "STATE_WIDTH"]

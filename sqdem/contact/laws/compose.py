@@ -1,0 +1,118 @@
+"""Composing a contact law from its parts, and the records it reads."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+from numba import njit
+
+from ..._jit import specialise
+from . import COHESION_LAWS, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, PairParams
+
+
+@dataclass(frozen=True)
+class LawSettings:
+    """Simulation-wide settings the parts' parameters depend on: the damping mode
+    ("calibrated" or "liggghts") and the Hooke law's characteristic impact speed (m/s)."""
+
+    damping: str = "calibrated"
+    hooke_velocity: float = 1.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def pair_params(table, a, b):
+    """The PairParams of materials a and b from a material table (len(PairParams._fields), m, m)."""
+    return PairParams(table[0, a, b], table[1, a, b], table[2, a, b], table[3, a, b], table[4, a, b], table[5, a, b])
+
+
+def _normal_force(geometry, overlap_rate, params):  # placeholders of _evaluate, bound by ContactLaw.evaluate
+    raise NotImplementedError
+
+
+_cohesion_force = _tangential_force = _rolling_torque = _normal_force
+
+
+def _evaluate(geometry, motion, params, state, row, dt):
+    """One contact: (force on j (N), couple on j (N m), normal force (N; < 0 attractive)).
+    The force on i is minus that, and its couple minus the couple; the lever arms' torques
+    are the loop's."""
+    nx, ny, nz = geometry.nx, geometry.ny, geometry.nz
+    vn = motion.vx * nx + motion.vy * ny + motion.vz * nz
+    repulsion, scale, damping_factor = _normal_force(geometry, -vn, params)
+    fn = repulsion - _cohesion_force(geometry, params)
+    ftx, fty, ftz = _tangential_force(geometry, motion, vn, repulsion, scale, damping_factor, params, state, row, dt)
+    mx, my, mz = _rolling_torque(motion, repulsion, geometry.r_eff, params)
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, fn
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """A contact law: the names of its four parts (see sqdem.contact.laws)."""
+
+    normal: str = "hertz"
+    tangential: str = "mindlin"
+    rolling: str = "off"
+    cohesion: str = "off"
+
+    def __post_init__(self) -> None:
+        for part, registry in self._registries().items():
+            if getattr(self, part) not in registry:
+                raise ValueError(f"{part} law = {getattr(self, part)!r} is not one of {sorted(registry)}")
+
+    @staticmethod
+    def _registries() -> dict:
+        return {"normal": NORMAL_LAWS, "tangential": TANGENTIAL_LAWS, "rolling": ROLLING_LAWS,
+                "cohesion": COHESION_LAWS}  # fmt: skip
+
+    @property
+    def name(self) -> str:
+        """e.g. "hertz_mindlin_off_off"."""
+        return "_".join((self.normal, self.tangential, self.rolling, self.cohesion))
+
+    @property
+    def tag(self) -> str:
+        """The compiled kernels' tag: the name and a digest of the parts' and the loops'
+        sources. Numba's disk cache checks only the source file of the function compiled,
+        so a kernel specialised on a law whose module changed would otherwise load stale
+        machine code."""
+        return f"{self.name}_{_source_digest(self.parts)}"
+
+    @property
+    def parts(self) -> tuple:
+        """The parts' modules: normal, tangential, rolling, cohesion."""
+        return tuple(registry[getattr(self, part)] for part, registry in self._registries().items())
+
+    def pair_parameters(self, a, b, pair_property, settings: LawSettings) -> dict[str, float]:
+        """Every part's parameters of materials a and b (``pair_property(name)``: the pair's mixed
+        or overridden restitution, friction, ...)."""
+        out: dict[str, float] = {}
+        for part in self.parts:
+            out.update(part.pair_parameters(a, b, pair_property, settings))
+        return out
+
+    @property
+    def evaluate(self):
+        """The jitted evaluator of one contact (see _evaluate; compiled once per law)."""
+        return _compiled_evaluate(self)
+
+
+@cache
+def _source_digest(parts: tuple) -> str:
+    from .. import loops, radius
+
+    digest = hashlib.sha1()
+    for module in (*parts, sys.modules[__name__], loops, radius):
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()[:10]
+
+
+@cache
+def _compiled_evaluate(law: ContactLaw):
+    normal, tangential, rolling, cohesion = law.parts
+    return specialise(_evaluate, law.tag, inline="always", _normal_force=normal.force,
+                      _tangential_force=tangential.force, _rolling_torque=rolling.torque,
+                      _cohesion_force=cohesion.force)  # fmt: skip

@@ -1,0 +1,220 @@
+"""The contact force loops, generic over the contact law (sqdem.contact.laws): the pair
+loop (in parallel, each contact writing only its own row, then gathered per particle in
+pair order, so results do not depend on the thread count) and the wall loop (serial: it
+sums each wall's loads).
+
+Each loop is a kernel factory: ``pair_forces(law)`` and ``wall_forces(law)`` return the
+loop compiled with ``law.evaluate`` bound in (sqdem._jit.specialise), once per law. The
+kernels take named bundles, not long positional lists: :class:`Bodies` (the per-row
+particle arrays), :class:`PairContacts` / :class:`WallContacts` (this step's contacts),
+the material table (sqdem.materials.MaterialTable.table, read as laws.PairParams) and
+:class:`StepContext`. Conventions (DESIGN.md §3): normal n from i to j (particle to wall),
+the force on i is minus the force on j, torques use the lever arm from each centre to the
+one contact point, so every pair conserves linear and angular momentum to round-off.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+from functools import cache
+
+from numba import njit, prange
+
+from .._jit import Kernel, kernel, specialise
+from .laws import STATE_RADIUS, Geometry, Motion, pair_params
+from .radius import held_radius, radius_due, row_radius, wall_radius
+
+#: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
+#: velocity u (m/s), the angular velocity w (rad/s), the point c it turns about (m), its curvature
+#: (1/m: 0 flat, +1/R convex, -1/R concave) and the reference point of its torque (m)
+MOTION_VELOCITY = 0
+MOTION_ANGULAR_VELOCITY = 3
+MOTION_CENTRE = 6
+MOTION_CURVATURE = 9
+MOTION_TORQUE_POINT = 10
+MOTION_WIDTH = 13
+
+
+#: per-row particle arrays (locals then ghosts): centres (m), velocities (m/s), angular
+#: velocities (rad/s, world), orientations, semi-axes (m), blockiness, masses (kg),
+#: volume-equivalent radii (m), material indices
+Bodies = namedtuple("Bodies", ["x", "v", "omega", "q", "semi_axes", "blockiness", "mass", "r_volume", "material"])
+#: this step's touching pairs: rows i and j, index of the pair in the pair list (its state
+#: row), overlap (m), normal (i -> j), contact point (m)
+PairContacts = namedtuple("PairContacts", ["rows_i", "rows_j", "pair", "overlap", "normal", "point"])
+#: this step's wall contacts: particle rows, wall indices, overlap (m), normal (particle ->
+#: wall), point (m); each wall's motion record (MOTION_*) and material index
+WallContacts = namedtuple("WallContacts", ["particle", "wall", "overlap", "normal", "point", "motion", "material"])
+#: the spring's time step dt (s; 0 for the forces of the current state), the step (staggers
+#: the radius checks), each contact's key (contact.history.pair_keys) and the radius mode
+StepContext = namedtuple("StepContext", ["dt", "step", "keys", "radius_mode"])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _point_velocity(v, omega, i, ax, ay, az):
+    """Velocity (m/s) of the material point at lever arm a of row i: v + omega x a."""
+    return (v[i, 0] + omega[i, 1] * az - omega[i, 2] * ay,
+            v[i, 1] + omega[i, 2] * ax - omega[i, 0] * az,
+            v[i, 2] + omega[i, 0] * ay - omega[i, 1] * ax)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shape(b, i):
+    """Row i's shape (a, b, c, e1, e2) as a tuple."""
+    return (b.semi_axes[i, 0], b.semi_axes[i, 1], b.semi_axes[i, 2], b.blockiness[i, 0], b.blockiness[i, 1])
+
+
+def evaluate(geometry, motion, params, state, row, dt):  # placeholder, bound by pair_forces / wall_forces
+    raise NotImplementedError
+
+
+def _one_contact(k, c, b, table, ctx, state):
+    """Pair contact k: (force on j (N), torque on i, torque on j (N m), normal force (N),
+    1 if the held radius was refreshed). Updates the contact's state row."""
+    i = c.rows_i[k]
+    j = c.rows_j[k]
+    nx, ny, nz = c.normal[k, 0], c.normal[k, 1], c.normal[k, 2]
+    x, v, omega = b.x, b.v, b.omega
+    aix, aiy, aiz = c.point[k, 0] - x[i, 0], c.point[k, 1] - x[i, 1], c.point[k, 2] - x[i, 2]
+    ajx, ajy, ajz = c.point[k, 0] - x[j, 0], c.point[k, 1] - x[j, 1], c.point[k, 2] - x[j, 2]
+    vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+    vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
+    row = c.pair[k]
+    r_eff, refresh = state[row, STATE_RADIUS], 0
+    if radius_due(state, row, ctx.step, ctx.keys):
+        ri = row_radius(b.q, i, _shape(b, i), nx, ny, nz, b.r_volume, ctx.radius_mode)
+        rj = row_radius(b.q, j, _shape(b, j), -nx, -ny, -nz, b.r_volume, ctx.radius_mode)
+        r_eff, refresh = held_radius(state, row, ri * rj / (ri + rj))
+    mi, mj = b.mass[i], b.mass[j]
+    geometry = Geometry(c.overlap[k], nx, ny, nz, r_eff, mi * mj / (mi + mj))
+    motion = Motion(vjx - vix, vjy - viy, vjz - viz, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
+                    omega[i, 2] - omega[j, 2])  # fmt: skip
+    params = pair_params(table, b.material[i], b.material[j])
+    fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
+    return (fx, fy, fz, -(aiy * fz - aiz * fy) - mx, -(aiz * fx - aix * fz) - my, -(aix * fy - aiy * fx) - mz,
+            ajy * fz - ajz * fy + mx, ajz * fx - ajx * fz + my, ajx * fy - ajy * fx + mz, fn, refresh)  # fmt: skip
+
+
+def _pair_forces(contacts, bodies, table, ctx, state, buf, force_out, refreshed):
+    """Contact force of each particle-particle contact k (in parallel: each writes only its
+    own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
+    normal force (N); refreshed[k] = 1 where the held radius was refreshed; state rows
+    (laws.STATE_*) by pair. Then gather_forces adds them to the particles."""
+    for k in prange(contacts.rows_i.shape[0]):
+        r = one_contact(k, contacts, bodies, table, ctx, state)
+        row = contacts.pair[k]
+        buf[row, 0] = r[0]
+        buf[row, 1] = r[1]
+        buf[row, 2] = r[2]
+        buf[row, 3] = r[3]
+        buf[row, 4] = r[4]
+        buf[row, 5] = r[5]
+        buf[row, 6] = r[6]
+        buf[row, 7] = r[7]
+        buf[row, 8] = r[8]
+        force_out[k] = r[9]
+        refreshed[k] = r[10]
+
+
+def one_contact(k, c, b, table, ctx, state):  # placeholder, bound by pair_forces
+    raise NotImplementedError
+
+
+@cache
+def pair_forces(law) -> Kernel:
+    """The pair loop of ``law`` (a laws.ContactLaw); call ``pair_forces(law)(n, contacts,
+    bodies, table, ctx, state, buf, force_out, refreshed)``."""
+    one = specialise(_one_contact, law.tag, inline="always", evaluate=law.evaluate)
+    return Kernel(_pair_forces, law.tag, one_contact=one)
+
+
+def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
+    """Add each row's contact forces and torques (buf, per listed pair, see _pair_forces)
+    in ascending pair order: a row is pair k's i (entry 2k: -F) or j (2k + 1: +F)."""
+    for r in prange(n_rows):
+        for e in range(offsets[r], offsets[r + 1]):
+            k = entries[e] >> 1
+            if not touching[k]:
+                continue
+            if entries[e] & 1:
+                f[r, 0] += buf[k, 0]
+                f[r, 1] += buf[k, 1]
+                f[r, 2] += buf[k, 2]
+                torque[r, 0] += buf[k, 6]
+                torque[r, 1] += buf[k, 7]
+                torque[r, 2] += buf[k, 8]
+            else:
+                f[r, 0] -= buf[k, 0]
+                f[r, 1] -= buf[k, 1]
+                f[r, 2] -= buf[k, 2]
+                torque[r, 0] += buf[k, 3]
+                torque[r, 1] += buf[k, 4]
+                torque[r, 2] += buf[k, 5]
+
+
+gather_forces = kernel(_gather_forces)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
+    f[i, 0] += sign * fx
+    f[i, 1] += sign * fy
+    f[i, 2] += sign * fz
+    torque[i, 0] += sign * (ay * fz - az * fy)
+    torque[i, 1] += sign * (az * fx - ax * fz)
+    torque[i, 2] += sign * (ax * fy - ay * fx)
+
+
+def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, loads):
+    """Contact force of each particle-wall contact k (the wall is rigid: j; its surface
+    moves at u + w x (P - c) at the contact point P, from its motion record). The
+    effective radius combines the particle's with the wall's curvature (radius.wall_radius).
+    state[k] is contact k's state (laws.STATE_*); force_out[k] the normal force (N);
+    loads[w] += (force on the wall (N), torque on it about its reference point (N m)).
+    Returns the number of held radii refreshed."""
+    refreshes = 0
+    x, v, omega, motion_rows = bodies.x, bodies.v, bodies.omega, contacts.motion
+    for k in range(contacts.particle.shape[0]):
+        i = contacts.particle[k]
+        w = contacts.wall[k]
+        nx, ny, nz = contacts.normal[k, 0], contacts.normal[k, 1], contacts.normal[k, 2]
+        r_eff, refreshed = state[k, STATE_RADIUS], 0
+        if radius_due(state, k, ctx.step, ctx.keys):
+            r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
+            r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
+        refreshes += refreshed
+        px, py, pz = contacts.point[k, 0], contacts.point[k, 1], contacts.point[k, 2]
+        aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
+        vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+        u, a, c = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY, MOTION_CENTRE
+        wm = motion_rows[w]
+        cx, cy, cz = px - wm[c], py - wm[c + 1], pz - wm[c + 2]  # the wall's surface velocity there: u + w x (P - c)
+        uwx = wm[u] + wm[a + 1] * cz - wm[a + 2] * cy
+        uwy = wm[u + 1] + wm[a + 2] * cx - wm[a] * cz
+        uwz = wm[u + 2] + wm[a] * cy - wm[a + 1] * cx
+        geometry = Geometry(contacts.overlap[k], nx, ny, nz, r_eff, bodies.mass[i])
+        motion = Motion(uwx - vix, uwy - viy, uwz - viz, omega[i, 0] - wm[a], omega[i, 1] - wm[a + 1],
+                        omega[i, 2] - wm[a + 2])  # fmt: skip
+        params = pair_params(table, bodies.material[i], contacts.material[w])
+        fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
+        force_out[k] = fn
+        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+        torque[i, 0] -= mx
+        torque[i, 1] -= my
+        torque[i, 2] -= mz
+        t = MOTION_TORQUE_POINT
+        rx, ry, rz = px - wm[t], py - wm[t + 1], pz - wm[t + 2]
+        loads[w, 0] += fx
+        loads[w, 1] += fy
+        loads[w, 2] += fz
+        loads[w, 3] += ry * fz - rz * fy + mx
+        loads[w, 4] += rz * fx - rx * fz + my
+        loads[w, 5] += rx * fy - ry * fx + mz
+    return refreshes
+
+
+@cache
+def wall_forces(law):
+    """The wall loop of ``law``; call ``wall_forces(law)(contacts, bodies, table, ctx, state,
+    f, torque, force_out, loads)``."""
+    return specialise(_wall_forces, law.tag, evaluate=law.evaluate)

@@ -1,0 +1,460 @@
+"""Narrow phase: the superquadric-superquadric contact solver.
+
+Contact definition (DESIGN.md §3, §6). The overlap is the penetration depth, the
+smallest translation that separates the two bodies. With support functions h_i, h_j
+(world frame, about each centre) and d = x_j - x_i,
+
+    g(n) = h_i(n) + h_j(-n) - n . d        (the overlap of the two bodies along n)
+
+and the penetration depth is min over unit n of g(n): positive when the bodies overlap,
+minus the distance when they are apart. The minimiser is the contact normal (unit,
+i -> j); the support points P_i = x_i + grad h_i(n), P_j = x_j + grad h_j(-n) are the
+deepest points of each body in the other, P_i - P_j = overlap * normal, and the contact
+point is their midpoint.
+
+Solver, per pair: Newton's method on the unit sphere with the analytic Hessian of the
+support functions, a backtracking (Armijo) line search and a step limit, warm-started
+from the previous step's normal of the same pair, or, on a cold start, from the best of
+the centre line and the 15 separating axes of the two oriented bounding boxes. Any
+direction with g < 0 is a certificate of separation and ends the search. Where Newton
+does not converge within its budget, a fallback pattern search in the tangent plane
+(8 directions, halving step; it needs no derivatives and so copes with the near-kinks
+of g at the face normals of blocky shapes) finishes the job from the best point found;
+both outcomes are counted (``sqdem.contact.pairloop.FLAG_*``).
+
+Spheres take an exact path: overlap = r_i + r_j - |d|.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from .obb import least_overlap_axis, obb_axes_overlap
+from .support import body_eval, body_hessian_forms, compass, gap, is_sphere, normalized, solve_tangent, tangent_basis
+
+# status codes
+APART = 0
+TOUCHING = 1
+SEPARATED = 2  # apart, and out[1:4] holds a direction that separates the two (g < 0)
+
+# kinds of warm start
+WARM_NONE = 0
+WARM_NORMAL = 1  # last step's contact normal
+WARM_SEPARATING = 2  # last step's separating direction
+
+NEWTON_MAX_ITER = 50
+FALLBACK_MIN_STEP = 1e-13  # rad
+STEP_TOL = 1e-12  # rad: converged when a Newton step is this small
+GRAD_TOL = 1e-13  # relative to the pair's size: tangential gradient |(P_i - P_j)_t|
+MAX_STEP = 0.5  # rad, Newton step limit
+VALUE_TOL = 1e-14  # relative to the pair's size: a predicted decrease of g this small is round-off
+ANGLE_TOL = 1e-8  # rad: ... together with a Newton step this small means converged
+#: Armijo's sufficient-decrease factor of the line searches (Nocedal & Wright, 2006, 3.1)
+ARMIJO = 1e-4
+#: the fallback pattern search gives up after this many evaluations of g (never reached in tests)
+FALLBACK_MAX_EVALS = 20000
+#: the backtracking line search stops when the step is below this (rad, round-off of a unit vector)
+MIN_LINE_STEP = 1e-16
+#: _probe looks around n at PROBE_LEVELS angles (rad), from PROBE_FIRST_STEP down by PROBE_STEP_FACTOR each:
+#: from well above the Newton tolerance down to near round-off
+PROBE_FIRST_STEP = 1e-3
+PROBE_STEP_FACTOR = 1e-2
+PROBE_LEVELS = 3
+
+
+@njit(cache=True, error_model="numpy")
+def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
+    """Look for a lower g in 8 tangent directions at 1e-3, 1e-5 and 1e-7 rad around n.
+
+    This certifies the minima where Newton stops on a tiny step: at the exact kinks of
+    blocky shapes (face normals) the Hessian is huge and the step tiny even where g still
+    falls, possibly only along a diagonal of the tangent plane. Returns (found, n', g',
+    P_i', P_j') with the first lower point found (Newton resumes from it)."""
+    e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+    c = math.sqrt(0.5)
+    eps = PROBE_FIRST_STEP
+    for _ in range(PROBE_LEVELS):
+        for k in range(8):
+            w1, w2 = compass(k, c)
+            tx, ty, tz = normalized(nx + eps * (w1 * e1x + w2 * e2x), ny + eps * (w1 * e1y + w2 * e2y),
+                                     nz + eps * (w1 * e1z + w2 * e2z))  # fmt: skip
+            r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] < g - VALUE_TOL * scale:
+                return True, tx, ty, tz, r[0], r[1], r[2], r[3], r[4], r[5], r[6]
+        eps *= PROBE_STEP_FACTOR
+    return False, nx, ny, nz, g, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, kink_scaled):
+    """Newton step (tangent coordinates) for g on the sphere: the tangent Hessian is
+    T (H_i + H_j) T - g I (the sphere's curvature, since n . grad g = g)."""
+    a11, a12, a22 = body_hessian_forms(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    b11, b12, b22 = body_hessian_forms(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    definite, s1, s2 = solve_tangent(a11 + b11 - g, a12 + b12, a22 + b22 - g, G1, G2)
+    if definite:
+        return s1, s2
+    # not positive definite: steepest descent scaled by the size
+    return -G1 / scale, -G2 / scale
+
+
+@njit(cache=True, error_model="numpy")
+def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
+    """Newton on the sphere from n. Returns (converged, iterations, g, n, P_i, P_j),
+    with converged = 2 when a separating direction was found (g < 0)."""
+    g, pix, piy, piz, pjx, pjy, pjz = gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    return _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx, dy, dz, scale, max_iter)
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
+    """_newton with g and the support points at n already evaluated."""
+    it = 0
+    while it < max_iter:
+        if g < 0.0:
+            return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        it += 1
+        gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
+        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+        G1 = e1x * gx + e1y * gy + e1z * gz
+        G2 = e2x * gx + e2y * gy + e2z * gz
+        if math.sqrt(G1 * G1 + G2 * G2) <= GRAD_TOL * scale:
+            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        # two candidate steps at full length: the true Newton step and the
+        # kink-preconditioned one (exact at the face-normal kinks of blocky shapes); take
+        # the lower if it decreases g enough, else backtrack along the true Newton step
+        s1, s2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, False)
+        if -(G1 * s1 + G2 * s2) <= VALUE_TOL * scale and math.sqrt(s1 * s1 + s2 * s2) <= ANGLE_TOL:
+            # the predicted decrease is at round-off level of g and the step below the
+            # angle tolerance: converged (g itself can no longer confirm a decrease)
+            tx, ty, tz = normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+            r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] <= g + VALUE_TOL * scale:
+                nx, ny, nz = tx, ty, tz
+                g, pix, piy, piz, pjx, pjy, pjz = r
+            return (2 if g < 0.0 else 1), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        blocky = max(si[3], si[4], sj[3], sj[4]) > 2.0
+        if blocky:
+            k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
+        else:  # ellipsoids: no kinks, the preconditioned step is the Newton step
+            k1, k2 = s1, s2
+        best_g = math.inf
+        best_cand = -1
+        for cand in range(2 if blocky else 1):
+            c1, c2 = (s1, s2) if cand == 0 else (k1, k2)
+            clen = math.sqrt(c1 * c1 + c2 * c2)
+            if clen > MAX_STEP:
+                continue
+            tx, ty, tz = normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+            rc = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if (rc[0] <= g + ARMIJO * (G1 * c1 + G2 * c2) or rc[0] < 0.0) and rc[0] < best_g:
+                best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
+                best_cand = cand
+        if best_g < math.inf and best_cand == 1:
+            # the preconditioned step undershoots where the minimum lies off the kink
+            # (it converges like a secant through the kink): extend it while g falls
+            c1, c2 = k1, k2
+            for _ in range(4):
+                c1 *= 2.0
+                c2 *= 2.0
+                clen = math.sqrt(c1 * c1 + c2 * c2)
+                if clen > MAX_STEP:
+                    break
+                tx, ty, tz = normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+                rc = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+                if rc[0] >= best_g:
+                    break
+                best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
+        if best_g < math.inf:
+            nx, ny, nz = bx, by, bz
+            g, pix, piy, piz, pjx, pjy, pjz = r
+            if best_len < STEP_TOL:
+                if g < 0.0:
+                    return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+                if not p[0]:
+                    return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
+            continue
+        slen = math.sqrt(s1 * s1 + s2 * s2)
+        if slen > MAX_STEP:
+            s1 *= MAX_STEP / slen
+            s2 *= MAX_STEP / slen
+            slen = MAX_STEP
+        slope = G1 * s1 + G2 * s2  # directional derivative along the step (< 0)
+        alpha = 1.0
+        accepted = False
+        for _ in range(60):
+            tx = nx + alpha * (s1 * e1x + s2 * e2x)
+            ty = ny + alpha * (s1 * e1y + s2 * e2y)
+            tz = nz + alpha * (s1 * e1z + s2 * e2z)
+            tx, ty, tz = normalized(tx, ty, tz)
+            r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            if r[0] <= g + ARMIJO * alpha * slope or r[0] < 0.0:
+                accepted = True
+                break
+            alpha *= 0.5
+            if alpha * slen < MIN_LINE_STEP:
+                break
+        if accepted:
+            nx, ny, nz = tx, ty, tz
+            g, pix, piy, piz, pjx, pjy, pjz = r
+            if g < 0.0:
+                return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            if alpha * slen >= STEP_TOL:
+                continue
+        # no decrease along the Newton direction, or a tiny step: a minimum at round-off
+        # level, or a near-kink of g (blocky faces) that Newton cannot resolve; the probe
+        # tells which, and Newton resumes from a lower point if it finds one
+        p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
+        if not p[0]:
+            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
+    if g < 0.0:
+        return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+    return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+
+
+@njit(cache=True, error_model="numpy")
+def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
+    """Derivative-free fallback: compass search with 8 tangent directions, a sufficient
+    decrease of ARMIJO step^2 size per move, and halving steps down to FALLBACK_MIN_STEP
+    rad (Kolda, Lewis & Torczon, SIAM Review 45, 385, 2003). Terminates at a local
+    minimum of g to that step (and after at most FALLBACK_MAX_EVALS evaluations)."""
+    g, pix, piy, piz, pjx, pjy, pjz = gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    evals = 1
+    c = math.sqrt(0.5)
+    while step > FALLBACK_MIN_STEP and g >= 0.0 and evals < FALLBACK_MAX_EVALS:
+        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+        improved = False
+        for k in range(8):
+            w1, w2 = compass(k, c)
+            tx, ty, tz = normalized(nx + step * (w1 * e1x + w2 * e2x), ny + step * (w1 * e1y + w2 * e2y),
+                                     nz + step * (w1 * e1z + w2 * e2z))  # fmt: skip
+            r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
+            evals += 1
+            if r[0] < g - ARMIJO * step * step * scale:  # sufficient decrease
+                nx, ny, nz = tx, ty, tz
+                g, pix, piy, piz, pjx, pjy, pjz = r
+                improved = True
+                break
+        if not improved:
+            step *= 0.5
+    return evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+
+
+#: a touching pair is updated by one Newton step from last step's normal n (its g, support
+#: points and Hessians evaluated once, the values at the new normal predicted by the
+#: quadratic model: g + G.s/2, P + H s) when that step is below PERSIST_STEP (rad) and the
+#: decrease of g it predicts below PERSIST_VALUE_TOL x the pair's size. The prediction's
+#: error is of higher order (below 1e-14 x size at these bounds); a pair whose pose
+#: changed more gets the full solve.
+PERSIST_STEP = 1e-4
+PERSIST_VALUE_TOL = 1e-9
+#: ... and, where the plain steps diverge at a kink, PERSIST_KINK_VALUE_TOL for the steps
+#: with the kink-preconditioned Hessian (whose values are reported unextrapolated)
+PERSIST_KINK_VALUE_TOL = 1e-12
+#: ... taking up to this many plain Newton steps, each below PERSIST_MAX_STEP (rad)
+PERSIST_ITERATIONS = 3
+PERSIST_MAX_STEP = 1e-2
+#: every this many steps (staggered over the pairs) a followed contact is also checked
+#: against the boxes' axis of least overlap (_better_axis: the box test and one g); where
+#: that axis gives a lower g (a switch of the deepest face or edge) the full solve runs
+VERIFY_INTERVAL = 8
+
+
+@njit(cache=True, error_model="numpy")
+def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
+    """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
+    evaluation of g, the support points and the Hessians). Returns (status, Newton
+    evaluations, g, P_i, P_j relative to x_i, contact normal, next warm start): TOUCHING
+    with the values predicted after the last step once a step is accepted (see
+    PERSIST_STEP), SEPARATED (g(n) < 0: a certificate), else APART (the caller solves
+    from scratch). With ``kink_scaled`` the steps use the kink-preconditioned Hessian
+    (they converge where the true one overshoots, at the face normals of blocky shapes,
+    but its quadratic model predicts less well): an accepted step then reports the values
+    evaluated at the normal before it (exact there, above the minimum by about the
+    predicted decrease) and that normal, with the stepped one as the next warm start."""
+    last_step2 = math.inf
+    it = 0
+    for it in range(PERSIST_ITERATIONS):
+        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+        hi, pix, piy, piz, a11, a12, a22 = body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+        hj, pjx, pjy, pjz, b11, b12, b22 = body_eval(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z,
+                                                      kink_scaled)  # fmt: skip
+        g = hi + hj - (nx * dx + ny * dy + nz * dz)
+        pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
+        if g < 0.0:
+            return SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz
+        gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
+        G1 = e1x * gx + e1y * gy + e1z * gz
+        G2 = e2x * gx + e2y * gy + e2z * gz
+        definite, s1, s2 = solve_tangent(a11 + b11 - g, a12 + b12, a22 + b22 - g, G1, G2)
+        if not definite:
+            break
+        step2 = s1 * s1 + s2 * s2
+        mx, my, mz = normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+        decrease = -0.5 * (G1 * s1 + G2 * s2)
+        # accepted when small, and not predicting a minimum at or below zero (a pair about
+        # to part: the full solve decides, with a certificate)
+        tol = (PERSIST_KINK_VALUE_TOL if kink_scaled else PERSIST_VALUE_TOL) * scale
+        if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g:
+            if kink_scaled:
+                return TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, mx, my, mz
+            # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
+            ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
+            cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
+            return (TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
+                    piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
+                    pjz - cj1 * e1z - cj2 * e2z, mx, my, mz, mx, my, mz)  # fmt: skip
+        if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
+            # far from the last solution, or diverging (the overshoot of the true Hessian at
+            # the face-normal kinks of blocky shapes): the full solve
+            break
+        last_step2 = step2
+        nx, ny, nz = mx, my, mz
+    return APART, it + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz, nx, ny, nz
+
+
+@njit(cache=True, error_model="numpy")
+def _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, g, scale):
+    """Whether the separating axis of least overlap of the two oriented boxes gives a g
+    below ``g`` (m), or the boxes are apart: then the contact is solved afresh."""
+    if obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
+        return True
+    best = least_overlap_axis(obb_axes)
+    r = gap(obb_axes[best, 0], obb_axes[best, 1], obb_axes[best, 2], qi, si, qj, sj, dx, dy, dz)
+    return r[0] < g - VALUE_TOL * scale
+
+
+@njit(cache=True, error_model="numpy")
+def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes, out, verify=True):
+    """Contact of superquadric i (centre xi (m), orientation qi, shape si = (a, b, c, e1,
+    e2), bounding radius ri (m)) with superquadric j. ``warm`` (3,) is last step's
+    normal (warm_kind WARM_NORMAL) or separating direction (WARM_SEPARATING: if it still
+    separates, one evaluation of g proves the pair apart; else a cold start), or unused
+    (WARM_NONE). With a normal, up to three Newton steps from it give the contact when
+    they converge (PERSIST_STEP); with ``verify`` the boxes' axis of least overlap is
+    tried too (_better_axis); else the full solve runs. ``obb_axes`` (15, 4) is scratch.
+    Fills out = (overlap, nx, ny, nz, px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world
+    points when touching, out[1:4] = a separating direction when SEPARATED, and returns (status, newton iterations,
+    fallback used, fallback still unconverged, rejected by bounding sphere, rejected by
+    OBB, next step's warm start (3 floats))."""
+    dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if dist >= ri + rj:
+        return APART, 0, False, False, True, False, 0.0, 0.0, 0.0
+    if is_sphere(si) and is_sphere(sj):
+        hit, rejected = sphere_contact(xi, xj, si[0], sj[0], out)
+        return (TOUCHING if hit else APART), 0, False, False, rejected, False, out[1], out[2], out[3]
+    scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
+    persisted = 0  # Newton evaluations spent following the contact before a full solve
+    if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
+        nx, ny, nz = normalized(warm[0], warm[1], warm[2])
+        p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, False)
+        if p[0] == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
+            k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, True)
+            p = (k[0], p[1] + k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13],
+                 k[14])  # fmt: skip
+        persisted = p[1]
+        if p[0] == SEPARATED:
+            return separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
+        # verification: the boxes' axis of least overlap must not give a lower g (a switch
+        # of the deepest face or edge onto that axis, which following one minimum cannot see)
+        if p[0] == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p[2], scale)):
+            fill_record(out, p[2], p[9], p[10], p[11], xi, p[3], p[4], p[5], p[6], p[7], p[8])
+            return TOUCHING, p[1], False, False, False, False, p[12], p[13], p[14]
+    if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
+        nx, ny, nz = normalized(warm[0], warm[1], warm[2])
+        if gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
+            return separated(out, nx, ny, nz), 0, False, False, False, False, nx, ny, nz
+    if obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
+        return APART, 0, False, False, False, True, 0.0, 0.0, 0.0
+    use_warm = warm_kind == WARM_NORMAL
+    # starting direction
+    if use_warm:
+        nx, ny, nz = normalized(warm[0], warm[1], warm[2])
+    elif dist > 0.0:
+        nx, ny, nz = dx / dist, dy / dist, dz / dist
+    else:
+        nx, ny, nz = 0.0, 0.0, 1.0
+    r0 = gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
+    g0 = r0[0]
+    # alternative starts from the boxes' separating axes: all 15 on a cold start; when
+    # warm, only the axis of least box overlap (catches a switch of the deepest face)
+    best_axis = least_overlap_axis(obb_axes)
+    for k in range(15):
+        if obb_axes[k, 3] == math.inf or (use_warm and k != best_axis):
+            continue
+        r = gap(obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2], qi, si, qj, sj, dx, dy, dz)
+        if r[0] < g0:
+            g0, r0 = r[0], r
+            nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
+    if g0 < 0.0:
+        return separated(out, nx, ny, nz), persisted, False, False, False, False, nx, ny, nz
+    conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
+        nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
+    )
+    iters += persisted
+    fallback = False
+    unconverged = False
+    if conv == 0:
+        fallback = True
+        evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _pattern_search(
+            nx, ny, nz, qi, si, qj, sj, dx, dy, dz, 0.05, scale
+        )
+        unconverged = evals >= FALLBACK_MAX_EVALS
+        # polish with Newton from the pattern-search point
+        conv, it2, g2, mx, my, mz, a0, a1, a2, b0, b1, b2 = _newton(
+            nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
+        )
+        iters += it2
+        if g2 <= g:
+            g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
+    if g <= 0.0:
+        return separated(out, nx, ny, nz), iters, fallback, unconverged, False, False, nx, ny, nz
+    fill_record(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
+    return TOUCHING, iters, fallback, unconverged, False, False, nx, ny, nz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def sphere_contact(xi, xj, ri, rj, out):
+    """Spheres of radii ri, rj (m) centred at xi, xj: fills out as superquadric_pair does
+    when they touch; returns (touching, rejected by the bounding sphere)."""
+    dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
+    d2 = dx * dx + dy * dy + dz * dz
+    reach = ri + rj
+    if d2 >= reach * reach:
+        return False, True
+    dist = math.sqrt(d2)
+    nx, ny, nz = (dx / dist, dy / dist, dz / dist) if dist > 0.0 else (0.0, 0.0, 1.0)
+    # deepest points x_i + ri n and x_j - rj n (relative to x_i), the contact point their midpoint
+    fill_record(out, reach - dist, nx, ny, nz, xi, ri * nx, ri * ny, ri * nz, dx - rj * nx, dy - rj * ny, dz - rj * nz)
+    return True, False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def separated(out, nx, ny, nz):
+    out[1] = nx
+    out[2] = ny
+    out[3] = nz
+    return SEPARATED
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def fill_record(out, overlap, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz):
+    out[0] = overlap
+    out[1] = nx
+    out[2] = ny
+    out[3] = nz
+    out[4] = xi[0] + 0.5 * (pix + pjx)
+    out[5] = xi[1] + 0.5 * (piy + pjy)
+    out[6] = xi[2] + 0.5 * (piz + pjz)
+    out[7] = xi[0] + pix
+    out[8] = xi[1] + piy
+    out[9] = xi[2] + piz
+    out[10] = xi[0] + pjx
+    out[11] = xi[1] + pjy
+    out[12] = xi[2] + pjz

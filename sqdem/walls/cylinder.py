@@ -1,0 +1,206 @@
+"""Cylinder walls (drums and posts; see sqdem.walls): their definition, the
+superquadric-cylinder contact and the per-step detection loop."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..contact.narrow import APART, TOUCHING, fill_record
+from ..contact.support import is_sphere, support_world
+from .common import vector3
+
+
+# --- cylinders ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CylinderWall:
+    """A cylinder wall; see the module docstring. ``axial`` = (t0, t1) m along the axis
+    from ``point`` where it acts, or None (infinite)."""
+
+    point: np.ndarray
+    axis: np.ndarray
+    radius: float
+    inside: bool
+    material: int
+    angular_velocity: float = 0.0
+    axial: tuple[float, float] | None = None
+
+    @classmethod
+    def make(cls, point, axis, radius: float, inside: bool, material: int, angular_velocity: float = 0.0,
+             axial=None) -> CylinderWall:  # fmt: skip
+        """Validated cylinder: finite vectors, a non-zero axis (normalised), radius > 0,
+        axial = (t0, t1) with t0 < t1 (or None)."""
+        p, d = vector3("cylinder", "point", point), vector3("cylinder", "axis", axis)
+        if not np.linalg.norm(d) > 0.0:
+            raise ValueError("cylinder axis = [0.0, 0.0, 0.0] must be non-zero")
+        radius, omega = float(radius), float(angular_velocity)
+        if not (np.isfinite(radius) and radius > 0.0):
+            raise ValueError(f"cylinder radius = {radius!r} is out of range: it must be finite and > 0 (m)")
+        if not np.isfinite(omega):
+            raise ValueError(f"cylinder angular_velocity = {omega!r} must be finite (rad/s)")
+        span = None
+        if axial is not None:
+            t0, t1 = (float(v) for v in axial)
+            if not t0 < t1:
+                raise ValueError(f"cylinder axial = {tuple(axial)!r} must be (t0, t1) with t0 < t1 (m along the axis)")
+            span = (t0, t1)
+        return cls(p, d / np.linalg.norm(d), radius, bool(inside), int(material), omega, span)
+
+    @property
+    def limited(self) -> bool:
+        """Whether the cylinder acts only over an axial range."""
+        return self.axial is not None
+
+    def acts_at(self, points: np.ndarray, time: float) -> np.ndarray:
+        """Whether the cylinder acts at each contact point (m): within its axial range."""
+        t = (points - self.point) @ self.axis
+        return (t >= self.axial[0]) & (t <= self.axial[1])
+
+
+
+#: directions sampled across the window of radial directions a particle can reach (odd:
+#: the centre's direction is one), before the golden-section refinement of the best two
+#: local maxima (cylinder_contact); around the whole circle when the particle reaches the axis
+CYLINDER_SAMPLES = 13
+CYLINDER_SAMPLES_AROUND = 73
+#: the refinement stops when the bracket is this narrow (rad): the extent's error is then
+#: below 1e-16 of the particle's size
+CYLINDER_ANGLE_TOL = 1e-9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside):
+    """For the radial direction n(theta) = cos(theta) e1 + sin(theta) e2 (unit, normal to
+    the axis d through a): the body's extent c.n + h(n) along n (inside) or its least
+    extent c.n - h(-n) (outside), c = x - a, h the support function; and the support point
+    offset (world, from the centre)."""
+    ct, st = math.cos(theta), math.sin(theta)
+    nx, ny, nz = ct * e1[0] + st * e2[0], ct * e1[1] + st * e2[1], ct * e1[2] + st * e2[2]
+    sign = 1.0 if inside else -1.0
+    px, py, pz, h = support_world(q, s, sign * nx, sign * ny, sign * nz)
+    value = (x[0] - ax) * nx + (x[1] - ay) * ny + (x[2] - az) * nz + sign * h
+    return value, px, py, pz, nx, ny, nz
+
+
+@njit(cache=True, error_model="numpy")
+def _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, a_t, b_t, inside):
+    """Golden-section search for the largest _radial_extent on [a_t, b_t] (rad), to
+    CYLINDER_ANGLE_TOL; returns (value, angle)."""
+    golden = 0.5 * (math.sqrt(5.0) - 1.0)
+    c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
+    fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+    fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+    while b_t - a_t > CYLINDER_ANGLE_TOL:
+        if fc >= fd:
+            b_t, d_t, fd = d_t, c_t, fc
+            c_t = b_t - golden * (b_t - a_t)
+            fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+        else:
+            a_t, c_t, fc = c_t, d_t, fd
+            d_t = a_t + golden * (b_t - a_t)
+            fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+    mid = 0.5 * (a_t + b_t)
+    return _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, mid, inside)[0], mid
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
+    """Contact of a superquadric with the infinite cylinder of ``radius`` (m) about the
+    axis through a with unit direction d, the particles ``inside`` it (a drum) or outside
+    (a post). Returns TOUCHING or APART and fills out as plane_contact (normal particle ->
+    wall).
+
+    Inside, the overlap is the body's largest distance from the axis less the radius: the
+    largest distance is max over radial directions n of c.n + h(n) (a convex body's
+    farthest point from a line is a support point); outside it is the radius less the
+    least distance, max over n of c.n - h(-n) (the distance from a line to a convex body
+    not crossing it). Both are maximised over the angle of n: CYLINDER_SAMPLES directions
+    across the window the body can reach (half-angle asin(reach / distance of the centre),
+    reach = the corner radius of its box; CYLINDER_SAMPLES_AROUND around the circle when
+    the body reaches the axis), then golden-section search around the best two sampled
+    local maxima (spheres: closed form). A body that encloses a post's axis has no positive
+    extent: it is reported as touching with an overlap larger than the radius."""
+    cx, cy, cz = x[0] - ax, x[1] - ay, x[2] - az
+    t = cx * dx + cy * dy + cz * dz
+    rx, ry, rz = cx - t * dx, cy - t * dy, cz - t * dz  # the centre's radial offset
+    rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+    reach = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+    if (inside and rho + reach <= radius) or (not inside and rho - reach >= radius):
+        return APART
+    # e1 along the centre's radial offset, e2 = d x e1
+    if rho > 1e-300:
+        e1 = (rx / rho, ry / rho, rz / rho)
+    else:  # centre on the axis: any radial direction
+        px_, py_, pz_ = (1.0, 0.0, 0.0) if abs(dx) < 0.9 else (0.0, 1.0, 0.0)
+        k = px_ * dx + py_ * dy + pz_ * dz
+        ex, ey, ez = px_ - k * dx, py_ - k * dy, pz_ - k * dz
+        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+        e1 = (ex / norm, ey / norm, ez / norm)
+    e2 = (dy * e1[2] - dz * e1[1], dz * e1[0] - dx * e1[2], dx * e1[1] - dy * e1[0])
+    if is_sphere(s):
+        nx, ny, nz = e1
+        r = s[0]
+        best = rho + r if inside else rho - r
+        sign = 1.0 if inside else -1.0
+        px, py, pz = sign * r * nx, sign * r * ny, sign * r * nz
+    else:
+        # the directions the body can reach; an odd count samples theta = 0, the centre's direction
+        full = rho <= reach
+        half = math.pi if full else math.asin(reach / rho)
+        count = CYLINDER_SAMPLES_AROUND if full else CYLINDER_SAMPLES
+        step = 2.0 * half / (count - 1)
+        values = np.empty(count)
+        for k in range(count):
+            values[k] = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + k * step, inside)[0]
+        # refine the two best sampled local maxima (an elongated body has one per end) and keep the larger
+        first, second = -1, -1
+        for k in range(count - 1 if full else count):  # (around the circle the last is the first again)
+            left = values[k - 1] if k > 0 else (values[count - 2] if full else -1e300)
+            right = values[k + 1] if k < count - 1 else (values[1] if full else -1e300)
+            if values[k] >= left and values[k] >= right:
+                if first < 0 or values[k] > values[first]:
+                    first, second = k, first
+                elif second < 0 or values[k] > values[second]:
+                    second = k
+        best, theta = -1e300, 0.0
+        for k in (first, second):
+            if k < 0:
+                continue
+            value, at = _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + (k - 1) * step,
+                                    -half + (k + 1) * step, inside)  # fmt: skip
+            if value > best:
+                best, theta = value, at
+        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside)
+    overlap = best - radius if inside else radius - best
+    if overlap <= 0.0:
+        return APART
+    wx, wy, wz = (nx, ny, nz) if inside else (-nx, -ny, -nz)  # particle -> wall
+    fill_record(out, overlap, wx, wy, wz, x, px, py, pz, px - overlap * wx, py - overlap * wy, pz - overlap * wz)
+    return TOUCHING
+
+
+@njit(cache=True, error_model="numpy")
+def detect_cylinders(n, x, q, semi_axes, blockiness, cylinders, first_wall, rows, walls, records, start):
+    """Rows 0..n-1 against every cylinder (cylinders: (m, 8) axis point, unit direction,
+    radius, 1.0 inside / 0.0 outside), appending contacts after the first ``start`` of
+    rows/walls/records (wall index first_wall + k for cylinder k), as detect_planes.
+    Returns the new total count."""
+    cap = rows.shape[0]
+    scratch = np.empty(13)
+    c = start
+    for i in range(n):
+        s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
+        qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+        for w in range(cylinders.shape[0]):
+            cy = cylinders[w]
+            if cylinder_contact((x[i, 0], x[i, 1], x[i, 2]), qi, s, cy[0], cy[1], cy[2], cy[3], cy[4], cy[5], cy[6],
+                                cy[7] > 0.5, scratch) == TOUCHING:  # fmt: skip
+                if c < cap:
+                    rows[c], walls[c] = i, first_wall + w
+                    for col in range(7):
+                        records[c, col] = scratch[col]
+                c += 1
+    return c
