@@ -30,6 +30,8 @@ class Material:
     restitution : normal coefficient of restitution, in (0, 1]
     friction : Coulomb sliding friction coefficient, >= 0
     rolling_friction : rolling resistance coefficient, >= 0 (0 = off)
+    cohesion_energy_density : J/m^3, >= 0 (0 = off): the simplified JKR cohesion's k_c
+        (sqdem.contact.laws.cohesion)
     """
 
     density: float
@@ -38,6 +40,7 @@ class Material:
     restitution: float
     friction: float
     rolling_friction: float = 0.0
+    cohesion_energy_density: float = 0.0
 
     def __post_init__(self) -> None:
         inf = math.inf
@@ -48,13 +51,14 @@ class Material:
             "restitution": (0.0, 1.0, True, False, "in (0, 1]"),
             "friction": (0.0, inf, False, True, "finite and >= 0"),
             "rolling_friction": (0.0, inf, False, True, "finite and >= 0"),
+            "cohesion_energy_density": (0.0, inf, False, True, "finite and >= 0 (J/m^3)"),
         }
         for name, (lo, hi, lo_open, hi_open, text) in checks.items():
             object.__setattr__(self, name, _check(name, getattr(self, name), lo, hi, lo_open, hi_open, text))
 
 
 #: the material properties a pair mixes (geometric mean) and Simulation.set_pair may override
-PAIR_PROPERTIES = ("restitution", "friction", "rolling_friction")
+PAIR_PROPERTIES = ("restitution", "friction", "rolling_friction", "cohesion_energy_density")
 
 
 def effective_modulus(e_i: float, nu_i: float, e_j: float, nu_j: float) -> float:

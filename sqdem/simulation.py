@@ -364,24 +364,28 @@ class Simulation:
         return self.walls.contacts
 
     def set_pair(self, material_a: Material, material_b: Material, restitution: float | None = None,
-                 friction: float | None = None, rolling_friction: float | None = None) -> None:  # fmt: skip
+                 friction: float | None = None, rolling_friction: float | None = None,
+                 cohesion_energy_density: float | None = None) -> None:  # fmt: skip
         """Override the mixing rules for one pair of materials: restitution in (0, 1],
-        friction and rolling_friction >= 0."""
+        friction, rolling_friction and cohesion_energy_density (J/m^3) >= 0."""
         a, b = self._material_index(material_a), self._material_index(material_b)
         self.material_table.set_pair(a, b, restitution=restitution, friction=friction,
-                                     rolling_friction=rolling_friction)  # fmt: skip
+                                     rolling_friction=rolling_friction,
+                                     cohesion_energy_density=cohesion_energy_density)  # fmt: skip
 
     def pair_property(self, name: str, a: int, b: int) -> float:
-        """Restitution, friction or rolling_friction between materials a and b (indices): an
-        override if set, else the geometric mean of the two materials' values."""
+        """Restitution, friction, rolling_friction or cohesion_energy_density between
+        materials a and b (indices): an override if set, else the geometric mean of the two
+        materials' values."""
         return self.material_table.pair_property(name, a, b)
 
     @property
     def contact_law(self) -> laws.ContactLaw:
         """The contact law of this simulation's materials: its normal model, Mindlin
-        friction, rolling resistance where some pair has it."""
+        friction, rolling resistance where some pair has it, cohesion where some pair has it."""
         mt = self.material_table
-        return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off")
+        return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off",
+                               "sjkr" if mt.any_pair("cohesion_energy_density") else "off")  # fmt: skip
 
     def _law_table(self) -> tuple[laws.ContactLaw, np.ndarray]:
         """The contact law and its material table (laws.PairParams columns)."""

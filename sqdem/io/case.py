@@ -81,6 +81,8 @@ SCHEMA: dict[str, Key] = {
         "restitution": Key("float", "normal coefficient of restitution", REQUIRED, lo=0.0, hi=1.0, lo_open=True),
         "friction": Key("float", "Coulomb friction coefficient", REQUIRED, lo=0.0),
         "rolling_friction": Key("float", "rolling resistance coefficient (0 = off)", 0.0, lo=0.0),
+        "cohesion_energy_density": Key("float", "cohesion energy density k_c of the simplified JKR cohesion (0 = off)",
+                                       0.0, "J/m^3", lo=0.0),
     }),
     "pairs": Key("table", "overrides of the mixing rules (geometric means) for a pair of materials",
                  None, keys={
@@ -88,6 +90,7 @@ SCHEMA: dict[str, Key] = {
         "restitution": Key("float", "restitution of the pair", None, lo=0.0, hi=1.0, lo_open=True),
         "friction": Key("float", "friction of the pair", None, lo=0.0),
         "rolling_friction": Key("float", "rolling friction of the pair", None, lo=0.0),
+        "cohesion_energy_density": Key("float", "cohesion energy density of the pair", None, "J/m^3", lo=0.0),
     }),
     "templates": Key("table", "named particle templates, one table each", REQUIRED, keys={
         "semi_axes": Key("vec3", "semi-axes a, b, c at scale 1", REQUIRED, "m", lo=0.0, lo_open=True),
@@ -420,7 +423,8 @@ def build(case: Case, insert: bool = True):
     materials = {name: Material(**m) for name, m in d["materials"].items()}
     for p in d["pairs"]:
         a, b = (materials[m] for m in p["materials"])
-        sim.set_pair(a, b, restitution=p["restitution"], friction=p["friction"], rolling_friction=p["rolling_friction"])
+        sim.set_pair(a, b, restitution=p["restitution"], friction=p["friction"], rolling_friction=p["rolling_friction"],
+                     cohesion_energy_density=p["cohesion_energy_density"])
     for w in d["walls"]:
         sim.add_wall(w["point"], w["normal"], materials[w["material"]], w["velocity"], w["bounds"],
                      w["angular_velocity"], w["origin"])  # fmt: skip

@@ -9,7 +9,7 @@ damping coefficient) and one jitted scalar function:
 * a **tangential** law (``mindlin``): the tangential spring with damping and Coulomb's
   limit, its per-contact state the spring;
 * a **rolling** law (``rolling``: LIGGGHTS' constant directional torque, or ``off``);
-* a **cohesion** law (``off``).
+* a **cohesion** law (``cohesion``: LIGGGHTS' simplified JKR, or ``off``).
 
 :func:`compose` builds from them one jitted ``evaluate(geometry, motion, params, state,
 row, dt)`` of a single contact; ``sqdem.contact.loops`` builds the pair and wall loops
@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-from . import hertz, hooke, mindlin, off, rolling
+from . import cohesion, hertz, hooke, mindlin, off, rolling
 
 #: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
 STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
@@ -44,12 +44,13 @@ STATE_WIDTH = 4
 Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff"])
 Motion = namedtuple("Motion", ["vx", "vy", "vz", "wx", "wy", "wz"])
 #: the fields of a material pair's parameters, in the order of the material table's columns
-PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity"])
+PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity",
+                                       "cohesion_energy_density"])  # fmt: skip
 
 NORMAL_LAWS = {"hertz": hertz, "hooke": hooke}
 TANGENTIAL_LAWS = {"mindlin": mindlin}
 ROLLING_LAWS = {"off": off, "cdt": rolling}
-COHESION_LAWS = {"off": off}
+COHESION_LAWS = {"off": off, "sjkr": cohesion}
 
 from .compose import ContactLaw, LawSettings, pair_params  # noqa: E402  (needs the records above)
 

@@ -26,7 +26,8 @@ class LawSettings:
 @njit(cache=True, error_model="numpy", inline="always")
 def pair_params(table, a, b):
     """The PairParams of materials a and b from a material table (len(PairParams._fields), m, m)."""
-    return PairParams(table[0, a, b], table[1, a, b], table[2, a, b], table[3, a, b], table[4, a, b], table[5, a, b])
+    return PairParams(table[0, a, b], table[1, a, b], table[2, a, b], table[3, a, b], table[4, a, b], table[5, a, b],
+                      table[6, a, b])  # fmt: skip
 
 
 def _normal_force(geometry, overlap_rate, params):  # placeholders of _evaluate, bound by ContactLaw.evaluate
