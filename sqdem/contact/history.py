@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .laws import STATE_RADIUS, STATE_WIDTH
+from .laws.records import STATE_RADIUS, STATE_WIDTH
 
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:

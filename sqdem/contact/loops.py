@@ -15,13 +15,16 @@ one contact point, so every pair conserves linear and angular momentum to round-
 
 from __future__ import annotations
 
+import sys
 from collections import namedtuple
 from functools import cache
 
 from numba import njit, prange
 
 from .._jit import Kernel, kernel, specialise
+from . import radius
 from .laws import STATE_RADIUS, Geometry, Motion, pair_params
+from .laws.compose import source_digest
 from .radius import held_radius, radius_due, row_radius, wall_radius
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
@@ -124,8 +127,9 @@ def one_contact(k, c, b, table, ctx, state):  # placeholder, bound by pair_force
 def pair_forces(law) -> Kernel:
     """The pair loop of ``law`` (a laws.ContactLaw); call ``pair_forces(law)(n, contacts,
     bodies, table, ctx, state, buf, force_out, refreshed)``."""
-    one = specialise(_one_contact, law.tag, inline="always", evaluate=law.evaluate)
-    return Kernel(_pair_forces, law.tag, one_contact=one)
+    tag = _kernel_tag(law)
+    one = specialise(_one_contact, tag, inline="always", evaluate=law.evaluate)
+    return Kernel(_pair_forces, tag, one_contact=one)
 
 
 def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
@@ -217,4 +221,10 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
 def wall_forces(law):
     """The wall loop of ``law``; call ``wall_forces(law)(contacts, bodies, table, ctx, state,
     f, torque, force_out, loads)``."""
-    return specialise(_wall_forces, law.tag, evaluate=law.evaluate)
+    return specialise(_wall_forces, _kernel_tag(law), evaluate=law.evaluate)
+
+
+def _kernel_tag(law) -> str:
+    """The law's tag and a digest of this module's and its radius helpers' sources (see
+    laws.ContactLaw.tag: these are compiled into the specialised loops too)."""
+    return f"{law.tag}_{source_digest(sys.modules[__name__], radius)}"

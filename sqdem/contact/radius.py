@@ -13,7 +13,7 @@ import math
 
 from numba import njit
 
-from .laws import STATE_RADIUS
+from .laws.records import STATE_RADIUS
 from .narrow import VERIFY_INTERVAL
 from .pairloop import stagger
 from .support import body_hessian_forms, is_sphere, tangent_basis

@@ -32,27 +32,8 @@ register it in the dictionary of its part below (and in the case-file schema).
 
 from __future__ import annotations
 
-from collections import namedtuple
-
-from . import cohesion, hertz, hooke, mindlin, off, rolling
-
-#: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
-STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
-STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
-STATE_WIDTH = 4
-
-Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff"])
-Motion = namedtuple("Motion", ["vx", "vy", "vz", "wx", "wy", "wz"])
-#: the fields of a material pair's parameters, in the order of the material table's columns
-PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity",
-                                       "cohesion_energy_density"])  # fmt: skip
-
-NORMAL_LAWS = {"hertz": hertz, "hooke": hooke}
-TANGENTIAL_LAWS = {"mindlin": mindlin}
-ROLLING_LAWS = {"off": off, "cdt": rolling}
-COHESION_LAWS = {"off": off, "sjkr": cohesion}
-
-from .compose import ContactLaw, LawSettings, pair_params  # noqa: E402  (needs the records above)
+from .compose import COHESION_LAWS, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, ContactLaw, LawSettings, pair_params
+from .records import STATE_RADIUS, STATE_SPRING, STATE_WIDTH, Geometry, Motion, PairParams
 
 __all__ = ["ContactLaw", "LawSettings", "Geometry", "Motion", "PairParams", "pair_params", "NORMAL_LAWS",
            "TANGENTIAL_LAWS", "ROLLING_LAWS", "COHESION_LAWS", "STATE_SPRING", "STATE_RADIUS", "STATE_WIDTH"]

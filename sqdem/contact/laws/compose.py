@@ -11,7 +11,14 @@ from pathlib import Path
 from numba import njit
 
 from ..._jit import specialise
-from . import COHESION_LAWS, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, PairParams
+from . import cohesion, hertz, hooke, mindlin, off, rolling
+from .records import PairParams
+
+#: the registered parts, by the name a simulation or a case file gives
+NORMAL_LAWS = {"hertz": hertz, "hooke": hooke}
+TANGENTIAL_LAWS = {"mindlin": mindlin}
+ROLLING_LAWS = {"off": off, "cdt": rolling}
+COHESION_LAWS = {"off": off, "sjkr": cohesion}
 
 
 @dataclass(frozen=True)
@@ -76,10 +83,9 @@ class ContactLaw:
 
     @property
     def tag(self) -> str:
-        """The compiled kernels' tag: the name and a digest of the parts' and the loops'
-        sources. Numba's disk cache checks only the source file of the function compiled,
-        so a kernel specialised on a law whose module changed would otherwise load stale
-        machine code."""
+        """The compiled evaluator's tag: the name and a digest of the parts' sources. Numba's
+        disk cache checks only the source file of the function compiled, so a kernel
+        specialised on a law whose module changed would otherwise load stale machine code."""
         return f"{self.name}_{_source_digest(self.parts)}"
 
     @property
@@ -103,10 +109,13 @@ class ContactLaw:
 
 @cache
 def _source_digest(parts: tuple) -> str:
-    from .. import loops, radius
+    return source_digest(*parts, sys.modules[__name__], sys.modules[PairParams.__module__])
 
+
+def source_digest(*modules) -> str:
+    """A short digest of the modules' source files."""
     digest = hashlib.sha1()
-    for module in (*parts, sys.modules[__name__], loops, radius):
+    for module in modules:
         digest.update(Path(module.__file__).read_bytes())
     return digest.hexdigest()[:10]
 

@@ -1,0 +1,16 @@
+"""The named records a contact law reads (see sqdem.contact.laws)."""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+#: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
+STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
+STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
+STATE_WIDTH = 4
+
+Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff"])
+Motion = namedtuple("Motion", ["vx", "vy", "vz", "wx", "wy", "wz"])
+#: the fields of a material pair's parameters, in the order of the material table's columns
+PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity",
+                                       "cohesion_energy_density"])  # fmt: skip
