@@ -24,9 +24,13 @@ PARALLEL_THRESHOLD = 256
 
 
 def _copy(func, tag: str, **bound):
-    """A copy of ``func`` named ``<name>_<tag>``, its globals updated with ``bound``."""
-    namespace = dict(func.__globals__)
-    namespace.update(bound)
+    """A copy of ``func`` named ``<name>_<tag>``; with ``bound``, its globals are a copy of
+    func's (taken now: make specialised copies once the module is loaded) updated with them,
+    else func's own (later definitions in the module stay visible)."""
+    namespace = func.__globals__
+    if bound:
+        namespace = dict(namespace)
+        namespace.update(bound)
     twin = types.FunctionType(func.__code__, namespace, f"{func.__name__}_{tag}", func.__defaults__,
                               func.__closure__)  # fmt: skip
     twin.__qualname__ = f"{func.__qualname__}_{tag}"

@@ -130,7 +130,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
     ``tile`` > 1 times tile x tile copies of the settled bed side by side (tile_bed)."""
     import numba
 
-    from .io.checkpoint import read_checkpoint, write_checkpoint
+    from .io.checkpoint import load_simulation, read_checkpoint, write_checkpoint
 
     if threads is not None:
         numba.set_num_threads(int(threads))
@@ -140,7 +140,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
     sim.run(1)
     first_step = time.perf_counter() - t_start
     if settled is not None and os.path.exists(settled) and str(read_checkpoint(settled)[2].get("bench")) == tag:
-        sim = Simulation.from_checkpoint(settled)
+        sim = load_simulation(settled)
     else:
         done = 1
         while done < settle:

@@ -24,8 +24,7 @@ import numpy as np
 from . import forces, integrate
 from .contact import laws
 from .contact.history import PairHistory
-from .contact.loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces
-from .contact.pairloop import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
+from .contact.pipeline import ContactPipeline
 from .contact.radius import RADIUS_MODES
 from .domain import Domain
 from .materials import Material, MaterialTable, time_step_guidance
@@ -126,13 +125,6 @@ TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communicatio
 
 log = logging.getLogger("sqdem")
 
-_NO_CONTACTS: dict[str, np.ndarray] = {
-    name: np.empty((0, 3) if name in ("normal", "point") else 0, dtype=float if name in ("overlap", "normal", "point",
-                                                                                          "force") else np.int64)
-    for name in ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
-}  # fmt: skip
-
-
 class Simulation:
     """A DEM simulation of superquadric particles (SI units).
 
@@ -231,16 +223,11 @@ class Simulation:
         self.rebalances = 0
         self.debug_checks = bool(debug_checks)
         self._cutoff = 0.0  # the ghost cut-off of the last re-neighbouring (m)
-        # per listed pair: the warm-start normal, then the contact law's state (PairHistory.STATE on)
-        self.history = PairHistory.for_pairs()
+        #: detection and contact forces, with the pair history and this step's contacts
+        self.pipeline = ContactPipeline()
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        # per listed pair, reused from step to step: the pair loop's results (overlap, normal,
-        # point), then, once compacted into self.contacts, the force and the two torques
-        # (gathered per particle), and whether the pair touches
-        self._pair_buffers: tuple[np.ndarray, np.ndarray] = (np.empty((0, 9)), np.empty(0, dtype=np.bool_))
         #: wall-clock seconds spent in each phase of the step loop, summed (TIMING_PHASES)
         self.timing: dict[str, float] = dict.fromkeys(TIMING_PHASES, 0.0)
-        self.contacts: dict[str, np.ndarray] = _NO_CONTACTS
         if contact_radius not in RADIUS_MODES:
             raise ValueError(f"contact_radius = {contact_radius!r} is not one of {sorted(RADIUS_MODES)}")
         self.contact_radius = contact_radius
@@ -260,6 +247,18 @@ class Simulation:
         self._dt_checked: tuple[int, int] | None = None
 
     # -- set-up ------------------------------------------------------------------------------
+    @property
+    def history(self) -> PairHistory:
+        """The pair list's history (warm starts, the contact law's per-contact state)."""
+        return self.pipeline.history
+
+    @property
+    def contacts(self) -> dict[str, np.ndarray]:
+        """This step's particle-particle contacts: pairs (indices into the pair list), rows_i,
+        rows_j, ids_i, ids_j, overlap (m), normal (i -> j), point (m), force (N, normal; < 0
+        attractive); every key always present."""
+        return self.pipeline.contacts
+
     @property
     def materials(self) -> list[Material]:
         """The materials in use (each once), in the order of their indices."""
@@ -557,17 +556,6 @@ class Simulation:
         self.history.set_table(*tables[0])
         self.walls.set_table(*tables[1])
 
-    def owned_part(self, part: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The rows of a checkpoint part (io.checkpoint) that this rank owns: its particles
-        (by position) and the pair and wall contact rows they own (by the key's lower id)."""
-        mine = self.comm.owns(self.domain.wrapped(part["store.field.x"]))
-        ids = part["store.field.id"][mine]
-        out = {k: v[mine] for k, v in part.items() if k.startswith("store.field.")}
-        for prefix in ("history.", "walls."):
-            keep = np.isin(part[prefix + "keys"] >> 32, ids)
-            out.update({k: v[keep] for k, v in part.items() if k.startswith(prefix)})
-        return out
-
     def _check_ownership(self) -> None:
         """Every particle inserted and not lost is owned by exactly one rank, the one whose
         subdomain holds it (debug_checks)."""
@@ -616,81 +604,18 @@ class Simulation:
         for ext in self._external:
             ext.apply(self.store, self.time)
         t1 = clock()
-        self._detect_contacts()
+        self.pipeline.detect(self.store, self.neighbor, self.step, self.stats)
         t2 = clock()
-        self._contact_forces()
+        law, table = self._law_table()
+        self.pipeline.forces(self.store, self.neighbor, self.walls, law, table, self._r_volume,
+                             RADIUS_MODES[self.contact_radius], self._spring_dt, self.step, self.time,
+                             self._largest_reach(), self.stats)  # fmt: skip
         t3 = clock()
         self.comm.reverse(self.store)
         t["communication"] += clock() - t3
         t["detection"] += t2 - t1
         t["forces"] += t3 - t2 + t1 - t0
         self._forces_current = True
-
-    def _contact_forces(self) -> None:
-        """Forces and torques of this step's particle and wall contacts."""
-        s, c = self.store, self.contacts
-        if not len(c["overlap"]) and not self.walls:
-            return
-        law, table = self._law_table()
-        bodies = Bodies(s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"),
-                        s.full("blockiness"), s.full("mass"), self._r_volume, s.full("material"))  # fmt: skip
-        radius_mode = RADIUS_MODES[self.contact_radius]
-        if len(c["overlap"]):  # (the shared empty record is never written)
-            m, nb = len(c["overlap"]), self.neighbor
-            force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
-            contacts = PairContacts(c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"])
-            ctx = StepContext(self._spring_dt, self.step, self.history.keys, radius_mode)
-            # race-free in parallel: per-pair results, then gathered per particle in pair order
-            # (a one-pass serial loop measured slower under Numba than this two-pass one)
-            buf, touching = self._pair_buffers
-            pair_forces(law)(m, contacts, bodies, table, ctx, self.history.data[:, PairHistory.STATE:], buf, force,
-                             refreshed)  # fmt: skip
-            gather_forces(s.n_total, s.n_total, nb.offsets, nb.entries, touching, buf, s.full("f"), s.full("torque"))
-            self.stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
-            c["force"] = force
-        if self.walls:
-            contacts, refreshes = self.walls.apply(s, self.time, bodies, law, table, self._spring_dt, self.step,
-                                                   radius_mode, self._largest_reach())  # fmt: skip
-            self.stats["wall_contacts"] += contacts
-            self.stats["radius_refreshes"] += refreshes
-
-    def _detect_contacts(self) -> None:
-        """Mid and narrow phase over the pair list; statistics; warm starts for next step."""
-        nb, s = self.neighbor, self.store
-        n_pairs = len(nb.pairs_i)
-        if n_pairs == 0:
-            self.contacts = _NO_CONTACTS
-            return
-        if len(self._pair_buffers[0]) < n_pairs:  # reused from step to step (no page faults)
-            m = int(1.25 * n_pairs) + 64
-            self._pair_buffers = (np.empty((m, 9)), np.empty(m, dtype=np.bool_))
-        out, touching = (b[:n_pairs] for b in self._pair_buffers)
-        counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
-        no_per_pair = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int8)  # statistics come in counts
-        detect_pairs(
-            n_pairs, nb.pairs_i, nb.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-            s.full("bounding_radius"), self.history.data, self.history.valid, out, touching, *no_per_pair, counts,
-            self.step, self.history.keys,
-        )  # fmt: skip
-        contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))
-        st = self.stats
-        st["pairs_listed"] += n_pairs
-        st["rejected_bounding_sphere"] += rej_sphere
-        st["rejected_obb"] += rej_obb
-        st["narrow_phase_calls"] += n_pairs - rej_sphere - rej_obb
-        st["contacts"] += contacts
-        st["newton_iterations"] += iterations
-        if unconverged:
-            st["unconverged"] += unconverged
-            log.warning("step %d: %d contact(s) did not converge even in the fallback search", self.step, unconverged)
-        if fallbacks:
-            st["fallbacks"] += fallbacks
-            log.info("step %d: %d contact(s) needed the fallback search (%d so far)", self.step, fallbacks,
-                     st["fallbacks"])  # fmt: skip
-        k, rows_i, rows_j, ids_i, ids_j, hit = compact_contacts(touching, nb.pairs_i, nb.pairs_j,
-                                                               s.array("id", ghosts=True), out)  # fmt: skip
-        self.contacts = {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids_i, "ids_j": ids_j,
-                         "overlap": hit[:, 0], "normal": hit[:, 1:4], "point": hit[:, 4:7]}  # fmt: skip
 
     def _remove_lost(self) -> None:
         lost = self.domain.enforce(self.store)
@@ -724,111 +649,6 @@ class Simulation:
             "normal_model": self.normal_model,
             "hooke_velocity": self.hooke_velocity,
         }
-
-    @classmethod
-    def from_case(cls, path) -> Simulation:
-        """The simulation a TOML case file describes (docs/case-file.md), built and with
-        its initial particles inserted, not run; raises sqdem.io.schema.CaseError (a
-        ValueError naming the file and key) for an invalid case."""
-        from .io.case import build, load_case
-
-        return build(load_case(path))
-
-    @classmethod
-    def from_checkpoint(cls, path) -> Simulation:
-        """The simulation a checkpoint file (sqdem.io.checkpoint) holds, ready to continue."""
-        from .io import checkpoint
-
-        sim = cls(**checkpoint.read_config(path))
-        checkpoint.restore(sim, path)
-        return sim
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Everything needed to continue this run bit-identically, as named arrays (no
-        Python objects): particles and ghosts, ghost swaps, pair list, pair and wall
-        contact state, shapes, materials, walls, pair overrides, counters and statistics.
-
-        Under MPI (collective) each rank's snapshot holds its own particles and their contact
-        state, without ghosts, swaps or pair list (a restore, on any number of processes,
-        re-neighbours first: it continues to round-off, not bit for bit), and the global
-        counters and statistics (io.checkpoint writes one part file per rank)."""
-        out: dict[str, np.ndarray] = {}
-
-        def put(prefix: str, arrays: dict[str, np.ndarray]) -> None:
-            out.update({f"{prefix}.{k}": v for k, v in arrays.items()})
-
-        parallel = self.comm.size > 1
-        store = self.store.snapshot(ghosts=not parallel)
-        history, walls = self.history.snapshot(), self.walls.snapshot()
-        stats = np.array(list(self.global_stats().values()), dtype=np.int64)  # (one process: self.stats)
-        put("store", store)
-        put("comm", self.comm.snapshot())
-        put("history", history)
-        put("walls", walls)
-        if self.neighbor is not None and not parallel:
-            put("neighbor", self.neighbor.snapshot())
-        out["sim.shapes"] = np.array([[*sh.semi_axes, *sh.blockiness] for sh in self.shapes]).reshape(-1, 5)
-        out["sim.materials"] = self.material_table.rows()
-        out["sim.walls"] = self.walls.definitions()
-        out.update({f"sim.{k}": v for k, v in self.walls.geometry().items()})
-        out["sim.overrides"] = np.array(self.material_table.overrides_json())
-        out["sim.counters"] = np.array([self.step, self.lost_particles, int(self._forces_current and not parallel),
-                                        int(self._ready and not parallel)], dtype=np.int64)  # fmt: skip
-        out["sim.time"] = np.array([self.time, self._skin_from_particles or 0.0])
-        out["sim.stats"] = stats
-        out["sim.lost_ids"] = np.array(self.lost_ids, dtype=np.int64)
-        out["sim.pours"] = np.array([[job.pour.inserted, job.last_step] for job in self.pours],
-                                    dtype=np.int64).reshape(-1, 2)  # fmt: skip
-        return out
-
-    def restore(self, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
-        """Continue from a :meth:`snapshot` taken of a simulation with the same config. The
-        shapes, materials, walls and pair overrides are taken from the snapshot. Under MPI
-        each rank keeps the particles it owns (``share``: the snapshot holds this rank's
-        share already, see io.checkpoint.restore) and re-neighbours before the first step."""
-
-        if self.comm.size > 1 and not share:  # this rank's share: its locals (no ghosts) and their contacts
-            n_local, _, next_id = (int(v) for v in snap["store.counts"])
-            locals_ = {k: v[:n_local] if k.startswith("store.field.") else v for k, v in snap.items()}
-            owned = self.owned_part(locals_)
-            snap = {**snap, **owned, "store.counts": np.array([len(owned["store.field.id"]), 0, next_id])}
-
-        def get(prefix: str) -> dict[str, np.ndarray]:
-            n = len(prefix) + 1
-            return {k[n:]: v for k, v in snap.items() if k.startswith(prefix + ".")}
-
-        self.shapes = [Superquadric(tuple(r[:3]), tuple(r[3:])) for r in snap["sim.shapes"]]
-        self.material_table = MaterialTable.from_rows(snap["sim.materials"], str(snap["sim.overrides"]))
-        self.walls = WallSet.from_definitions(snap["sim.walls"], {k[4:]: v for k, v in snap.items()
-                                                                   if k.startswith("sim.mesh")})  # fmt: skip
-        self.walls.restore(get("walls"))
-        self.store = ParticleStore()
-        self.store.restore(get("store"))
-        self.comm.restore(get("comm"))
-        self.history.restore(get("history"))
-        nb = get("neighbor") if self.comm.size == 1 else {}  # (MPI: re-neighbour before the first step)
-        self.neighbor = NeighborList.from_snapshot(nb, self.store.n_total) if nb else None
-        step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
-        if self.comm.size > 1:
-            forces_current, ready = 0, 0
-        self.step, self.lost_particles = step, lost
-        self._forces_current, self._ready = bool(forces_current), bool(ready)
-        self.time = float(snap["sim.time"][0])
-        self._skin_from_particles = float(snap["sim.time"][1]) or None
-        self.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
-        if self.comm.size > 1 and self.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
-            self.stats = {k: (v if k in _EVENT_STATS else 0) for k, v in self.stats.items()}
-        self.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
-        pours = snap["sim.pours"]
-        if len(pours) and not self.pours:
-            log.info("the checkpoint's %d pour(s) are not continued: pours are defined by the case", len(pours))
-            pours = pours[:0]
-        if len(pours) != len(self.pours):
-            raise ValueError(f"the checkpoint has {len(pours)} pour(s); this simulation has {len(self.pours)}")
-        for job, (inserted, last_step) in zip(self.pours, pours, strict=True):
-            job.pour.inserted, job.last_step = int(inserted), int(last_step)
-        self._update_volume_radii()
-        self.contacts = _NO_CONTACTS
 
     # -- observables -----------------------------------------------------------------------------
     @property

@@ -3,7 +3,7 @@
 ``load_case(path)`` parses and validates a case (every key checked: unknown keys, types,
 ranges, references between tables) and returns it with the defaults filled in;
 ``build(case)`` makes the Simulation it describes (materials, walls, templates, initial
-insertion, pours) without running it; ``Simulation.from_case(path)`` does both. The key
+insertion, pours) without running it; ``sqdem.from_case(path)`` (or ``Simulation.from_case``) does both. The key
 reference (docs/case-file.md) is generated from ``SCHEMA`` by ``reference_markdown()``.
 """
 
@@ -16,9 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import insert as insertion
 from .. import integrate
 from ..materials import Material
+from ..rotation import random_quaternions
 from ..shape import Superquadric
+from ..simulation import Simulation
 from .schema import REQUIRED, CaseError, Checker, Key, markdown
 
 __all__ = ["CaseError", "Case", "load_case", "build", "reference_markdown", "SCHEMA"]
@@ -330,14 +333,13 @@ def _check_region(chk: Checker, path: str, region: dict) -> None:
 
 def make_region(region: dict):
     """The sqdem.insert region a validated region table describes."""
-    from .. import insert
 
     kind = region["shape"]
     if kind == "box":
-        return insert.Box(region["lo"], region["hi"])
+        return insertion.Box(region["lo"], region["hi"])
     if kind == "cylinder":
-        return insert.Cylinder(region["center"], region["axis"], region["radius"], region["length"])
-    return insert.Sphere(region["center"], region["radius"])
+        return insertion.Cylinder(region["center"], region["axis"], region["radius"], region["length"])
+    return insertion.Sphere(region["center"], region["radius"])
 
 
 def template_classes(template: dict) -> list[tuple[Superquadric, float]]:
@@ -406,12 +408,17 @@ def _mixture(case: Case, spec: dict) -> tuple[list[Superquadric], np.ndarray, li
     return shapes, np.asarray(fractions), materials
 
 
+def simulation_from_case(path) -> Simulation:
+    """The simulation a TOML case file describes (docs/case-file.md), built and with its
+    initial particles inserted, not run (``sqdem.from_case``; also ``Simulation.from_case``);
+    raises sqdem.io.schema.CaseError (a ValueError naming the file and key) for an invalid
+    case."""
+    return build(load_case(path))
+
+
 def build(case: Case, insert: bool = True):
     """The Simulation a validated case describes, not run. ``insert=False`` skips the
     initial (lattice and random) insertions, for a run that continues from a checkpoint."""
-    from .. import insert as ins
-    from ..rotation import random_quaternions
-    from ..simulation import Simulation
 
     d = case.data
     s = d["simulation"]
@@ -441,10 +448,10 @@ def build(case: Case, insert: bool = True):
         where = f"{case.path}: insert[{k}]"
         shapes, fractions, mats = _mixture(case, spec)
         region = make_region(spec["region"])
-        rng = ins.insertion_rng(s["seed"], k)
+        rng = insertion.insertion_rng(s["seed"], k)
         if spec["kind"] == "pour":
             by_mass = spec["mass_rate"] is not None
-            pour = ins.Pour(region, shapes, spec["mass_rate"] if by_mass else spec["rate"], fractions=fractions,
+            pour = insertion.Pour(region, shapes, spec["mass_rate"] if by_mass else spec["rate"], fractions=fractions,
                             by="mass" if by_mass else "number", densities=[m.density for m in mats],
                             start=spec["start"], stop=spec["stop"] if spec["stop"] is not None else INF,
                             interval=spec["interval"] or 100 * s["dt"], velocity=spec["velocity"], seed=s["seed"],
@@ -456,7 +463,7 @@ def build(case: Case, insert: bool = True):
         try:
             if spec["kind"] == "lattice":
                 margin = max(sh.bounding_radius for sh in shapes)
-                sites = ins.lattice(region, spec["spacing"], margin=margin)
+                sites = insertion.lattice(region, spec["spacing"], margin=margin)
                 count = spec["count"] if spec["count"] is not None else len(sites)
                 if count > len(sites):
                     raise CaseError(f"{where}: count = {count} exceeds the {len(sites)} lattice sites of the region "
@@ -468,7 +475,7 @@ def build(case: Case, insert: bool = True):
             else:
                 x, q, (known, types) = sim.existing_particles()
                 existing = (x, q, (list(known), types))
-                placed = ins.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing)
+                placed = insertion.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing)
                 positions, orientations, template = placed.positions, placed.orientations, placed.template
         except CaseError:
             raise

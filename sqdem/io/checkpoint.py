@@ -1,7 +1,7 @@
 """Checkpoints: everything a run needs to continue bit-identically, in one ``.npz`` file.
 
 A checkpoint holds the simulation's config (its constructor's arguments, as JSON) and
-its :meth:`Simulation.snapshot` (particles and ghosts, ghost swaps, pair list, contact
+its snapshot (sqdem.io.snapshot) (particles and ghosts, ghost swaps, pair list, contact
 histories, shapes, materials, walls, counters, statistics), plus any ``extra`` arrays of
 the caller (the runner stores its pours' and output schedule's state there). No pickle:
 only plain arrays and strings, read back with ``allow_pickle=False``.
@@ -28,7 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..simulation import Simulation
 from .atomic import atomic_file
+from .snapshot import owned_part, snapshot
+from .snapshot import restore as restore_snapshot
 
 FORMAT = "sqdem-checkpoint"
 VERSION = 1
@@ -42,6 +45,7 @@ __all__ = [
     "latest_checkpoint",
     "remove_leftovers",
     "load_state",
+    "load_simulation",
     "checkpoint_path",
     "part_path",
     "restore",
@@ -63,7 +67,7 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path``
     atomically; collective under MPI (one part file per rank, then ``path``)."""
     path = Path(path)
-    snap = sim.snapshot()
+    snap = snapshot(sim)
     comm = sim.comm
     if comm.size > 1:
         part = {f"sim/{k}": v for k, v in snap.items() if k.startswith(_PER_PARTICLE)}
@@ -174,7 +178,7 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
     comm = sim.comm
     if comm.size == 1:
         _, snap, extra = read_checkpoint(path)
-        sim.restore(snap)
+        restore_snapshot(sim, snap)
         return extra
     meta = _load(path, main=True)
     same_grid = "sim/parts" in meta and tuple(meta["sim/grid"]) == tuple(comm.dec.grid)
@@ -182,22 +186,28 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
         _, snap, extra = _assemble(path, meta, [comm.rank], None)
         edges = np.split(meta["sim/edges"], np.cumsum(np.array(comm.dec.grid) + 1)[:-1])
         comm.dec.set_edges(edges)
-        sim.restore(snap, share=True)
+        restore_snapshot(sim, snap, share=True)
     else:  # another grid, or a one-process checkpoint: keep what this rank owns
-        _, snap, extra = _assemble(path, meta, None, sim.owned_part)
-        sim.restore(snap, share="sim/parts" in meta)
+        _, snap, extra = _assemble(path, meta, None, lambda part: owned_part(sim, part))
+        restore_snapshot(sim, snap, share="sim/parts" in meta)
     return extra
 
 
-def load_state(path: str | Path):
-    """The :class:`sqdem.State` a checkpoint file holds, or the latest checkpoint's of an
-    output folder: the same State that ``sim.state()`` gave when it was written."""
-    from ..simulation import Simulation
-
+def load_simulation(path: str | Path) -> Simulation:
+    """The simulation a checkpoint file holds (or the latest checkpoint of an output
+    folder), ready to continue (``sqdem.from_checkpoint``; also ``Simulation.from_checkpoint``)."""
     path = Path(path)
     if path.is_dir():
         found = latest_checkpoint(path)
         if found is None:
             raise ValueError(f"no checkpoint in {path}")
         path = found
-    return Simulation.from_checkpoint(path).state()
+    sim = Simulation(**read_config(path))
+    restore(sim, path)
+    return sim
+
+
+def load_state(path: str | Path):
+    """The :class:`sqdem.State` a checkpoint file holds, or the latest checkpoint's of an
+    output folder: the same State that ``sim.state()`` gave when it was written."""
+    return load_simulation(path).state()
