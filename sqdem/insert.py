@@ -864,6 +864,12 @@ def _sequence_templates(m: np.ndarray, fractions: np.ndarray) -> np.ndarray:
     return np.minimum(np.searchsorted(edges, u, side="right"), len(fractions) - 1).astype(np.int64)
 
 
+#: times within this fraction of an interval (or of a particle, or of a step) past a boundary
+#: count as on it: t = start + k interval and k dt carry round-off, and an event or a
+#: particle due exactly at a boundary must not slip to the next
+TIME_ROUNDING = 1e-9
+
+
 class Pour:
     """Rate-based insertion into ``region``, called from a simulation loop.
 
@@ -963,11 +969,27 @@ class Pour:
         if not t >= self.start:
             return 0
         if self.interval > 0.0 and t < self.stop:
-            k = math.floor((t - self.start) / self.interval + 1e-9)
+            k = math.floor((t - self.start) / self.interval + TIME_ROUNDING)
             t_due = min(self.start + (k + 1) * self.interval, self.stop)
         else:
             t_due = min(t, self.stop)
-        return int(math.floor(self.particle_rate * (t_due - self.start) + 1e-9))
+        return int(math.floor(self.particle_rate * (t_due - self.start) + TIME_ROUNDING))
+
+    # -- the schedule of a simulation's steps --------------------------------------------------
+    def event_step(self, k: int, dt: float) -> int:
+        """The step (of length dt, s) of event k: the first whole step at or after its time."""
+        return math.ceil((self.start + k * self.interval) / dt - TIME_ROUNDING)
+
+    def next_event(self, step: int, dt: float) -> int | None:
+        """The step of the first event at or after ``step`` (steps of dt s), or None after the
+        pour's stop. With interval 0 every step from the start is an event."""
+        if self.interval == 0.0:
+            first = max(step, math.ceil(self.start / dt - TIME_ROUNDING))
+            return first if first * dt <= self.stop else None
+        k = max(0, math.floor((step * dt - self.start) / self.interval) - 1)
+        while self.event_step(k, dt) < step:
+            k += 1
+        return self.event_step(k, dt) if self.start + k * self.interval <= self.stop else None
 
     def due(self, t: float) -> bool:
         """Whether :meth:`insert` at time t (s) has particles to insert."""

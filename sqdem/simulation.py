@@ -42,30 +42,12 @@ _STATE_FIELDS = ("ids", "positions", "orientations", "velocities", "angular_velo
 
 @dataclass
 class _PourJob:
-    """A pour and the simulation's material index of each of its templates."""
+    """A pour (sqdem.insert.Pour: its schedule) and the simulation's material index of
+    each of its templates."""
 
     pour: object
     materials: list[int]
     last_step: int = -1  # the step at which it last inserted
-
-    def _event_step(self, k: int, dt: float) -> int:
-        return math.ceil((self.pour.start + k * self.pour.interval) / dt - 1e-9)
-
-    def is_event(self, step: int, dt: float) -> bool:
-        k = self.next_event_index(step, dt)
-        return k is not None and self._event_step(k, dt) == step
-
-    def next_event_index(self, step: int, dt: float) -> int | None:
-        """The first event k whose step is >= ``step``, or None after the pour's stop."""
-        k = max(0, math.floor((step * dt - self.pour.start) / self.pour.interval) - 1)
-        while self._event_step(k, dt) < step:
-            k += 1
-        return k if self.pour.start + k * self.pour.interval <= self.pour.stop else None
-
-    def next_event(self, step: int, dt: float) -> int | None:
-        """The step of the first event at or after ``step``."""
-        k = self.next_event_index(step, dt)
-        return None if k is None else self._event_step(k, dt)
 
 
 @dataclass(frozen=True, eq=False)
@@ -429,9 +411,9 @@ class Simulation:
         end = self.step + steps
         while True:  # segments between pour events; run(0) only brings forces and contacts up to date
             for job in self.pours:
-                if job.last_step != self.step and job.is_event(self.step, self.dt):
+                if job.last_step != self.step and job.pour.next_event(self.step, self.dt) == self.step:
                     self._pour(job)
-            upcoming = [job.next_event(self.step + 1, self.dt) for job in self.pours]
+            upcoming = [job.pour.next_event(self.step + 1, self.dt) for job in self.pours]
             self._advance(min([end] + [s for s in upcoming if s is not None]) - self.step)
             if self.step >= end:
                 break

@@ -467,3 +467,21 @@ def test_pour_restart_safe():
     assert b.inserted == a.inserted
     with pytest.raises(ValueError, match="inserted = -3"):
         b.inserted = -3
+
+
+def test_pour_with_interval_zero_inserts_at_every_step():
+    """interval 0 means an event at every step (it divided by zero in the step loop once)."""
+    import sqdem
+
+    sim = sqdem.Simulation(box=((0, 0, 0), (0.02, 0.02, 0.04)), dt=1e-5, gravity=(0, 0, 0))
+    mat = sqdem.Material(2500, 5e6, 0.3, 0.5, 0.5)
+    pour = Pour(Box((0, 0, 0.01), (0.02, 0.02, 0.04)), [Superquadric((5e-4,) * 3, (2, 2))], 2e5, interval=0.0,
+                start=2e-5, stop=8e-5)  # fmt: skip
+    sim.add_pour(pour, [mat])
+    seen = []
+    for _ in range(12):
+        sim.run(1)
+        seen.append(sim.n_particles)
+    # rate 2e5/s: 2 per step of 1e-5 s from t = 2e-5 s to the stop at 8e-5 s (12 in all)
+    assert seen[0] == 0 and seen[-1] == 12
+    assert all(b - a in (0, 2) for a, b in zip(seen, seen[1:], strict=False))
