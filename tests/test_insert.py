@@ -279,7 +279,7 @@ def test_pack_reproducible_dense():
 def test_void_grid_only_kills_covered_cells(rng):
     """A dead cell lies wholly within inr_j + inr_min of some centre: any centre there makes
     the inscribed balls, hence the particles, overlap."""
-    from sqdem.insert import _VoidGrid
+    from sqdem.insert.packing import _VoidGrid
 
     region = Sphere((0.0, 0.0, 0.0), 5.0)
     grid = _VoidGrid(region, margin_min=0.5, inr_min=0.3)

@@ -1,50 +1,21 @@
-"""Particle insertion: regions, lattices, random non-overlapping packings, pouring.
-
-Everything here is independent of :class:`~sqdem.Simulation`: functions return arrays
-(positions m, unit quaternions scalar first, template indices, velocities m/s) that the
-caller adds to its particle store.
-
-* Regions :class:`Box`, :class:`Cylinder`, :class:`Sphere`: ``volume`` (m^3),
-  ``bounds()``, ``contains(points, margin)``, exact uniform ``sample(rng, n, margin)``.
-* :func:`lattice`: simple-cubic sites inside a region.
-* :func:`pack`: random sequential insertion without overlaps. A particle is inside the
-  region when its *bounding sphere* is (conservative: a blocky or elongated particle
-  could sit closer to the boundary). Overlaps are exact: pairs whose bounding spheres
-  overlap go to the superquadric contact detection.
-* :class:`Pour`: rate-based insertion for a simulation loop, restart-safe.
-
-Reproducibility: every random draw comes from the ``numpy.random.Generator`` passed in
-(or, for :class:`Pour`, from :func:`insertion_rng`), so one seed gives bit-identical
-results.
-"""
+"""Random sequential packing without overlaps (exact: pairs whose bounding spheres
+overlap go to the superquadric contact test), its templates' sequence and random streams."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .contact.pairloop import overlapping
-from .rotation import random_quaternions
-from .shape import Superquadric
-
-__all__ = [
-    "Box",
-    "Cylinder",
-    "InsertionError",
-    "Inserted",
-    "Pour",
-    "Region",
-    "Sphere",
-    "insertion_rng",
-    "lattice",
-    "pack",
-]
+from ..contact.pairloop import overlapping
+from ..rotation import random_quaternions
+from ..shape import Superquadric
+from .regions import Box, Region, _check_region, _check_rng, _count
 
 
 class InsertionError(ValueError):
@@ -56,269 +27,6 @@ class InsertionError(ValueError):
         self.requested = requested
         self.placed = placed
         self.solid_fraction = solid_fraction
-
-
-# ---------------------------------------------------------------------------------------
-# Validation helpers
-# ---------------------------------------------------------------------------------------
-def _vector(name: str, value, n: int = 3) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} = {value!r} is out of range: it must be a finite {n}-vector")
-    return arr
-
-
-def _positive(name: str, value, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is out of range: it must be finite and > 0 ({unit})") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} = {v!r} is out of range: it must be finite and > 0 ({unit})")
-    return v
-
-
-def _count(name: str, value) -> int:
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer) or value < 0:
-        raise ValueError(f"{name} = {value!r} is out of range: it must be an integer >= 0")
-    return int(value)
-
-
-def _fmt(v) -> str:
-    return "(" + ", ".join(f"{float(x):g}" for x in np.atleast_1d(v)) + ")"
-
-
-def _points(points) -> np.ndarray:
-    p = np.asarray(points, dtype=float)
-    if p.ndim == 0 or p.shape[-1] != 3:
-        raise ValueError(f"points has shape {p.shape}; expected (..., 3) (m)")
-    return p
-
-
-# ---------------------------------------------------------------------------------------
-# Regions
-# ---------------------------------------------------------------------------------------
-class Region:
-    """A closed region of space (base class). Margins (m) shrink it: a point is inside
-    with margin m when the ball of radius m about it is inside the region."""
-
-    volume: float
-
-    @property
-    def inradius(self) -> float:
-        """The largest margin (m) that leaves a non-empty region."""
-        raise NotImplementedError
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned bounding box (lo, hi), m."""
-        raise NotImplementedError
-
-    def inner_volume(self, margin: float = 0.0) -> float:
-        """Volume (m^3) of the region shrunk by ``margin`` (m)."""
-        raise NotImplementedError
-
-    def _contains(self, p: np.ndarray, m: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def _sample(self, rng: np.random.Generator, n: int, m: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def _margin(self, margin, shape: tuple[int, ...], limit: float | None) -> np.ndarray:
-        m = np.asarray(margin, dtype=float)
-        try:
-            m = np.broadcast_to(m, shape)
-        except ValueError:
-            raise ValueError(f"margin has shape {np.shape(margin)}; expected a scalar or one value per point "
-                             f"{shape}") from None  # fmt: skip
-        if m.size:
-            bad = ~np.isfinite(m) | (m < 0.0) | ((m > limit) if limit is not None else False)
-            if np.any(bad):
-                v = float(m[bad].flat[0])
-                hi = f"{limit:g}]" if limit is not None else "inf)"
-                raise ValueError(f"margin = {v!r} is out of range for {self!r}: it must be finite and in [0, {hi} (m)")
-        return m
-
-    def contains(self, points, margin=0.0) -> np.ndarray:
-        """Boolean mask: which points (..., 3) (m) lie at least ``margin`` (m; scalar or
-        one per point, >= 0) inside the region (boundary included)."""
-        p = _points(points)
-        return self._contains(p, self._margin(margin, p.shape[:-1], None))
-
-    def sample(self, rng: np.random.Generator, n: int, margin=0.0) -> np.ndarray:
-        """(n, 3) points (m), independent and uniform in the region shrunk by ``margin``
-        (m; scalar or one per point, in [0, inradius]). Exact (direct formulas)."""
-        _check_rng(rng)
-        n = _count("n", n)
-        return self._sample(rng, n, self._margin(margin, (n,), self.inradius))
-
-
-class Box(Region):
-    """Axis-aligned box [lo, hi] (m)."""
-
-    def __init__(self, lo, hi) -> None:
-        self.lo = _vector("Box lo", lo)
-        hi_arr = np.asarray(hi, dtype=float)
-        if hi_arr.shape != (3,) or not np.all(np.isfinite(hi_arr)) or np.any(hi_arr <= self.lo):
-            raise ValueError(f"Box hi = {hi!r} is out of range: it must be a finite 3-vector with every entry "
-                             f"> lo = {_fmt(self.lo)} (m)")  # fmt: skip
-        self.hi = hi_arr
-        self.volume = float(np.prod(self.hi - self.lo))
-
-    @property
-    def inradius(self) -> float:
-        return float(0.5 * np.min(self.hi - self.lo))
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.lo.copy(), self.hi.copy()
-
-    def inner_volume(self, margin: float = 0.0) -> float:
-        return float(np.prod(np.maximum(self.hi - self.lo - 2.0 * margin, 0.0)))
-
-    def _contains(self, p, m):
-        m = m[..., None]
-        return np.all((p >= self.lo + m) & (p <= self.hi - m), axis=-1)
-
-    def _sample(self, rng, n, m):
-        u = rng.random((n, 3))
-        m = m[:, None]
-        return self.lo + m + u * (self.hi - self.lo - 2.0 * m)
-
-    def __repr__(self) -> str:
-        return f"Box({_fmt(self.lo)}, {_fmt(self.hi)})"
-
-
-class Cylinder(Region):
-    """Solid circular cylinder: ``center`` (m, the middle of the axis), unit ``axis`` (any
-    direction; normalised here), ``radius`` (m) and ``length`` along the axis (m)."""
-
-    def __init__(self, center, axis, radius: float, length: float) -> None:
-        self.center = _vector("Cylinder center", center)
-        ax = np.asarray(axis, dtype=float)
-        norm = float(np.linalg.norm(ax)) if ax.shape == (3,) and np.all(np.isfinite(ax)) else 0.0
-        if norm == 0.0 or not math.isfinite(norm):
-            raise ValueError(f"Cylinder axis = {axis!r} is out of range: it must be a finite, non-zero 3-vector")
-        self.axis = ax / norm
-        self.radius = _positive("Cylinder radius", radius, "m")
-        self.length = _positive("Cylinder length", length, "m")
-        self.volume = math.pi * self.radius**2 * self.length
-        # an orthonormal basis (e1, e2) of the cross-section
-        helper = np.eye(3)[int(np.argmin(np.abs(self.axis)))]
-        e1 = helper - (helper @ self.axis) * self.axis
-        self._e1 = e1 / np.linalg.norm(e1)
-        self._e2 = np.cross(self.axis, self._e1)
-
-    @property
-    def inradius(self) -> float:
-        return min(self.radius, 0.5 * self.length)
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        u = self.axis
-        half = 0.5 * self.length * np.abs(u) + self.radius * np.sqrt(np.maximum(1.0 - u * u, 0.0))
-        return self.center - half, self.center + half
-
-    def inner_volume(self, margin: float = 0.0) -> float:
-        return math.pi * max(self.radius - margin, 0.0) ** 2 * max(self.length - 2.0 * margin, 0.0)
-
-    def _contains(self, p, m):
-        d = p - self.center
-        s = d @ self.axis
-        radial2 = np.maximum(np.einsum("...i,...i->...", d, d) - s * s, 0.0)
-        r_in = self.radius - m
-        return (np.abs(s) <= 0.5 * self.length - m) & (r_in >= 0.0) & (radial2 <= r_in * r_in)
-
-    def _sample(self, rng, n, m):
-        u = rng.random((n, 3))
-        s = (u[:, 0] - 0.5) * (self.length - 2.0 * m)
-        r = (self.radius - m) * np.sqrt(u[:, 1])
-        phi = 2.0 * math.pi * u[:, 2]
-        return (self.center + s[:, None] * self.axis + (r * np.cos(phi))[:, None] * self._e1
-                + (r * np.sin(phi))[:, None] * self._e2)  # fmt: skip
-
-    def __repr__(self) -> str:
-        return (f"Cylinder(center={_fmt(self.center)}, axis={_fmt(self.axis)}, radius={self.radius:g}, "
-                f"length={self.length:g})")  # fmt: skip
-
-
-class Sphere(Region):
-    """Solid ball: ``center`` (m), ``radius`` (m)."""
-
-    def __init__(self, center, radius: float) -> None:
-        self.center = _vector("Sphere center", center)
-        self.radius = _positive("Sphere radius", radius, "m")
-        self.volume = 4.0 / 3.0 * math.pi * self.radius**3
-
-    @property
-    def inradius(self) -> float:
-        return self.radius
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.center - self.radius, self.center + self.radius
-
-    def inner_volume(self, margin: float = 0.0) -> float:
-        return 4.0 / 3.0 * math.pi * max(self.radius - margin, 0.0) ** 3
-
-    def _contains(self, p, m):
-        d = p - self.center
-        r_in = self.radius - m
-        return (r_in >= 0.0) & (np.einsum("...i,...i->...", d, d) <= r_in * r_in)
-
-    def _sample(self, rng, n, m):
-        g = rng.standard_normal((n, 3))
-        u = rng.random(n)
-        norm = np.linalg.norm(g, axis=1)
-        norm[norm == 0.0] = 1.0  # probability zero; keeps the point at the centre
-        return self.center + g * ((self.radius - m) * np.cbrt(u) / norm)[:, None]
-
-    def __repr__(self) -> str:
-        return f"Sphere(center={_fmt(self.center)}, radius={self.radius:g})"
-
-
-def _check_region(region) -> Region:
-    if not isinstance(region, Region):
-        raise ValueError(f"region = {region!r} must be a sqdem.insert Box, Cylinder or Sphere")
-    return region
-
-
-def _check_rng(rng) -> None:
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng = {rng!r} must be a numpy.random.Generator (e.g. sqdem.insert.insertion_rng(seed))")
-
-
-# ---------------------------------------------------------------------------------------
-# Lattice
-# ---------------------------------------------------------------------------------------
-_MAX_LATTICE_SITES = 10**8
-
-
-def lattice(region: Region, spacing, margin: float = 0.0) -> np.ndarray:
-    """Simple-cubic lattice sites (m, 3) inside ``region`` shrunk by ``margin`` (m).
-
-    ``spacing`` (m): scalar or per-axis 3-vector, > 0. Sites are lo + margin + k * spacing
-    (lo: the region's bounding-box corner), in the order z slowest, then y, then x.
-    A site within 1e-9 spacings of the shrunk boundary counts as inside (round-off).
-    """
-    region = _check_region(region)
-    sp = np.asarray(spacing, dtype=float)
-    if sp.ndim == 0:
-        sp = np.full(3, float(sp))
-    if sp.shape != (3,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0.0):
-        raise ValueError(
-            f"spacing = {spacing!r} is out of range: it must be finite and > 0 (m), a scalar or a 3-vector"
-        )
-    m = float(region._margin(margin, (), region.inradius))
-    lo, hi = region.bounds()
-    tol = 1e-9 * sp
-    counts = np.floor((hi - lo - 2.0 * m + tol) / sp).astype(np.int64) + 1
-    counts = np.maximum(counts, 0)
-    total = int(np.prod(counts))
-    if total > _MAX_LATTICE_SITES:
-        raise ValueError(f"spacing = {spacing!r} is out of range: it gives {total} lattice sites in {region!r}, more "
-                         f"than {_MAX_LATTICE_SITES}")  # fmt: skip
-    axes = [lo[k] + m + sp[k] * np.arange(counts[k]) for k in range(3)]
-    z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-    sites = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
-    keep = region._contains(sites, np.full(len(sites), m - float(np.min(tol))))
-    return sites[keep]
 
 
 # ---------------------------------------------------------------------------------------
@@ -462,7 +170,11 @@ def _check_fit(region: Region, templates, used) -> None:
 # The placement engine: random sequential insertion in batches
 # ---------------------------------------------------------------------------------------
 _BATCH_CANDIDATES = 4096  # most candidates tested per batch
+
+
 _MAX_CANDIDATES_PER_PARTICLE = 64  # per batch
+
+
 _TARGET_SURVIVORS = 2.0  # candidates per particle per batch aim at this many that fit
 
 
@@ -489,8 +201,14 @@ def _kill_cells(alive, lo, h, x, rho):
 
 
 _GRID_SWITCH = 0.5  # start the void grid once fewer candidates than this fit
+
+
 _GRID_CELLS_PER_INRADIUS = 2.5  # cell size = smallest inscribed radius / this
+
+
 _GRID_MAX_CELLS = 4_000_000
+
+
 _GRID_DRAW_ROUNDS = 100  # rejection rounds for candidates of larger margins than the grid's
 
 
@@ -862,156 +580,3 @@ def _sequence_templates(m: np.ndarray, fractions: np.ndarray) -> np.ndarray:
     u = np.mod(np.asarray(m, dtype=np.float64) * _GOLDEN + 0.5 * _GOLDEN, 1.0)
     edges = np.cumsum(fractions)[:-1]
     return np.minimum(np.searchsorted(edges, u, side="right"), len(fractions) - 1).astype(np.int64)
-
-
-#: times within this fraction of an interval (or of a particle, or of a step) past a boundary
-#: count as on it: t = start + k interval and k dt carry round-off, and an event or a
-#: particle due exactly at a boundary must not slip to the next
-TIME_ROUNDING = 1e-9
-
-
-class Pour:
-    """Rate-based insertion into ``region``, called from a simulation loop.
-
-    rate : particles/s (``by="number"``) or kg/s (``by="mass"``, needs ``densities``
-        (kg/m^3) per template; the particle rate is rate / mean template mass under the
-        number ``fractions``). Insertion events happen every ``interval`` s from ``start``
-        (interval 0: at every call); the event at t_k inserts the particles due up to
-        min(t_k + interval, stop), so ``count(t)`` = floor(particle rate * (that time - start)).
-    velocity : m/s, given to every inserted particle. seed, index : the stream keys.
-
-    The only state is :attr:`inserted` (settable, for checkpoints). The batch inserted
-    when ``inserted`` = k draws from ``insertion_rng(seed, index, k)``, and the template of
-    poured particle number m is a function of m (low-discrepancy sequence under the
-    fractions), so a restarted Pour continues exactly as an uninterrupted one. When the
-    region is too full, the due particles are placed in sequence order up to the first
-    that finds no room in ``max_attempts_per_particle`` tries (so the template mix stays
-    exact); the rest stay owed (:attr:`deficit`) for later events; no error is raised.
-    """
-
-    def __init__(
-        self,
-        region: Region,
-        templates: Sequence[Superquadric],
-        rate: float,
-        fractions=None,
-        by: Literal["number", "mass"] = "number",
-        densities=None,
-        start: float = 0.0,
-        stop: float = math.inf,
-        interval: float = 0.0,
-        velocity=(0.0, 0.0, 0.0),
-        seed: int = 0,
-        index: int = 0,
-        max_attempts_per_particle: int = 2000,
-    ) -> None:
-        self.region = _check_region(region)
-        self.templates = _check_templates(templates)
-        self.fractions = _check_fractions(fractions, len(self.templates))
-        _check_fit(self.region, self.templates, self.fractions > 0)
-        if by not in ("number", "mass"):
-            raise ValueError(f"by = {by!r} is out of range: it must be 'number' or 'mass'")
-        self.by = by
-        self.rate = _positive("rate", rate, "particles/s" if by == "number" else "kg/s")
-        self.densities = None
-        if densities is not None:
-            d = np.asarray(densities, dtype=float)
-            if d.shape != (len(self.templates),) or not np.all(np.isfinite(d)) or np.any(d <= 0.0):
-                raise ValueError(f"densities = {densities!r} is out of range: it must hold {len(self.templates)} "
-                                 "finite values > 0 (kg/m^3), one per template")  # fmt: skip
-            self.densities = d
-        if by == "mass":
-            if self.densities is None:
-                raise ValueError("densities = None is out of range: by='mass' needs one density > 0 (kg/m^3) per "
-                                 "template")  # fmt: skip
-            self.mean_mass = float(self.fractions @ (self.densities * [t.volume for t in self.templates]))
-            self.particle_rate = self.rate / self.mean_mass
-        else:
-            self.mean_mass = (float(self.fractions @ (self.densities * [t.volume for t in self.templates]))
-                              if self.densities is not None else math.nan)  # fmt: skip
-            self.particle_rate = self.rate
-        self.start = float(start)
-        if not math.isfinite(self.start):
-            raise ValueError(f"start = {start!r} is out of range: it must be finite (s)")
-        self.stop = float(stop)
-        if math.isnan(self.stop) or self.stop <= self.start:
-            raise ValueError(f"stop = {stop!r} is out of range: it must be > start = {self.start!r} (s), or inf")
-        self.interval = float(interval)
-        if not math.isfinite(self.interval) or self.interval < 0.0:
-            raise ValueError(f"interval = {interval!r} is out of range: it must be finite and >= 0 (s)")
-        self.velocity = _vector("velocity", velocity)
-        self.seed = _count("seed", seed)
-        self.index = _count("index", index)
-        self.max_attempts = _count("max_attempts_per_particle", max_attempts_per_particle)
-        if self.max_attempts < 1:
-            raise ValueError(f"max_attempts_per_particle = {self.max_attempts} is out of range: it must be >= 1")
-        self._reach = _reach_box(self.region, self.templates)
-        self._inserted = 0
-        self._due = 0
-
-    @property
-    def inserted(self) -> int:
-        """Particles inserted so far (the whole state; set it when restarting)."""
-        return self._inserted
-
-    @inserted.setter
-    def inserted(self, value: int) -> None:
-        self._inserted = _count("inserted", value)
-
-    @property
-    def deficit(self) -> int:
-        """Particles due at the last :meth:`insert` call that did not fit (owed)."""
-        return max(self._due - self._inserted, 0)
-
-    def count(self, t: float) -> int:
-        """Particles that should have been inserted in total by time t (s)."""
-        t = float(t)
-        if not t >= self.start:
-            return 0
-        if self.interval > 0.0 and t < self.stop:
-            k = math.floor((t - self.start) / self.interval + TIME_ROUNDING)
-            t_due = min(self.start + (k + 1) * self.interval, self.stop)
-        else:
-            t_due = min(t, self.stop)
-        return int(math.floor(self.particle_rate * (t_due - self.start) + TIME_ROUNDING))
-
-    # -- the schedule of a simulation's steps --------------------------------------------------
-    def event_step(self, k: int, dt: float) -> int:
-        """The step (of length dt, s) of event k: the first whole step at or after its time."""
-        return math.ceil((self.start + k * self.interval) / dt - TIME_ROUNDING)
-
-    def next_event(self, step: int, dt: float) -> int | None:
-        """The step of the first event at or after ``step`` (steps of dt s), or None after the
-        pour's stop. With interval 0 every step from the start is an event."""
-        if self.interval == 0.0:
-            first = max(step, math.ceil(self.start / dt - TIME_ROUNDING))
-            return first if first * dt <= self.stop else None
-        k = max(0, math.floor((step * dt - self.start) / self.interval) - 1)
-        while self.event_step(k, dt) < step:
-            k += 1
-        return self.event_step(k, dt) if self.start + k * self.interval <= self.stop else None
-
-    def due(self, t: float) -> bool:
-        """Whether :meth:`insert` at time t (s) has particles to insert."""
-        return self.count(t) > self._inserted
-
-    def insert(self, t: float, existing: Any = None) -> Inserted:
-        """The particles missing up to ``count(t)``, avoiding ``existing`` (as in
-        :func:`pack`: pass every particle present, those poured before included). Advances
-        :attr:`inserted` by the number returned; velocities = ``velocity``."""
-        self._due = self.count(t)
-        start = self._inserted
-        missing = self._due - start
-        if missing <= 0:
-            return _empty(self.templates)
-        queue = _sequence_templates(np.arange(start, start + missing), self.fractions)
-        rng = insertion_rng(self.seed, self.index, start)
-        x, q, placed, _ = _place(self.region, self.templates, queue, rng, _existing_arrays(existing, *self._reach),
-                                 self.max_attempts)  # fmt: skip
-        self._inserted = start + placed
-        return Inserted(x, q, queue[:placed], self.templates, np.tile(self.velocity, (placed, 1)))
-
-    def __repr__(self) -> str:
-        unit = "particles/s" if self.by == "number" else "kg/s"
-        return (f"Pour({self.region!r}, {len(self.templates)} templates, rate={self.rate:g} {unit}, "
-                f"inserted={self._inserted})")  # fmt: skip
