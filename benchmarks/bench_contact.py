@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 import sqdem
-from sqdem.contact.detect import DETECT_CHUNKS, FLAG_FALLBACK, N_COUNTS, detect_pairs
+from sqdem.contact.pairloop import DETECT_CHUNKS, FLAG_FALLBACK, N_COUNTS, detect_pairs
 from sqdem.neighbor import NeighborList
 from sqdem.particles import ParticleStore
 from sqdem.rotation import axis_angle_to_quat, quat_multiply, random_quaternions

@@ -24,10 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sqdem.contact.detect import detect_planes
-from sqdem.contact.triangle import _support_world, detect_mesh
-from sqdem.mesh import MeshWall
+from sqdem.contact.support import support_world
 from sqdem.rotation import random_quaternions
+from sqdem.walls.mesh import MeshWall
+from sqdem.walls.plane import detect_planes
+from sqdem.walls.triangle import detect_mesh
 
 
 def floor(n, half):
@@ -57,7 +58,7 @@ def main() -> None:
     blk = np.tile([4.0, 3.0], (n_touch + n_bulk, 1))
     q = random_quaternions(n_touch + n_bulk, rng)
     x = np.column_stack([rng.uniform(-0.045, 0.045, (n_touch + n_bulk, 2)), np.zeros(n_touch + n_bulk)])
-    h = np.array([_support_world(tuple(q[i]), (*semi[i], *blk[i]), 0.0, 0.0, 1.0)[3] for i in range(n_touch)])
+    h = np.array([support_world(tuple(q[i]), (*semi[i], *blk[i]), -0.0, -0.0, -1.0)[3] for i in range(n_touch)])
     x[:n_touch, 2] = 0.99 * h  # touching: 1% overlap
     x[n_touch:, 2] = rng.uniform(0.003, 0.03, n_bulk)  # above: farther than their reach
     cap = 4 * (n_touch + n_bulk)

@@ -1,4 +1,6 @@
-"""Cost of constructing a Superquadric and of its properties (first evaluation).
+"""Cost of constructing a Superquadric and of its properties (first evaluation), and of
+the default surface area of an already constructed shape (first call: the area is cached
+per shape) over the blockiness range, the figure the tests no longer time.
 
 python benchmarks/bench_shape.py
 """
@@ -48,6 +50,24 @@ def main():
     for name, fn in rows:
         reps = n if "exact" not in name else 200
         print(f"| {name} | {1e6 * per_call(fn, reps):.1f} |")
+    area_of_constructed_shapes()
+
+
+def area_of_constructed_shapes(n=50, repeats=20):
+    """surface_area() (default method) of shapes built beforehand, each called once:
+    semi-axes (1, 2, 3), e1 = 2..90 in n steps, e2 = e1 + 1; fresh shapes in each of
+    ``repeats`` rounds (the area is cached per shape); median and worst round."""
+    rounds = []
+    for _ in range(repeats):
+        shapes = [Superquadric((1.0, 2.0, 3.0), (e, e + 1.0)) for e in np.linspace(2.0, 90.0, n)]
+        rounds.append(per_call(lambda i, shapes=shapes: shapes[i].surface_area(), n))
+    rounds = 1e6 * np.array(rounds)
+    print()
+    print(f"| surface_area() of a constructed shape, first call ({n} shapes, e = 2..90, {repeats} rounds) "
+          "| µs per shape |")  # fmt: skip
+    print("| --- | --- |")
+    print(f"| median round | {np.median(rounds):.1f} |")
+    print(f"| slowest round | {rounds.max():.1f} |")
 
 
 if __name__ == "__main__":

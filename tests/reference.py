@@ -72,6 +72,8 @@ __all__ = [
     "parametric_point",
     "quat_to_matrix_via_products",
     "rotation_angle_between",
+    "support_gradient",
+    "support_value",
 ]
 
 
@@ -115,6 +117,28 @@ def support_value(semi_axes, blockiness, n_body):
     n = np.atleast_2d(n_body)
     w = (np.abs(a * n[:, 0]) ** q2 + np.abs(b * n[:, 1]) ** q2) ** (1.0 / q2)
     return (w**q1 + np.abs(c * n[:, 2]) ** q1) ** (1.0 / q1)
+
+
+def support_gradient(semi_axes, blockiness, n_body):
+    """grad h(n), the support point (m, body frame), for (k, 3) body-frame directions: the
+    chain rule through the nested norms of support_value, written here with NumPy. With
+    A = |a n_x|, B = |b n_y|, C = |c n_z|, w = ||(A, B)||_q2 and h = ||(w, C)||_q1:
+    p_x = a sign(n_x) (w/h)^(q1-1) (A/w)^(q2-1), p_y alike with B, p_z = c sign(n_z) (C/h)^(q1-1).
+    Every factor is a ratio <= 1 raised to a positive power, so it stays accurate next to the
+    near-kinks (n_k -> 0) of blocky shapes, where finite differences of h do not."""
+    a, b, c = semi_axes
+    e1, e2 = blockiness
+    q1, q2 = e1 / (e1 - 1.0), e2 / (e2 - 1.0)
+    n = np.atleast_2d(np.asarray(n_body, dtype=float))
+    A, B, C = np.abs(a * n[:, 0]), np.abs(b * n[:, 1]), np.abs(c * n[:, 2])
+    w = (A**q2 + B**q2) ** (1.0 / q2)
+    h = (w**q1 + C**q1) ** (1.0 / q1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dw = np.where(w > 0, (w / h) ** (q1 - 1.0), 0.0)
+        px = a * np.sign(n[:, 0]) * dw * np.where(w > 0, (A / w) ** (q2 - 1.0), 0.0)
+        py = b * np.sign(n[:, 1]) * dw * np.where(w > 0, (B / w) ** (q2 - 1.0), 0.0)
+    pz = c * np.sign(n[:, 2]) * (C / h) ** (q1 - 1.0)
+    return np.stack([px, py, pz], axis=1)
 
 
 def _fibonacci_sphere(k):

@@ -102,9 +102,79 @@ def test_cli_reports_one_line_and_exit_status_2(tmp_path):
     assert proc.returncode == 2 and "no such case file" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_every_example_case_is_valid():
-    for path in sorted((ROOT / "examples").glob("*.toml")):
-        load_case(path)
+EXAMPLE_CASES = sorted((ROOT / "examples").glob("*.toml"))
+
+
+def test_example_cases_exist_and_are_listed():
+    """The example case files are there, and they are the ones examples/README.md lists."""
+    listed = set(re.findall(r"^\| `([\w-]+\.toml)`", (ROOT / "examples" / "README.md").read_text(), re.M))
+    assert "settling.toml" in listed  # the default demo (DESIGN.md §5)
+    assert {p.name for p in EXAMPLE_CASES} == listed
+
+
+def _in_region(region, x, margin):
+    """Whether the points x (n, 3) lie at least ``margin`` (n,) inside an insert region table."""
+    if region["shape"] == "box":
+        return np.all((x - margin[:, None] >= region["lo"]) & (x + margin[:, None] <= region["hi"]), axis=1)
+    axis = np.asarray(region["axis"], float) / np.linalg.norm(region["axis"])
+    rel = x - np.asarray(region["center"], float)
+    if region["shape"] == "sphere":
+        return np.linalg.norm(rel, axis=1) + margin <= region["radius"]
+    along = rel @ axis
+    radial = np.linalg.norm(rel - along[:, None] * axis, axis=1)
+    return (radial + margin <= region["radius"]) & (np.abs(along) + margin <= region["length"] / 2)
+
+
+@pytest.mark.parametrize("path", EXAMPLE_CASES, ids=[p.name for p in EXAMPLE_CASES])
+def test_example_case_builds_as_written(path):
+    """Each example case builds, and what is built is what the file says (read here with
+    tomllib, not the case loader): the box, time step and gravity; as many walls as it lists;
+    the materials it names; every particle of a template's shape (at a scale in its range)
+    inside its insertion region, at the insertion's velocity; as many as it asks for."""
+    import tomllib
+
+    raw = tomllib.loads(path.read_text())
+    load_case(path)  # valid
+    sim = sqdem.Simulation.from_case(path)
+    s, dom = raw["simulation"], raw["domain"]
+    config = sim.config()
+    assert config["box"] == dom["box"] and config["periodic"] == dom.get("periodic", [False] * 3)
+    assert config["dt"] == s["dt"] and config["gravity"] == s.get("gravity", [0.0, 0.0, -9.81])
+    n_walls = sum(len(raw.get(k, [])) for k in ("walls", "cylinders", "meshes"))
+    assert n_walls > 0 and sim.wall_loads().shape == (n_walls, 6)
+    inserts = raw["insert"]
+    initial = [ins for ins in inserts if ins["kind"] != "pour"]
+    if all("count" in ins for ins in initial):  # (a lattice without a count fills its region)
+        assert sim.n_particles == sum(ins["count"] for ins in initial) > 0
+    assert sim.n_particles > 0 or not initial
+    used = {t["material"] for t in raw["templates"].values()} | {w["material"] for k in ("walls", "cylinders", "meshes")
+                                                                 for w in raw.get(k, [])}  # fmt: skip
+    assert set(sim.materials) == {sqdem.Material(**raw["materials"][m]) for m in used}
+
+    st = sim.state()
+    types = sim.store.array("type")[np.argsort(sim.store.array("id"))]
+    radius = np.array([sim.shapes[t].bounding_radius for t in types])
+    placed = np.zeros(st.n_particles, dtype=bool)
+    for ins in initial:
+        inside = _in_region(ins["region"], st.positions, radius)
+        at_speed = np.all(st.velocities == ins.get("velocity", [0.0, 0.0, 0.0]), axis=1)
+        placed |= inside & at_speed
+    assert placed.all(), f"{(~placed).sum()} particles outside their region or not at its velocity"
+    # every shape is one of the inserted templates', at a scale within the template's range
+    names = {name for ins in inserts for name in ins["templates"]}
+    for shape in sim.shapes:
+        matches = []
+        for name in names:
+            t = raw["templates"][name]
+            if tuple(t.get("blockiness", (2.0, 2.0))) != shape.blockiness:
+                continue
+            ratio = np.array(shape.semi_axes) / np.array(t["semi_axes"])
+            scale = t.get("scale", 1.0)
+            lo, hi = (scale.get("min", 0.0), scale.get("max", np.inf)) if isinstance(scale, dict) else (scale, scale)
+            in_range = lo * (1 - 1e-12) <= ratio[0] <= hi * (1 + 1e-12)
+            matches.append(np.allclose(ratio, ratio[0], rtol=1e-12) and in_range)
+        assert any(matches), shape
+    assert len(sim.shapes) >= len(names)
 
 
 def test_build_is_reproducible_and_without_overlaps():

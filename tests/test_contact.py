@@ -161,13 +161,30 @@ def test_needles_stacked_and_side_by_side():
 
 
 def test_warm_start_converges_faster(rng):
+    """A touching pair moved by 1e-5 of its size, warm-started from its last normal: at most
+    3 Newton steps (the persisting path's budget), fewer than the cold start needed, to the
+    contact the independent reference finds at the new position (overlap to round-off of
+    the reference's minimum, normal within its Nelder-Mead tolerance)."""
     si = sqdem.Superquadric((1.0, 0.7, 0.5), (6.0, 4.0))
-    qi, qj = random_quaternions(2, rng)
-    xj = np.array([1.2, 0.3, 0.2])
-    cold = sqdem.detect_contact(si, np.zeros(3), qi, si, xj, qj)
-    warm = sqdem.detect_contact(si, np.zeros(3), qi, si, xj + 1e-5, qj, warm_normal=cold.normal)
-    assert warm.iterations <= 3 < cold.iterations or warm.iterations < cold.iterations
-    assert warm.overlap == pytest.approx(cold.overlap, abs=2e-5)
+    for trial in range(6):
+        qi, qj = random_quaternions(2, rng)
+        if trial == 0:
+            xj = np.array([1.2, 0.3, 0.2])
+        else:  # 2% of the size deep along a random direction
+            u = rng.standard_normal(3)
+            u /= np.linalg.norm(u)
+            xj = u * (_touching_bracket(si, qi, si, qj, u, 50)[1] - 0.02)
+        cold = sqdem.detect_contact(si, np.zeros(3), qi, si, xj, qj)
+        step = rng.standard_normal(3) + 2.0 * cold.normal  # mostly along the normal: the overlap changes by ~1e-5
+        moved = xj + 1e-5 * step / np.linalg.norm(step)
+        warm = sqdem.detect_contact(si, np.zeros(3), qi, si, moved, qj, warm_normal=cold.normal)
+        assert warm.iterations <= 3 and warm.iterations < cold.iterations, (trial, warm.iterations, cold.iterations)
+        for c, x in ((cold, xj), (warm, moved)):
+            depth, normal = penetration_depth_reference(si, np.zeros(3), qi, si, x, qj)
+            assert c.overlap == pytest.approx(depth, rel=1e-9), trial
+            assert np.degrees(np.arccos(min(1.0, c.normal @ normal))) < 1e-4, trial
+        # and the 1e-5 move changed the overlap by more than that tolerance: the warm result is not the old one
+        assert abs(warm.overlap - cold.overlap) > 1e-8
 
 
 def test_wall_contact_against_support_reference(rng):
@@ -204,9 +221,9 @@ def test_bad_input():
 @pytest.mark.parametrize("blockiness", [(4.0, 4.0), (8.0, 8.0), (6.0, 3.0), (2.0, 2.0)])
 def test_persisting_contact_matches_full_solve(rng, blockiness):
     """A contact followed step by step from its last normal (a few Newton steps with the
-    quadratic model's prediction, detect.PERSIST_*) agrees with a cold full solve, and
+    quadratic model's prediction, narrow.PERSIST_*) agrees with a cold full solve, and
     that one with the independent reference, while the pair slides and turns slowly."""
-    from sqdem.contact import detect
+    from sqdem.contact import narrow as detect
 
     si = sqdem.Superquadric((1.0, 0.8, 0.6), blockiness)
     sj = sqdem.Superquadric((0.7, 0.9, 0.8), blockiness[::-1])
@@ -256,7 +273,7 @@ def test_persisting_grazing_contact_never_reports_negative_overlap(rng):
     """A pair touching by 1e-12 of its size, followed from a normal 1e-5 rad off: the
     quadratic model predicts a minimum below zero, so the persisting path must hand the
     pair to the full solve rather than report a non-positive overlap (a NaN force)."""
-    from sqdem.contact import detect
+    from sqdem.contact import narrow as detect
 
     for trial in range(20):
         si = sqdem.Superquadric((1.0, 0.8, 0.6), (4.0, 4.0))

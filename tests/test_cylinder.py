@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from sqdem import Material, Simulation, Superquadric
-from sqdem.contact.detect import TOUCHING, cylinder_contact
+from sqdem.contact.narrow import TOUCHING
 from sqdem.rotation import random_quaternions, rotation_matrix
+from sqdem.walls.cylinder import cylinder_contact
 
 SHAPES = [((0.004, 0.003, 0.002), (2.0, 2.0)), ((0.003, 0.003, 0.003), (4.0, 4.0)), ((0.004, 0.002, 0.002), (8.0, 3.0)),
           ((0.002, 0.002, 0.002), (2.0, 2.0))]  # fmt: skip

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 from sqdem import Material, Simulation, Superquadric
-from sqdem.contact import triangle
-from sqdem.contact.detect import TOUCHING, plane_contact
-from sqdem.mesh import MeshWall
+from sqdem.contact.narrow import TOUCHING
+from sqdem.contact.support import support_world
 from sqdem.rotation import axis_angle_to_quat, random_quaternions, rotation_matrix
+from sqdem.walls import triangle
+from sqdem.walls.mesh import MeshWall
+from sqdem.walls.plane import plane_contact
 
 EXAMPLES_DIR = Path(__file__).parents[1] / "examples"
 SHAPES = [((0.003, 0.002, 0.0015), (2.0, 2.0)), ((0.002, 0.002, 0.002), (6.0, 6.0)),
@@ -74,7 +76,7 @@ def detect(mesh, x, q, shape, merge_angle=20.0):
 
 def support_h(q, shape, m):
     """h(-m) of the particle (about its centre) from the kernel's support function."""
-    return triangle._support_world(tuple(q), (*shape[0], *shape[1]), *m)[3]
+    return support_world(tuple(q), (*shape[0], *shape[1]), -m[0], -m[1], -m[2])[3]
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=[f"{s[0][0]}-{s[1][0]}-{s[1][1]}" for s in SHAPES])
@@ -397,7 +399,7 @@ def test_bins_hold_only_the_features_near_each_cell():
     assert occupied == len(start) - 1 and occupied < 0.25 * np.prod(dims)  # hollow: 4-5 layers of cells at its faces
     vast, faces, normal = tilted_grid(4, 1000.0, 0.2, jitter=0.0)
     floor = MeshWall.make((vast, faces), 0)
-    from sqdem import mesh as mesh_module
+    from sqdem.walls import mesh as mesh_module
 
     assert len(floor.bins(reach)[-1]) <= mesh_module.MAX_ENTRIES
     shape = ((0.002, 0.0015, 0.001), (4.0, 4.0))

@@ -2,9 +2,12 @@
 
 import numpy as np
 import pytest
+from scipy import integrate
 
 import sqdem
-from sqdem.contact import models
+from sqdem.contact import laws
+from sqdem.contact.laws import hertz
+from sqdem.materials import effective_modulus, rayleigh_time
 from sqdem.rotation import random_quaternions
 
 BOX = ((-0.1, -0.1, -0.1), (0.1, 0.1, 0.1))
@@ -43,9 +46,9 @@ def test_hertz_spheres_head_on_matches_analytic():
     r, mat = 1e-3, sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
     ball = sqdem.Superquadric.sphere(r)
     m = ball.mass(mat.density)
-    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
+    e_star = effective_modulus(5e6, 0.3, 5e6, 0.3)
     for speed in (0.05, 1.0):
-        delta_max, t_c = models.hertz_reference(r / 2, e_star, m / 2, speed)
+        delta_max, t_c = hertz.reference(r / 2, e_star, m / 2, speed)
         overlap, duration, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 2000)
         assert overlap == pytest.approx(delta_max, rel=1e-3)
         assert duration == pytest.approx(t_c, rel=2e-3)
@@ -60,9 +63,9 @@ def test_hooke_spheres_head_on_matches_analytic():
     r, mat = 1e-3, sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
     ball = sqdem.Superquadric.sphere(r)
     m_eff = ball.mass(mat.density) / 2
-    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
+    e_star = effective_modulus(5e6, 0.3, 5e6, 0.3)
     v_char = 0.5
-    delta_char, _ = models.hertz_reference(r / 2, e_star, m_eff, v_char)
+    delta_char, _ = hertz.reference(r / 2, e_star, m_eff, v_char)
     k = m_eff * v_char**2 / delta_char**2
     t_c = np.pi * np.sqrt(m_eff / k)
     for speed in (0.02, v_char, 3.0):
@@ -82,7 +85,7 @@ def test_restitution_achieved_across_speeds(restitution, normal_model):
     for speed in (0.01, 0.1, 1.0, 10.0):
         m = ball.mass(mat.density)
         # (the Hooke contact at speed v lasts as long as Hertz's at the characteristic 1 m/s)
-        _, t_c = models.hertz_reference(0.5e-3, models.effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2,
+        _, t_c = hertz.reference(0.5e-3, effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2,
                                         speed if normal_model == "hertz" else 1.0)  # fmt: skip
         _, _, v_after, _, _ = _head_on(ball, ball, mat, speed, dt=t_c / 1000, normal_model=normal_model)
         achieved.append(v_after / speed)
@@ -129,8 +132,8 @@ def test_ellipsoid_tip_on_wall_uses_tip_curvature():
     mat = sqdem.Material(2500.0, 5e6, 0.3, 1.0, 0.0)
     speed = 0.2
     m = ell.mass(mat.density)
-    e_star = models.effective_modulus(5e6, 0.3, 5e6, 0.3)
-    delta_max, t_c = models.hertz_reference(b * b / a, e_star, m, speed)
+    e_star = effective_modulus(5e6, 0.3, 5e6, 0.3)
+    delta_max, t_c = hertz.reference(b * b / a, e_star, m, speed)
     sim = sqdem.Simulation(box=BOX, dt=t_c / 2000, gravity=(0, 0, 0))
     sim.add_particles(ell, mat, [[0, 0, a + 1e-8]], velocities=[[0, 0, -speed]])
     sim.add_wall([0, 0, 0], [0, 0, 1], mat)
@@ -199,22 +202,156 @@ def test_oblique_collision_conserves_momenta(rng):
         np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-11 * l_scale)  # round-off of 20 000 steps
 
 
-def test_damping_beta():
-    assert models.damping_beta(1.0) == 0.0
-    # LIGGGHTS' closed form under-damps Hertz with the no-tension clip: 0.5 requested gives 0.55
-    assert models._restitution(-models.damping_beta(0.5, "liggghts"), "hertz") == pytest.approx(0.5503, abs=1e-3)
-    assert models._restitution(-models.damping_beta(0.5), "hertz") == pytest.approx(0.5, abs=1e-9)
-    # a linear spring-dashpot whose force may turn tensile: e = exp(-pi z / sqrt(1 - z^2)) for
-    # damping ratio z; LIGGGHTS' form is that, inverted. The no-tension clip removes the
-    # dashpot's pull at the end of the contact, so it needs more damping for the same e.
-    z = -models.damping_beta(0.5, "liggghts", "hooke")
-    assert np.exp(-np.pi * z / np.sqrt(1 - z * z)) == pytest.approx(0.5, rel=1e-12)
-    assert models._restitution(z, "hooke") == pytest.approx(0.550283, abs=1e-6)  # closed form, first zero of x + 2 z v
-    assert -models.damping_beta(0.5, "calibrated", "hooke") > z
+# --- damping_beta against the collision integrated here, in SI units -------------------------
+#: the head-on collision of two 1 mm glass balls (E = 5 MPa, nu = 0.3): R* = r/2, m* = m/2
+_R_EFF = 0.5e-3
+_E_EFF = 1.0 / (2.0 * (1.0 - 0.3**2) / 5e6)
+_M_EFF = 2500.0 * 4.0 / 3.0 * np.pi * 1e-3**3 / 2.0
+
+
+def _hertz_force(beta):
+    """sqdem's damped Hertz law (its contact-model docstring), written out (N):
+    4/3 E* sqrt(R* d) d + 2 sqrt(5/6) |beta| sqrt(2 E* sqrt(R* d) m*) d', before the clip."""
+
+    def force(d, rate):
+        root = np.sqrt(_R_EFF * d)
+        return 4.0 / 3.0 * _E_EFF * root * d + 2.0 * np.sqrt(5.0 / 6.0) * abs(beta) * np.sqrt(
+            2.0 * _E_EFF * root * _M_EFF) * rate  # fmt: skip
+
+    return force
+
+
+def _hooke_force(beta, velocity=1.0):
+    """LIGGGHTS' hooke law (N): k d + 2 |beta| sqrt(k m*) d', with k the spring whose maximum
+    overlap at ``velocity`` is Hertz's: k = 16/15 sqrt(R*) E* (15 m* v^2 / (16 sqrt(R*) E*))^(1/5)."""
+    root_r = np.sqrt(_R_EFF)
+    k = 16.0 / 15.0 * root_r * _E_EFF * (15.0 * _M_EFF * velocity**2 / (16.0 * root_r * _E_EFF)) ** 0.2
+
+    def force(d, rate):
+        return k * d + 2.0 * abs(beta) * np.sqrt(k * _M_EFF) * rate
+
+    return force
+
+
+def _collision_restitution(force, speed, clip=True):
+    """Rebound over impact speed of m* d'' = -F(d, d') from d = 0, d' = speed (m/s), with
+    the force clipped at zero (``clip``: no tension; once it would pull, the bodies fly apart
+    at constant speed) or not (the linear spring-dashpot of the closed form), integrated by
+    DOP853 until the overlap d is back to 0: the relative speed there over the impact speed."""
+
+    def rhs(_t, y):
+        f = force(max(y[0], 0.0), y[1])
+        return [y[1], -(max(f, 0.0) if clip else f) / _M_EFF]
+
+    def back(_t, y):
+        return y[0]
+
+    back.terminal, back.direction = True, -1
+    delta_max = (15.0 * _M_EFF * speed**2 / (16.0 * _E_EFF * np.sqrt(_R_EFF))) ** 0.4  # Hertz's, undamped
+    sol = integrate.solve_ivp(rhs, (0.0, 1e4 * delta_max / speed), [0.0, speed], method="DOP853", events=back,
+                              rtol=1e-12, atol=[1e-12 * delta_max, 1e-12 * speed])  # fmt: skip
+    assert sol.status == 1, sol.message  # ended at the event: the bodies parted
+    return -sol.y_events[0][0][1] / speed
+
+
+@pytest.mark.parametrize("normal_model", ["hertz", "hooke"])
+def test_damping_law_written_here_is_the_simulations(normal_model):
+    """The force laws integrated here are the ones the simulation applies: the normal force
+    of two of these balls overlapping by d at overlap rate d' (approaching: > 0; parting
+    fast: the clip gives 0), from run(0) (the current state's forces)."""
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.0)
+    beta = laws.damping_beta(0.5, "calibrated", normal_model)
+    law = (_hertz_force if normal_model == "hertz" else _hooke_force)(beta)
+    for d, rate in ((1e-6, 0.3), (2e-5, -0.01), (5e-6, 0.0), (1e-6, -3.0)):
+        sim = sqdem.Simulation(box=BOX, dt=1e-7, gravity=(0, 0, 0), normal_model=normal_model, hooke_velocity=1.0)
+        sim.add_particles(sqdem.Superquadric.sphere(1e-3), mat, [[-1e-3 + d / 2, 0, 0], [1e-3 - d / 2, 0, 0]],
+                          velocities=[[rate / 2, 0, 0], [-rate / 2, 0, 0]])  # fmt: skip
+        sim.run(0)
+        assert sim.contacts["overlap"][0] == pytest.approx(d, rel=1e-9)
+        assert sim.contacts["force"][0] == pytest.approx(max(law(d, rate), 0.0), rel=1e-9, abs=1e-15), (d, rate)
+    assert law(1e-6, -3.0) < 0.0  # (the last one was clipped)
+
+
+@pytest.mark.parametrize("model", ["hertz", "hooke"])
+@pytest.mark.parametrize("restitution", [0.02, 0.3, 0.5, 0.9])
+def test_calibrated_damping_gives_its_restitution(model, restitution):
+    """damping_beta's beta (default "calibrated"), put in the collision integrated here (SI
+    units, the no-tension clip), rebounds at the requested restitution at every impact speed
+    (Hertz: the damping is built to be scale-free; Hooke: a linear law is). The tolerance is
+    30x the agreement measured (3e-10: the two integrations' errors)."""
+    beta = laws.damping_beta(restitution, "calibrated", model)
+    assert beta < 0.0
+    law = _hertz_force if model == "hertz" else _hooke_force
+    for speed in (0.01, 1.0, 10.0):
+        assert _collision_restitution(law(beta), speed) == pytest.approx(restitution, abs=1e-8), speed
+
+
+def _clipped_linear_restitution(z):
+    """Closed form of the clipped linear spring-dashpot x'' = -x - 2 z x' (x(0) = 0, x'(0) = 1):
+    under-damped (z < 1), x = exp(-z t) sin(w t)/w with w = sqrt(1 - z^2), and the force
+    x + 2 z x' = exp(-z t) ((1 - 2 z^2) sin(w t)/w + 2 z cos(w t)) first vanishes at
+    w t = pi - atan2(2 z w, 1 - 2 z^2); over-damped, the same with sinh, cosh, w = sqrt(z^2 - 1):
+    tanh(w t) = 2 z w / (2 z^2 - 1). The restitution is -x' there (the bodies then part)."""
+    if z < 1.0:
+        w = np.sqrt(1.0 - z * z)
+        t = (np.pi - np.arctan2(2.0 * z * w, 1.0 - 2.0 * z * z)) / w
+        return -np.exp(-z * t) * (np.cos(w * t) - z / w * np.sin(w * t))
+    w = np.sqrt(z * z - 1.0)
+    t = np.arctanh(2.0 * z * w / (2.0 * z * z - 1.0)) / w
+    return -np.exp(-z * t) * (np.cosh(w * t) - z / w * np.sinh(w * t))
+
+
+def test_calibrated_damping_matches_the_clipped_oscillator_closed_form():
+    """The substitution x = (5 s^2 / 4)^(2/5) turns the phase-plane equation of the damped
+    Hertz collision, dv/dx = -(x^(3/2) + sqrt(5) z x^(1/4) v)/v, into the linear one,
+    dv/ds = -(s + 2 z v)/v, with the force zero at the same points: the Hertz law with LIGGGHTS'
+    damping has exactly the restitution of a linear spring-dashpot of damping ratio z = |beta|,
+    clipped or not. So the calibrated beta of both models is the root of the closed form
+    above (to the 1e-9 of damping_beta's integration and root finding)."""
+    from scipy import optimize
+
+    for e in (0.02, 0.05, 0.3, 0.5, 0.9):
+        z = optimize.brentq(lambda z, e=e: _clipped_linear_restitution(z) - e, 1e-9, 20.0, xtol=1e-15, rtol=1e-15)
+        for model in ("hertz", "hooke"):
+            assert -laws.damping_beta(e, "calibrated", model) == pytest.approx(z, rel=1e-8), (e, model)
+        # the identity itself, integrated: Hertz without the clip at LIGGGHTS' beta gives back e
+        beta = laws.damping_beta(e, "liggghts")
+        assert _collision_restitution(_hertz_force(beta), 1.0, clip=False) == pytest.approx(e, abs=1e-9)
+
+
+def test_liggghts_damping_is_the_linear_closed_form():
+    """damping="liggghts" is LIGGGHTS' beta = ln e / sqrt(ln^2 e + pi^2): for a linear
+    spring-dashpot whose force may turn tensile the restitution is exp(-pi z / sqrt(1 - z^2))
+    with damping ratio z = |beta|, so that collision (integrated here, unclipped) gives back e.
+    With the no-tension clip the dashpot's pull at the end is lost and the rebound is faster:
+    0.5 requested gives 0.550283 (the clipped oscillator's closed form; the integrated Hooke and
+    Hertz collisions, the latter by the identity above); the calibrated beta is therefore stronger."""
+    assert laws.damping_beta(1.0) == 0.0 and laws.damping_beta(1.0, "liggghts", "hooke") == 0.0
+    for e in (0.1, 0.5, 0.9):
+        beta = laws.damping_beta(e, "liggghts", "hooke")
+        assert beta == laws.damping_beta(e, "liggghts", "hertz")  # the closed form knows no normal model
+        z = -beta
+        assert np.exp(-np.pi * z / np.sqrt(1 - z * z)) == pytest.approx(e, rel=1e-12)
+        for speed in (0.1, 3.0):
+            assert _collision_restitution(_hooke_force(beta), speed, clip=False) == pytest.approx(e, abs=1e-9)
+            assert _collision_restitution(_hooke_force(beta), speed) == pytest.approx(_clipped_linear_restitution(z),
+                                                                                      abs=1e-9)  # fmt: skip
+        assert -laws.damping_beta(e, "calibrated", "hooke") > z
+        assert -laws.damping_beta(e, "calibrated", "hertz") > z
+    z = -laws.damping_beta(0.5, "liggghts")
+    assert _clipped_linear_restitution(z) == pytest.approx(0.550283, abs=1e-6)
+    for speed in (0.1, 3.0):
+        assert _collision_restitution(_hertz_force(-z), speed) == pytest.approx(_clipped_linear_restitution(z),
+                                                                                abs=1e-9)  # fmt: skip
+
+
+def test_damping_beta_validation():
     with pytest.raises(ValueError, match="normal_model = 'linear'"):
-        models.damping_beta(0.5, "calibrated", "linear")
+        laws.damping_beta(0.5, "calibrated", "linear")
     with pytest.raises(ValueError, match="restitution = 0.0"):
-        models.damping_beta(0.0)
+        laws.damping_beta(0.0)
+    with pytest.raises(ValueError, match="damping = 'lg'"):
+        laws.damping_beta(0.5, "lg")
 
 
 @pytest.mark.parametrize("degrees", [15.0, 35.0])
@@ -301,7 +438,7 @@ def test_time_step_guidance(caplog):
 
     c_r = np.sqrt(optimize.brentq(rayleigh, 0.5, 0.99)) * np.sqrt(shear / rho)
     t_exact = np.pi * r / c_r
-    assert models.rayleigh_time(r, rho, e_mod, nu) == pytest.approx(t_exact, rel=5e-3)
+    assert rayleigh_time(r, rho, e_mod, nu) == pytest.approx(t_exact, rel=5e-3)
     mat = sqdem.Material(rho, e_mod, nu, 0.5, 0.5)
     sim = sqdem.Simulation(box=BOX, dt=5e-5, gravity=(0, 0, 0))
     sim.add_particles(sqdem.Superquadric.sphere(r), mat, [[0, 0, 0.01]])
@@ -310,7 +447,7 @@ def test_time_step_guidance(caplog):
         sim.run(1)
     assert "Rayleigh time" in caplog.text
     g = sim.time_step_guidance()
-    assert g["dt_over_rayleigh"] == pytest.approx(5e-5 / models.rayleigh_time(r, rho, e_mod, nu))
+    assert g["dt_over_rayleigh"] == pytest.approx(5e-5 / rayleigh_time(r, rho, e_mod, nu))
     ok = sqdem.Simulation(box=BOX, dt=1e-6, gravity=(0, 0, 0))
     ok.add_particles(sqdem.Superquadric.sphere(r), mat, [[0, 0, 0.01]])
     ok.add_wall([0, 0, 0], [0, 0, 1], mat)

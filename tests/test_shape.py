@@ -1,7 +1,6 @@
 """Superquadric geometry and mass properties against independent references."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -158,13 +157,17 @@ def test_seed_area_is_eq17_as_written():
         s.surface_area("fast")
 
 
-def test_default_area_is_fast():
-    # a sanity bound, generous for shared machines; the figure is in docs/benchmarks.md
+def test_area_grows_with_blockiness():
+    """Raising either exponent enlarges the body (p-norms decrease with p), and the area of
+    a convex body grows with the body (Cauchy's formula): over e = 2..90 the exact area rises
+    strictly from the ellipsoid's towards the box's 8 (ab + bc + ca), and the default follows
+    it within its 0.3%. (Its speed is measured by benchmarks/bench_shape.py, not here.)"""
     shapes = [Superquadric((1, 2, 3), (e, e + 1)) for e in np.linspace(2, 90, 50)]
-    t0 = time.perf_counter()
-    for s in shapes:
-        s.surface_area()
-    assert (time.perf_counter() - t0) / len(shapes) < 0.02
+    exact = np.array([s.surface_area("exact") for s in shapes])
+    default = np.array([s.surface_area() for s in shapes])
+    np.testing.assert_allclose(default, exact, rtol=3e-3)
+    assert np.all(np.diff(exact) > 0)
+    assert Superquadric((1, 2, 3)).surface_area("exact") < exact[0] and exact[-1] < 8 * (2 + 6 + 3)
 
 
 # --- inside-outside, support function, mesh ------------------------------------------------

@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import sqdem  # noqa: E402
-from sqdem.contact import models  # noqa: E402
+from sqdem.contact.laws import hertz  # noqa: E402
+from sqdem.materials import effective_modulus  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BALL = sqdem.Superquadric.sphere(1e-3)
@@ -25,7 +26,7 @@ def achieved(e, speed, damping, normal_model):
     mat = sqdem.Material(2500.0, 5e6, 0.3, e, 0.0)
     m = BALL.mass(mat.density)
     # a Hooke contact lasts as long at any speed as Hertz's at the characteristic 1 m/s
-    _, t_c = models.hertz_reference(0.5e-3, models.effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2,
+    _, t_c = hertz.reference(0.5e-3, effective_modulus(5e6, 0.3, 5e6, 0.3), m / 2,
                                     speed if normal_model == "hertz" else 1.0)  # fmt: skip
     sim = sqdem.Simulation(box=((-0.1,) * 3, (0.1,) * 3), dt=t_c / 1000, gravity=(0, 0, 0), damping=damping,
                            normal_model=normal_model)  # fmt: skip

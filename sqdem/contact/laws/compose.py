@@ -21,6 +21,14 @@ ROLLING_LAWS = {"off": off, "cdt": rolling}
 COHESION_LAWS = {"off": off, "sjkr": cohesion}
 
 
+def damping_beta(restitution: float, damping: str = "calibrated", model: str = "hertz") -> float:
+    """beta (<= 0) of the normal ``model`` ("hertz" or "hooke") for the normal restitution in
+    (0, 1] by the ``damping`` mode ("calibrated" or "liggghts"; see laws.damping)."""
+    if model not in NORMAL_LAWS:
+        raise ValueError(f"normal_model = {model!r} is not one of {sorted(NORMAL_LAWS)}")
+    return NORMAL_LAWS[model].damping_beta(restitution, damping)
+
+
 @dataclass(frozen=True)
 class LawSettings:
     """Simulation-wide settings the parts' parameters depend on: the damping mode
