@@ -45,4 +45,5 @@ from .compose import (
 from .records import STATE_RADIUS, STATE_SPRING, STATE_WIDTH, Geometry, Motion, PairParams
 
 __all__ = ["ContactLaw", "LawSettings", "damping_beta", "Geometry", "Motion", "PairParams", "pair_params",
-           "NORMAL_LAWS", "TANGENTIAL_LAWS", "ROLLING_LAWS", "COHESION_LAWS", "STATE_SPRING", "STATE_RADIUS", "STATE_WIDTH"]
+           "NORMAL_LAWS", "TANGENTIAL_LAWS", "ROLLING_LAWS", "COHESION_LAWS", "STATE_SPRING", "STATE_RADIUS",
+           "STATE_WIDTH"]
