@@ -105,7 +105,7 @@ def memory_bytes(sim: Simulation) -> int:
     h = sim.history
     total += h.keys.nbytes + h.data.nbytes + h.valid.nbytes + h.sign.nbytes
     total += sum(v.nbytes for v in sim.contacts.values()) + sum(v.nbytes for v in sim.wall_contacts.values())
-    total += sum(b.nbytes for b in sim._pair_buffers)
+    total += sum(b.nbytes for b in sim.pipeline._buffers)
     total += sum(b.nbytes for b in sim.walls._buffers) + sim.walls._keys.nbytes + sim.walls._state.nbytes
     return int(total)
 

@@ -96,7 +96,7 @@ class ContactPipeline:
                         s.full("blockiness"), s.full("mass"), r_volume, s.full("material"))  # fmt: skip
         if len(c["overlap"]):
             m = len(c["overlap"])
-            force, refreshed = np.empty(m), np.empty(m, dtype=np.int8)
+            force, refreshed = c["force"], np.empty(m, dtype=np.int8)
             contacts = PairContacts(c["rows_i"], c["rows_j"], c["pairs"], c["overlap"], c["normal"], c["point"])
             ctx = StepContext(spring_dt, step, self.history.keys, radius_mode)
             # race-free in parallel: per-pair results, then gathered per particle in pair order
@@ -107,7 +107,6 @@ class ContactPipeline:
             gather_forces(s.n_total, s.n_total, neighbor.offsets, neighbor.entries, touching, buf, s.full("f"),
                           s.full("torque"))  # fmt: skip
             stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
-            c["force"] = force
         if walls:
             contacts, refreshes = walls.apply(s, time, bodies, law, table, spring_dt, step, radius_mode, reach)
             stats["wall_contacts"] += contacts
