@@ -28,6 +28,7 @@ Spheres take an exact path: overlap = r_i + r_j - |d|.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from numba import njit
 
@@ -43,6 +44,20 @@ SEPARATED = 2  # apart, and out[1:4] holds a direction that separates the two (g
 WARM_NONE = 0
 WARM_NORMAL = 1  # last step's contact normal
 WARM_SEPARATING = 2  # last step's separating direction
+
+#: outcomes of _newton / _newton_from
+NEWTON_UNCONVERGED = 0
+NEWTON_CONVERGED = 1
+NEWTON_SEPARATED = 2  # a direction with g < 0 was found
+
+#: what _newton / _newton_from return: the outcome, iterations, g (m), the normal n and the
+#: support points P_i, P_j relative to x_i (m)
+NewtonResult = namedtuple("NewtonResult", ["status", "iterations", "g", "nx", "ny", "nz", "pix", "piy", "piz", "pjx",
+                                           "pjy", "pjz"])  # fmt: skip
+#: what _persist returns: status (TOUCHING, SEPARATED, APART), Newton evaluations, g (m), the
+#: support points P_i, P_j relative to x_i (m), the contact normal n and the next warm start w
+Persisted = namedtuple("Persisted", ["status", "evaluations", "g", "pix", "piy", "piz", "pjx", "pjy", "pjz", "nx",
+                                     "ny", "nz", "wx", "wy", "wz"])  # fmt: skip
 
 NEWTON_MAX_ITER = 50
 FALLBACK_MIN_STEP = 1e-13  # rad
@@ -102,8 +117,8 @@ def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G
 
 @njit(cache=True, error_model="numpy")
 def _newton(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, max_iter):
-    """Newton on the sphere from n. Returns (converged, iterations, g, n, P_i, P_j),
-    with converged = 2 when a separating direction was found (g < 0)."""
+    """Newton on the sphere from n: a NewtonResult (NEWTON_SEPARATED when a direction
+    with g < 0 was found)."""
     g, pix, piy, piz, pjx, pjy, pjz = gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)
     return _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx, dy, dz, scale, max_iter)
 
@@ -114,14 +129,14 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
     it = 0
     while it < max_iter:
         if g < 0.0:
-            return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            return NewtonResult(NEWTON_SEPARATED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         it += 1
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
         e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
         G1 = e1x * gx + e1y * gy + e1z * gz
         G2 = e2x * gx + e2y * gy + e2z * gz
         if math.sqrt(G1 * G1 + G2 * G2) <= GRAD_TOL * scale:
-            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            return NewtonResult(NEWTON_CONVERGED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         # two candidate steps at full length: the true Newton step and the
         # kink-preconditioned one (exact at the face-normal kinks of blocky shapes); take
         # the lower if it decreases g enough, else backtrack along the true Newton step
@@ -134,7 +149,8 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             if r[0] <= g + VALUE_TOL * scale:
                 nx, ny, nz = tx, ty, tz
                 g, pix, piy, piz, pjx, pjy, pjz = r
-            return (2 if g < 0.0 else 1), it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            status = NEWTON_SEPARATED if g < 0.0 else NEWTON_CONVERGED
+            return NewtonResult(status, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         blocky = max(si[3], si[4], sj[3], sj[4]) > 2.0
         if blocky:
             k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
@@ -172,10 +188,10 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             g, pix, piy, piz, pjx, pjy, pjz = r
             if best_len < STEP_TOL:
                 if g < 0.0:
-                    return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                    return NewtonResult(NEWTON_SEPARATED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
                 p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
                 if not p[0]:
-                    return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                    return NewtonResult(NEWTON_CONVERGED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
                 nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
             continue
         slen = math.sqrt(s1 * s1 + s2 * s2)
@@ -202,7 +218,7 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             nx, ny, nz = tx, ty, tz
             g, pix, piy, piz, pjx, pjy, pjz = r
             if g < 0.0:
-                return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+                return NewtonResult(NEWTON_SEPARATED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
             if alpha * slen >= STEP_TOL:
                 continue
         # no decrease along the Newton direction, or a tiny step: a minimum at round-off
@@ -210,11 +226,11 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
         # tells which, and Newton resumes from a lower point if it finds one
         p = _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale)
         if not p[0]:
-            return 1, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+            return NewtonResult(NEWTON_CONVERGED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz = p[1:]
     if g < 0.0:
-        return 2, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
-    return 0, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz
+        return NewtonResult(NEWTON_SEPARATED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
+    return NewtonResult(NEWTON_UNCONVERGED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -268,8 +284,7 @@ VERIFY_INTERVAL = 8
 @njit(cache=True, error_model="numpy")
 def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
     """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
-    evaluation of g, the support points and the Hessians). Returns (status, Newton
-    evaluations, g, P_i, P_j relative to x_i, contact normal, next warm start): TOUCHING
+    evaluation of g, the support points and the Hessians). Returns a Persisted: TOUCHING
     with the values predicted after the last step once a step is accepted (see
     PERSIST_STEP), SEPARATED (g(n) < 0: a certificate), else APART (the caller solves
     from scratch). With ``kink_scaled`` the steps use the kink-preconditioned Hessian
@@ -287,7 +302,7 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         g = hi + hj - (nx * dx + ny * dy + nz * dz)
         pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
         if g < 0.0:
-            return SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz
+            return Persisted(SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz)
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
         G1 = e1x * gx + e1y * gy + e1z * gz
         G2 = e2x * gx + e2y * gy + e2z * gz
@@ -302,20 +317,20 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         tol = (PERSIST_KINK_VALUE_TOL if kink_scaled else PERSIST_VALUE_TOL) * scale
         if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g:
             if kink_scaled:
-                return TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, mx, my, mz
+                return Persisted(TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, mx, my, mz)
             # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
             ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
             cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
-            return (TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
-                    piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
-                    pjz - cj1 * e1z - cj2 * e2z, mx, my, mz, mx, my, mz)  # fmt: skip
+            return Persisted(TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
+                             piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
+                             pjz - cj1 * e1z - cj2 * e2z, mx, my, mz, mx, my, mz)  # fmt: skip
         if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
             # far from the last solution, or diverging (the overshoot of the true Hessian at
             # the face-normal kinks of blocky shapes): the full solve
             break
         last_step2 = step2
         nx, ny, nz = mx, my, mz
-    return APART, it + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz, nx, ny, nz
+    return Persisted(APART, it + 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nx, ny, nz, nx, ny, nz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -354,18 +369,18 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
         nx, ny, nz = normalized(warm[0], warm[1], warm[2])
         p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, False)
-        if p[0] == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
+        if p.status == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
             k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, True)
-            p = (k[0], p[1] + k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13],
-                 k[14])  # fmt: skip
-        persisted = p[1]
-        if p[0] == SEPARATED:
-            return separated(out, p[9], p[10], p[11]), p[1], False, False, False, False, p[9], p[10], p[11]
+            p = Persisted(k.status, p.evaluations + k.evaluations, k.g, k.pix, k.piy, k.piz, k.pjx, k.pjy, k.pjz, k.nx,
+                          k.ny, k.nz, k.wx, k.wy, k.wz)  # fmt: skip
+        persisted = p.evaluations
+        if p.status == SEPARATED:
+            return separated(out, p.nx, p.ny, p.nz), persisted, False, False, False, False, p.nx, p.ny, p.nz
         # verification: the boxes' axis of least overlap must not give a lower g (a switch
         # of the deepest face or edge onto that axis, which following one minimum cannot see)
-        if p[0] == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p[2], scale)):
-            fill_record(out, p[2], p[9], p[10], p[11], xi, p[3], p[4], p[5], p[6], p[7], p[8])
-            return TOUCHING, p[1], False, False, False, False, p[12], p[13], p[14]
+        if p.status == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p.g, scale)):
+            fill_record(out, p.g, p.nx, p.ny, p.nz, xi, p.pix, p.piy, p.piz, p.pjx, p.pjy, p.pjz)
+            return TOUCHING, persisted, False, False, False, False, p.wx, p.wy, p.wz
     if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
         nx, ny, nz = normalized(warm[0], warm[1], warm[2])
         if gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
@@ -400,7 +415,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     iters += persisted
     fallback = False
     unconverged = False
-    if conv == 0:
+    if conv == NEWTON_UNCONVERGED:
         fallback = True
         evals, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _pattern_search(
             nx, ny, nz, qi, si, qj, sj, dx, dy, dz, 0.05, scale
