@@ -156,7 +156,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
     sim.run(warmup)
     comm = sim.comm
     stats0, timing0 = sim.global_stats(), dict(sim.timing)
-    bytes0 = dict(getattr(comm, "bytes_sent", {}))
+    bytes0 = dict(comm.bytes_sent)
     comm.any(False)  # (MPI: the ranks start the clock together)
     t0 = time.perf_counter()
     sim.run(steps)
@@ -198,7 +198,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
                    f"{platform.python_version()}, NumPy {np.__version__}, Numba {numba.__version__}",
     }  # fmt: skip
-    if comm.size > 1:  # communication volume per step, for the scaling estimate
+    if comm.parallel:  # communication volume per step, for the scaling estimate
         counts = comm.counts(sim.store.n_local)
         report["grid"] = list(comm.dec.grid)
         report["particles_per_rank"] = counts.tolist()
@@ -213,7 +213,7 @@ def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | 
             comm.forward(sim.store)
             comm.reverse(sim.store)
         report["forward_reverse_s_per_step"] = comm.max(time.perf_counter() - t0) / repeats
-        report["messages_sent_per_step_per_rank"] = sum((sw.to_rank >= 0) + (sw.from_rank >= 0) for sw in comm.swaps)
+        report["messages_sent_per_step_per_rank"] = sum(sw.sends + sw.receives for sw in comm.swaps)
         second_process = False
     if second_process:
         report["second_process_first_step_s"] = _second_process_start(shape)

@@ -130,7 +130,7 @@ class Simulation:
         subdomain surface for the number of processes); see sqdem.mpi.
     rebalance_threshold : in an MPI run, at a re-neighbouring where the most loaded rank
         holds more than this times the mean number of particles (> 1), the slab boundaries
-        move to equal shares (sqdem.mpi.MPIComm.rebalance); 0 never rebalances.
+        move to equal shares (sqdem.comm.GhostComm.rebalance); 0 never rebalances.
     comm : the mpi4py communicator to run on (default: MPI.COMM_WORLD when started by
         ``mpiexec -n P`` with P > 1, else one process).
     debug_checks : at every re-neighbouring, check that every particle is owned by
@@ -269,7 +269,7 @@ class Simulation:
         if shape not in self.shapes:
             self.shapes.append(shape)
         self.store.clear_ghosts()
-        select = None if self.comm.size == 1 else (lambda x: self.comm.owns(self.domain.wrapped(x)))
+        select = self.comm.select_owned(self.domain)
         ids = self.store.add(shape, material.density, positions, orientations, velocities, angular_velocities,
                              type_id=self.shapes.index(shape), material=mat, select=select)  # fmt: skip
         self._remove_lost()
@@ -385,8 +385,7 @@ class Simulation:
         if not self.shapes:
             return {}
         kinds = np.unique(np.column_stack([self.store.array("type"), self.store.array("material")]), axis=0)
-        if self.comm.size > 1:
-            kinds = np.unique(self.comm.allgather({"kinds": kinds.astype(np.int64)})["kinds"], axis=0)
+        kinds = np.unique(self.comm.allgather({"kinds": kinds.astype(np.int64)})["kinds"], axis=0)  # every rank's
         pairs = [(self.shapes[int(t)], self.materials[int(m)]) for t, m in kinds]
         return time_step_guidance(pairs, self.dt, impact_speed, lambda *a: laws.NORMAL_LAWS["hertz"].reference(*a)[1])
 
@@ -474,25 +473,14 @@ class Simulation:
         where every rank then inserts the same new particles (the same seed and the same
         existing ones, ordered by id) and keeps its share."""
         s = self.store
-        if self.comm.size == 1:
-            return s.array("x"), s.array("q"), (self.shapes, s.array("type"))
-        rows = self._all_by_id({"ids": s.array("id"), "x": s.array("x"), "q": s.array("q"), "type": s.array("type")})
+        rows = self.comm.gather_by_id({"ids": s.array("id"), "x": s.array("x"), "q": s.array("q"),
+                                       "type": s.array("type")})  # fmt: skip
         return rows["x"], rows["q"], (self.shapes, rows["type"])
-
-    def _all_by_id(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Every rank's ``rows`` (per-particle arrays, one of them "ids"), gathered on every
-        rank and ordered by id (collective under MPI; as they are in one process)."""
-        if self.comm.size == 1:
-            return rows
-        rows = self.comm.allgather(rows)
-        order = np.argsort(rows["ids"], kind="stable")
-        return {k: v[order] for k, v in rows.items()}
 
     def _reneighbor(self) -> None:
         """Exchange (periodic wrap, lost particles), borders (ghosts), pair list."""
         self.store.clear_ghosts()
-        if self.comm.size > 1:
-            self._migrate()
+        self._migrate()
         self._remove_lost()
         if self.debug_checks:
             self._check_ownership()
@@ -509,7 +497,7 @@ class Simulation:
             self.neighbor = NeighborList(1.0)  # no particles yet: an empty list until some arrive
         skin = self.neighbor.skin if r_max > 0.0 else 0.0
         self._cutoff = 2.0 * r_max + skin
-        if self.comm.size > 1 and self.comm.too_thin(self._cutoff):  # larger particles arrived since a rebalance
+        if self.comm.too_thin(self._cutoff):  # larger particles arrived since a rebalance
             self._migrate(rebalance=True)
         self.comm.borders(self.store, self._cutoff)
         self.neighbor.build(self.store)
@@ -523,8 +511,12 @@ class Simulation:
     #: rebalance only when the most loaded rank holds at least this many particles above the mean
     REBALANCE_MIN_EXCESS = 16
 
+    #: a rebalance asks for slabs this fraction above the cut-off, so that a slab of exactly
+    #: the cut-off does not fail comm.too_thin after the round-off of the new boundaries
+    REBALANCE_CUTOFF_MARGIN = 1e-9
+
     def _migrate(self, rebalance: bool = False) -> None:
-        """MPI: particles that left their subdomain move to the rank that owns them, with
+        """Particles that left their subdomain move to the rank that owns them (under MPI), with
         the contact histories they own (a pair's by its lower id, a wall contact's by its
         particle); first, when the load is uneven (or ``rebalance``: a slab is thinner than
         the cut-off), the slab boundaries move (rebalance)."""
@@ -532,11 +524,9 @@ class Simulation:
         excess = counts.max() - counts.mean()
         if rebalance or (self.rebalance_threshold and self._cutoff > 0.0 and excess >= self.REBALANCE_MIN_EXCESS
                          and counts.max() > self.rebalance_threshold * counts.mean()):  # fmt: skip
-            if self.comm.rebalance(self.store, self._cutoff * (1.0 + 1e-9)):
+            if self.comm.rebalance(self.store, self._cutoff * (1.0 + self.REBALANCE_CUTOFF_MARGIN)):
                 self.rebalances += 1
-        tables = self.comm.exchange(self.store, [self.history.table(), self.walls.table()])
-        self.history.set_table(*tables[0])
-        self.walls.set_table(*tables[1])
+        self.comm.migrate(self.store, (self.history, self.walls))
 
     def _check_ownership(self) -> None:
         """Every particle inserted and not lost is owned by exactly one rank, the one whose
@@ -602,8 +592,7 @@ class Simulation:
     def _remove_lost(self) -> None:
         lost = self.domain.enforce(self.store)
         ids = self.store.remove(lost) if lost.size else np.empty(0, dtype=np.int64)
-        if self.comm.size > 1 and self.comm.sum(len(ids)):  # every rank counts every rank's losses
-            ids = np.sort(self.comm.allgather({"ids": ids})["ids"])
+        ids = self.comm.gather_ids(ids)  # every rank counts every rank's losses
         if ids.size:
             self.lost_particles += len(ids)
             self.lost_ids.extend(int(i) for i in ids)
@@ -648,7 +637,7 @@ class Simulation:
         collective under MPI): copies, all at the same whole step."""
         fields = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
                                   ("angular_velocities", "omega"), ("angular_momenta", "angmom"))  # fmt: skip
-        return State(time=self.time, step=self.step, **self._all_by_id(fields))
+        return State(time=self.time, step=self.step, **self.comm.gather_by_id(fields))
 
     def _local_rows(self, *fields: tuple[str, str]) -> dict[str, np.ndarray]:
         """Copies of this process's particles' store ``fields`` (output name, store name),
@@ -670,7 +659,7 @@ class Simulation:
         out = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
                                ("angular_velocities", "omega"), ("types", "type"), ("forces", "f"),
                                ("semi_axes", "semi_axes"), ("blockiness", "blockiness"))  # fmt: skip
-        return out if local else self._all_by_id(out)
+        return out if local else self.comm.gather_by_id(out)
 
     def global_stats(self) -> dict[str, int]:
         """``stats`` of the whole run (collective under MPI): counts summed over ranks, the

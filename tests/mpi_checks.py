@@ -22,7 +22,8 @@ import numpy as np
 from mpi4py import MPI
 
 from sqdem import Superquadric
-from sqdem.mpi import Decomposition, MPIComm, processor_grid
+from sqdem.comm import GhostComm
+from sqdem.mpi import Decomposition, MPITransport, processor_grid
 from sqdem.particles import FORWARD_SLOTS, FORWARD_VEL_SLOTS, REVERSE_SLOTS, ParticleStore
 
 comm = MPI.COMM_WORLD
@@ -48,7 +49,7 @@ store.array("id")[:] = mine  # global ids
 store.next_id = n
 assert comm.allreduce(store.n_local) == n
 
-mc = MPIComm(dec, comm)
+mc = GhostComm(dec, MPITransport(comm))
 mc.borders(store, cutoff)
 
 # --- borders against the brute-force set of images ------------------------------------
@@ -66,6 +67,14 @@ got = [(int(i), *np.round(p, 12)) for i, p in zip(ids, xg, strict=True)]
 assert len(got) == len(set(got)), f"rank {rank}: duplicated ghosts"
 assert set(got) == expected, f"rank {rank}: ghosts {len(got)}, expected {len(expected)}"
 n_ghost = store.n_ghost
+# a swap is a self-exchange (no message) exactly where the rank is its own neighbour: one
+# subdomain along a periodic axis; then it is the same code as in one process
+for sw in mc.swaps:
+    assert sw.local == (sw.to_rank == rank == sw.from_rank), rank
+    if sw.local:  # (its rows cross the periodic face: the shift names the axis)
+        axis = int(np.flatnonzero(sw.shift[0])[0])
+        assert periodic[axis] and grid[axis] == 1 and len(sw.rows) == sw.count > 0, rank
+assert any(sw.local for sw in mc.swaps) == any(periodic[d] and grid[d] == 1 for d in range(3)), rank
 
 # --- forward: move the locals, refresh, compare with the sources -----------------------
 store.array("x")[:] += 1e-3
@@ -76,7 +85,7 @@ for with_velocity, width in ((True, FORWARD_VEL_SLOTS), (False, FORWARD_SLOTS)):
     mc.with_velocity = with_velocity
     before = mc.bytes_sent["forward"]
     mc.forward(store)
-    sent_rows = sum(len(sw.rows) for sw in mc.swaps if sw.to_rank >= 0)
+    sent_rows = sum(len(sw.rows) for sw in mc.swaps if sw.sends)
     assert mc.bytes_sent["forward"] - before == 8 * width * sent_rows, (with_velocity, rank)
 gid = store.array("id", ghosts=True)
 truth = {f: np.empty((n, store.array(f).shape[1])) for f in ("x", "q", "v", "omega")}
@@ -104,7 +113,7 @@ f[store.n_local : store.n_total] = 1.0  # each image pushes its source by (1, 1,
 torque[store.n_local : store.n_total] = gid[store.n_local : store.n_total, None] * 1.0
 before = mc.bytes_sent["reverse"]
 mc.reverse(store)
-sent_back = sum(sw.count for sw in mc.swaps if sw.from_rank >= 0)
+sent_back = sum(sw.count for sw in mc.swaps if sw.receives)
 assert mc.bytes_sent["reverse"] - before == 8 * REVERSE_SLOTS * sent_back
 images = np.zeros(n)
 for g in comm.allgather(gid[store.n_local : store.n_total].copy()):

@@ -58,6 +58,24 @@ def test_decomposition_neighbours_and_owner():
     assert dec.neighbor(0, 1) == (1, 0.0)
     assert dec.neighbor(1, -1) == (-1, 0.0)  # a wall face
     assert list(dec.owner([[0.5, 0.5, 0.5], [1.5, 0.2, 0.9], [1.0, 0.0, 0.0]])) == [0, 1, 1]
+    assert dec.cut_axes == (0,)
+    # one slab along a periodic axis: the rank is its own neighbour both ways (a self-exchange)
+    dec = Decomposition((0, 0, 0), (2, 1, 1), (False, True, False), (2, 1, 1), 1)
+    assert dec.neighbor(1, -1) == (1, 1.0) and dec.neighbor(1, 1) == (1, -1.0)
+    assert dec.neighbor(0, 1) == (-1, 0.0) and dec.neighbor(0, -1) == (0, 0.0)
+
+
+def test_make_comm_in_one_process_is_the_whole_box_with_the_local_transport():
+    from sqdem.comm import GhostComm, LocalTransport
+    from sqdem.domain import Domain
+    from sqdem.mpi import make_comm
+
+    comm = make_comm(Domain((0, 0, 0), (1, 2, 3), (True, False, False)))
+    assert isinstance(comm, GhostComm) and isinstance(comm.transport, LocalTransport)
+    assert (comm.rank, comm.size, comm.parallel, comm.dec.grid) == (0, 1, False, (1, 1, 1))
+    assert np.array_equal(comm.dec.sub_hi, [1, 2, 3]) and comm.dec.periodic == (True, False, False)
+    with pytest.raises(ValueError, match="needs 2 MPI processes"):
+        make_comm(Domain((0, 0, 0), (1, 1, 1)), grid=(2, 1, 1))
 
 
 @pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")

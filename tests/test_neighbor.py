@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import sqdem
-from sqdem.comm import SerialComm
+from sqdem.comm import GhostComm
 from sqdem.domain import Domain
 from sqdem.neighbor import NeighborList
 from sqdem.particles import ParticleStore
@@ -43,7 +43,7 @@ def test_pairs_equal_brute_force(periodic, ratio, rng):
     skin = 3e-4
     nl = NeighborList(skin)
     cutoff = 2 * store.array("bounding_radius").max() + skin
-    SerialComm(domain).borders(store, cutoff)
+    GhostComm.local(domain).borders(store, cutoff)
     nl.build(store)
     ids = store.array("id", ghosts=True)
     got = {(int(min(a, b)), int(max(a, b))) for a, b in zip(ids[nl.pairs_i], ids[nl.pairs_j], strict=True)}
@@ -69,7 +69,7 @@ def test_rebuild_trigger(rng):
 def test_periodic_ghost_forward_and_reverse(rng):
     store = _polydisperse_store(rng, 300, np.array([0.02] * 3), 2.0)
     domain = Domain((0, 0, 0), (0.02,) * 3, (True, True, True))
-    comm = SerialComm(domain)
+    comm = GhostComm.local(domain)
     comm.borders(store, 0.004)
     assert store.n_ghost > 0
     # every ghost sits at its owner's position plus a multiple of the box length
@@ -145,3 +145,65 @@ def test_contact_across_a_periodic_corner():
     ref = sqdem.detect_contact(cube, [0.5e-3, 0.5e-3, 0.01], [1, 0, 0, 0], cube, image, [1, 0, 0, 0])
     assert sim.contacts["overlap"][0] == pytest.approx(ref.overlap, rel=1e-12)
     assert 0.0 < ref.overlap < 1e-4  # offset by half a face in y: less than the 1e-4 x-overlap
+
+
+def test_serial_ghosts_are_self_exchanges_that_survive_a_snapshot(rng):
+    """One process is the 1 x 1 x 1 decomposition: every swap is a self-exchange (rank 0
+    with itself, no message), written as the store's forward pack would write it; swaps
+    restored from a snapshot refresh and return the ghosts bit for bit as the originals."""
+    store = _polydisperse_store(rng, 300, np.array([0.02] * 3), 2.0)
+    domain = Domain((0, 0, 0), (0.02,) * 3, (True, True, False))
+    comm = GhostComm.local(domain)
+    comm.borders(store, 0.004)
+    assert comm.dec.grid == (1, 1, 1) and not comm.parallel and len(comm.swaps) == 4
+    assert all(sw.local and sw.to_rank == sw.from_rank == 0 and not (sw.sends or sw.receives) for sw in comm.swaps)
+    twin, twin_comm = ParticleStore(), GhostComm.local(domain)
+    twin.restore(store.snapshot())
+    twin_comm.restore(comm.snapshot())
+    for s in (store, twin):  # the same moves in both
+        s.array("x")[:] += 1e-5
+        s.array("v")[:] = np.arange(3 * s.n_local).reshape(-1, 3)
+        s.array("omega")[:] = -s.array("v")
+    comm.forward(store)
+    twin_comm.forward(twin)
+    for name in ("x", "q", "v", "omega"):
+        assert store.array(name, ghosts=True).tobytes() == twin.array(name, ghosts=True).tobytes()
+    for sw in comm.swaps:  # the self-exchange writes what the forward pack carries
+        expected = store.pack_forward(sw.rows, sw.shift, with_velocity=True)
+        got = np.column_stack([store.full(n)[sw.first : sw.first + sw.count] for n in ("x", "q", "v", "omega")])
+        assert got.tobytes() == expected.tobytes()
+    forces = rng.standard_normal((store.n_total, 6))
+    for s, c in ((store, comm), (twin, twin_comm)):
+        s.full("f")[: s.n_total], s.full("torque")[: s.n_total] = forces[:, :3], forces[:, 3:]
+        c.reverse(s)
+    assert store.array("f", ghosts=True).tobytes() == twin.array("f", ghosts=True).tobytes()
+    assert store.array("torque", ghosts=True).tobytes() == twin.array("torque", ghosts=True).tobytes()
+    assert np.all(store.full("f")[store.n_local : store.n_total] == 0.0)
+    assert comm.bytes_sent == {"border": 0, "forward": 0, "reverse": 0, "exchange": 0}
+    with pytest.raises(RuntimeError, match="one process has no rank"):
+        comm.transport.sendrecv(np.empty((0, 6)), 1, 1, 6, "reverse")
+
+
+def test_one_process_helpers_neither_copy_nor_reorder(rng):
+    """The collectives and gathers of one process hand back what they are given; nothing
+    migrates (the contact tables are not even built) and nothing rebalances."""
+    store = _polydisperse_store(rng, 50, np.array([0.01] * 3), 1.0)
+    domain = Domain((0, 0, 0), (0.01,) * 3, (True, False, False))
+    comm = GhostComm.local(domain)
+    rows = {"ids": np.array([3, 1, 2]), "x": rng.standard_normal((3, 3))}
+    ids = np.array([9, 4])
+    assert comm.gather_by_id(rows) is rows and comm.gather_ids(ids) is ids
+    assert comm.select_owned(domain) is None and comm.owns(store.array("x")).all()
+    assert comm.sum(3) == 3 and comm.max(2.5) == 2.5 and comm.any(1) is True
+    assert list(comm.counts(store.n_local)) == [store.n_local]
+    assert not comm.too_thin(1.0) and comm.rebalance(store, 1e-3) is False
+
+    class Holder:
+        def table(self):
+            raise AssertionError("one process builds no migration table")
+
+    comm.borders(store, 2e-3)
+    assert store.n_ghost > 0
+    x = store.array("x").copy()
+    comm.migrate(store, [Holder()])
+    assert store.n_ghost == 0 and comm.swaps == [] and store.array("x").tobytes() == x.tobytes()

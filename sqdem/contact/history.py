@@ -105,7 +105,7 @@ class PairHistory:
         self.keys, self.data, self.valid, self.sign = keys, data, valid, sign
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
-        """(keys, rows) for migration with the particles (sqdem.mpi.MPIComm.exchange): each
+        """(keys, rows) for migration with the particles (sqdem.comm.GhostComm.migrate): each
         row is the data, the warm-start kind and the listing sign, as doubles."""
         return self.keys, np.column_stack([self.data, self.valid, self.sign]).reshape(-1, self.width + 2)
 

@@ -69,7 +69,7 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     path = Path(path)
     snap = snapshot(sim)
     comm = sim.comm
-    if comm.size > 1:
+    if comm.parallel:
         part = {f"sim/{k}": v for k, v in snap.items() if k.startswith(_PER_PARTICLE)}
         with atomic_file(part_path(path, comm.rank), "wb", durable=True) as fh:
             np.savez(fh, **part)
@@ -176,7 +176,7 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
     it owns of every part). Returns the checkpoint's extra arrays."""
     path = Path(path)
     comm = sim.comm
-    if comm.size == 1:
+    if not comm.parallel:
         _, snap, extra = read_checkpoint(path)
         restore_snapshot(sim, snap)
         return extra
@@ -185,7 +185,7 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
     if same_grid:  # this rank's part, and the slab boundaries it was written with
         _, snap, extra = _assemble(path, meta, [comm.rank], None)
         edges = np.split(meta["sim/edges"], np.cumsum(np.array(comm.dec.grid) + 1)[:-1])
-        comm.dec.set_edges(edges)
+        comm.set_edges(edges)
         restore_snapshot(sim, snap, share=True)
     else:  # another grid, or a one-process checkpoint: keep what this rank owns
         _, snap, extra = _assemble(path, meta, None, lambda part: owned_part(sim, part))

@@ -143,7 +143,7 @@ class Runner:
             if new:
                 fh.write(",".join(THERMO_COLUMNS) + "\n")
             fh.write(line + "\n")
-        ranks = f"  per rank {totals['rank_min']}-{totals['rank_max']}" if sim.comm.size > 1 else ""
+        ranks = f"  per rank {totals['rank_min']}-{totals['rank_max']}" if sim.comm.parallel else ""
         return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {totals['particles']}{ranks}  KE {trans:.4g} + "
                 f"{rot:.4g} J  contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost "
                 f"{values[8]}  {per_step * 1e3:.3g} ms/step")  # fmt: skip
@@ -165,7 +165,7 @@ class Runner:
 
         out, sim = self.case.data["output"], self.sim
         self._write_meshes()
-        if sim.comm.size == 1:
+        if not sim.comm.parallel:
             self.series = write_frame(self.out_dir, sim.step, sim.time, sim.frame(), self.series,
                                       resolution=out["resolution"], surfaces=out["surfaces"])  # fmt: skip
             return

@@ -35,7 +35,7 @@ def snapshot(sim) -> dict[str, np.ndarray]:
     def put(prefix: str, arrays: dict[str, np.ndarray]) -> None:
         out.update({f"{prefix}.{k}": v for k, v in arrays.items()})
 
-    parallel = sim.comm.size > 1
+    parallel = sim.comm.parallel
     store = sim.store.snapshot(ghosts=not parallel)
     history, walls = sim.history.snapshot(), sim.walls.snapshot()
     stats = np.array(list(sim.global_stats().values()), dtype=np.int64)  # (one process: sim.stats)
@@ -65,7 +65,7 @@ def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     each rank keeps the particles it owns (``share``: the snapshot holds this rank's
     share already, see checkpoint.restore) and re-neighbours before the first step."""
 
-    if sim.comm.size > 1 and not share:  # this rank's share: its locals (no ghosts) and their contacts
+    if sim.comm.parallel and not share:  # this rank's share: its locals (no ghosts) and their contacts
         n_local, _, next_id = (int(v) for v in snap["store.counts"])
         locals_ = {k: v[:n_local] if k.startswith("store.field.") else v for k, v in snap.items()}
         owned = owned_part(sim, locals_)
@@ -84,17 +84,17 @@ def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     sim.store.restore(get("store"))
     sim.comm.restore(get("comm"))
     sim.history.restore(get("history"))
-    nb = get("neighbor") if sim.comm.size == 1 else {}  # (MPI: re-neighbour before the first step)
+    nb = {} if sim.comm.parallel else get("neighbor")  # (MPI: re-neighbour before the first step)
     sim.neighbor = NeighborList.from_snapshot(nb, sim.store.n_total) if nb else None
     step, lost, forces_current, ready = (int(v) for v in snap["sim.counters"])
-    if sim.comm.size > 1:
+    if sim.comm.parallel:
         forces_current, ready = 0, 0
     sim.step, sim.lost_particles = step, lost
     sim._forces_current, sim._ready = bool(forces_current), bool(ready)
     sim.time = float(snap["sim.time"][0])
     sim._skin_from_particles = float(snap["sim.time"][1]) or None
     sim.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
-    if sim.comm.size > 1 and sim.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
+    if sim.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
         sim.stats = {k: (v if k in _EVENT_STATS else 0) for k, v in sim.stats.items()}
     sim.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
     pours = snap["sim.pours"]
