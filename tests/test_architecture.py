@@ -3,6 +3,7 @@ no import cycle among sqdem's modules (function-level imports included), and the
 never imports sqdem.io (io uses the core, not the other way round)."""
 
 import ast
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -47,6 +48,7 @@ def imports(path: Path) -> set[str]:
     return out
 
 
+@cache
 def graph() -> dict[str, set[str]]:
     return {module_name(p): imports(p) for p in PACKAGE.rglob("*.py")}
 

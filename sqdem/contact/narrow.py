@@ -87,14 +87,14 @@ def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
     blocky shapes (face normals) the Hessian is huge and the step tiny even where g still
     falls, possibly only along a diagonal of the tangent plane. Returns (found, n', g',
     P_i', P_j') with the first lower point found (Newton resumes from it)."""
-    e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+    t1x, t1y, t1z, t2x, t2y, t2z = tangent_basis(nx, ny, nz)
     c = math.sqrt(0.5)
     eps = PROBE_FIRST_STEP
     for _ in range(PROBE_LEVELS):
         for k in range(8):
             w1, w2 = compass(k, c)
-            tx, ty, tz = normalized(nx + eps * (w1 * e1x + w2 * e2x), ny + eps * (w1 * e1y + w2 * e2y),
-                                     nz + eps * (w1 * e1z + w2 * e2z))  # fmt: skip
+            tx, ty, tz = normalized(nx + eps * (w1 * t1x + w2 * t2x), ny + eps * (w1 * t1y + w2 * t2y),
+                                     nz + eps * (w1 * t1z + w2 * t2z))  # fmt: skip
             r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if r[0] < g - VALUE_TOL * scale:
                 return True, tx, ty, tz, r[0], r[1], r[2], r[3], r[4], r[5], r[6]
@@ -103,11 +103,11 @@ def _probe(nx, ny, nz, g, qi, si, qj, sj, dx, dy, dz, scale):
 
 
 @njit(cache=True, error_model="numpy")
-def _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, kink_scaled):
+def _newton_step(qi, si, qj, sj, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, G1, G2, g, scale, kink_scaled):
     """Newton step (tangent coordinates) for g on the sphere: the tangent Hessian is
     T (H_i + H_j) T - g I (the sphere's curvature, since n . grad g = g)."""
-    a11, a12, a22 = body_hessian_forms(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
-    b11, b12, b22 = body_hessian_forms(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    a11, a12, a22 = body_hessian_forms(qi, si, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled)
+    b11, b12, b22 = body_hessian_forms(qj, sj, -nx, -ny, -nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled)
     definite, s1, s2 = solve_tangent(a11 + b11 - g, a12 + b12, a22 + b22 - g, G1, G2)
     if definite:
         return s1, s2
@@ -132,19 +132,19 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             return NewtonResult(NEWTON_SEPARATED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         it += 1
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
-        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
-        G1 = e1x * gx + e1y * gy + e1z * gz
-        G2 = e2x * gx + e2y * gy + e2z * gz
+        t1x, t1y, t1z, t2x, t2y, t2z = tangent_basis(nx, ny, nz)
+        G1 = t1x * gx + t1y * gy + t1z * gz
+        G2 = t2x * gx + t2y * gy + t2z * gz
         if math.sqrt(G1 * G1 + G2 * G2) <= GRAD_TOL * scale:
             return NewtonResult(NEWTON_CONVERGED, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         # two candidate steps at full length: the true Newton step and the
         # kink-preconditioned one (exact at the face-normal kinks of blocky shapes); take
         # the lower if it decreases g enough, else backtrack along the true Newton step
-        s1, s2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, False)
+        s1, s2 = _newton_step(qi, si, qj, sj, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, G1, G2, g, scale, False)
         if -(G1 * s1 + G2 * s2) <= VALUE_TOL * scale and math.sqrt(s1 * s1 + s2 * s2) <= ANGLE_TOL:
             # the predicted decrease is at round-off level of g and the step below the
             # angle tolerance: converged (g itself can no longer confirm a decrease)
-            tx, ty, tz = normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+            tx, ty, tz = normalized(nx + s1 * t1x + s2 * t2x, ny + s1 * t1y + s2 * t2y, nz + s1 * t1z + s2 * t2z)
             r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if r[0] <= g + VALUE_TOL * scale:
                 nx, ny, nz = tx, ty, tz
@@ -153,7 +153,7 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             return NewtonResult(status, it, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz)
         blocky = max(si[3], si[4], sj[3], sj[4]) > 2.0
         if blocky:
-            k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, G1, G2, g, scale, True)
+            k1, k2 = _newton_step(qi, si, qj, sj, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, G1, G2, g, scale, True)
         else:  # ellipsoids: no kinks, the preconditioned step is the Newton step
             k1, k2 = s1, s2
         best_g = math.inf
@@ -163,7 +163,7 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             clen = math.sqrt(c1 * c1 + c2 * c2)
             if clen > MAX_STEP:
                 continue
-            tx, ty, tz = normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+            tx, ty, tz = normalized(nx + c1 * t1x + c2 * t2x, ny + c1 * t1y + c2 * t2y, nz + c1 * t1z + c2 * t2z)
             rc = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if (rc[0] <= g + ARMIJO * (G1 * c1 + G2 * c2) or rc[0] < 0.0) and rc[0] < best_g:
                 best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
@@ -178,7 +178,7 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
                 clen = math.sqrt(c1 * c1 + c2 * c2)
                 if clen > MAX_STEP:
                     break
-                tx, ty, tz = normalized(nx + c1 * e1x + c2 * e2x, ny + c1 * e1y + c2 * e2y, nz + c1 * e1z + c2 * e2z)
+                tx, ty, tz = normalized(nx + c1 * t1x + c2 * t2x, ny + c1 * t1y + c2 * t2y, nz + c1 * t1z + c2 * t2z)
                 rc = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
                 if rc[0] >= best_g:
                     break
@@ -203,9 +203,9 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
         alpha = 1.0
         accepted = False
         for _ in range(60):
-            tx = nx + alpha * (s1 * e1x + s2 * e2x)
-            ty = ny + alpha * (s1 * e1y + s2 * e2y)
-            tz = nz + alpha * (s1 * e1z + s2 * e2z)
+            tx = nx + alpha * (s1 * t1x + s2 * t2x)
+            ty = ny + alpha * (s1 * t1y + s2 * t2y)
+            tz = nz + alpha * (s1 * t1z + s2 * t2z)
             tx, ty, tz = normalized(tx, ty, tz)
             r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if r[0] <= g + ARMIJO * alpha * slope or r[0] < 0.0:
@@ -243,12 +243,12 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
     evals = 1
     c = math.sqrt(0.5)
     while step > FALLBACK_MIN_STEP and g >= 0.0 and evals < FALLBACK_MAX_EVALS:
-        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
+        t1x, t1y, t1z, t2x, t2y, t2z = tangent_basis(nx, ny, nz)
         improved = False
         for k in range(8):
             w1, w2 = compass(k, c)
-            tx, ty, tz = normalized(nx + step * (w1 * e1x + w2 * e2x), ny + step * (w1 * e1y + w2 * e2y),
-                                     nz + step * (w1 * e1z + w2 * e2z))  # fmt: skip
+            tx, ty, tz = normalized(nx + step * (w1 * t1x + w2 * t2x), ny + step * (w1 * t1y + w2 * t2y),
+                                     nz + step * (w1 * t1z + w2 * t2z))  # fmt: skip
             r = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             evals += 1
             if r[0] < g - ARMIJO * step * step * scale:  # sufficient decrease
@@ -295,22 +295,22 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
     last_step2 = math.inf
     it = 0
     for it in range(PERSIST_ITERATIONS):
-        e1x, e1y, e1z, e2x, e2y, e2z = tangent_basis(nx, ny, nz)
-        hi, pix, piy, piz, a11, a12, a22 = body_eval(qi, si, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
-        hj, pjx, pjy, pjz, b11, b12, b22 = body_eval(qj, sj, -nx, -ny, -nz, e1x, e1y, e1z, e2x, e2y, e2z,
+        t1x, t1y, t1z, t2x, t2y, t2z = tangent_basis(nx, ny, nz)
+        hi, pix, piy, piz, a11, a12, a22 = body_eval(qi, si, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled)
+        hj, pjx, pjy, pjz, b11, b12, b22 = body_eval(qj, sj, -nx, -ny, -nz, t1x, t1y, t1z, t2x, t2y, t2z,
                                                       kink_scaled)  # fmt: skip
         g = hi + hj - (nx * dx + ny * dy + nz * dz)
         pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
         if g < 0.0:
             return Persisted(SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz)
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
-        G1 = e1x * gx + e1y * gy + e1z * gz
-        G2 = e2x * gx + e2y * gy + e2z * gz
+        G1 = t1x * gx + t1y * gy + t1z * gz
+        G2 = t2x * gx + t2y * gy + t2z * gz
         definite, s1, s2 = solve_tangent(a11 + b11 - g, a12 + b12, a22 + b22 - g, G1, G2)
         if not definite:
             break
         step2 = s1 * s1 + s2 * s2
-        mx, my, mz = normalized(nx + s1 * e1x + s2 * e2x, ny + s1 * e1y + s2 * e2y, nz + s1 * e1z + s2 * e2z)
+        mx, my, mz = normalized(nx + s1 * t1x + s2 * t2x, ny + s1 * t1y + s2 * t2y, nz + s1 * t1z + s2 * t2z)
         decrease = -0.5 * (G1 * s1 + G2 * s2)
         # accepted when small, and not predicting a minimum at or below zero (a pair about
         # to part: the full solve decides, with a certificate)
@@ -321,9 +321,9 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
             # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
             ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
             cj1, cj2 = b11 * s1 + b12 * s2, b12 * s1 + b22 * s2
-            return Persisted(TOUCHING, it + 1, g - decrease, pix + ci1 * e1x + ci2 * e2x, piy + ci1 * e1y + ci2 * e2y,
-                             piz + ci1 * e1z + ci2 * e2z, pjx - cj1 * e1x - cj2 * e2x, pjy - cj1 * e1y - cj2 * e2y,
-                             pjz - cj1 * e1z - cj2 * e2z, mx, my, mz, mx, my, mz)  # fmt: skip
+            return Persisted(TOUCHING, it + 1, g - decrease, pix + ci1 * t1x + ci2 * t2x, piy + ci1 * t1y + ci2 * t2y,
+                             piz + ci1 * t1z + ci2 * t2z, pjx - cj1 * t1x - cj2 * t2x, pjy - cj1 * t1y - cj2 * t2y,
+                             pjz - cj1 * t1z - cj2 * t2z, mx, my, mz, mx, my, mz)  # fmt: skip
         if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
             # far from the last solution, or diverging (the overshoot of the true Hessian at
             # the face-normal kinks of blocky shapes): the full solve

@@ -45,13 +45,13 @@ def gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
+def body_eval(q, s, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled):
     """h(n) (m), the world support point relative to the centre (m) and the tangent
-    Hessian forms (e1.H e1, e1.H e2, e2.H e2) (m) of one body at world direction n (of
+    Hessian forms (t1.H t1, t1.H t2, t2.H t2) (m) of one body at world direction n (of
     the kink-preconditioned Hessian with ``kink_scaled``, see shape._qnorm_parts)."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
-    u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e1x, e1y, e1z)
-    u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], e2x, e2y, e2z)
+    u1x, u1y, u1z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], t1x, t1y, t1z)
+    u2x, u2y, u2z = rotate_inverse_scalar(q[0], q[1], q[2], q[3], t2x, t2y, t2z)
     h, sx, sy, sz, hxx, hyy, hzz, hxy, hxz, hyz = support_hessian_scalar(bx, by, bz, s[0], s[1], s[2], s[3], s[4],
                                                                          kink_scaled)  # fmt: skip
     px, py, pz = rotate_scalar(q[0], q[1], q[2], q[3], sx, sy, sz)
@@ -80,15 +80,15 @@ def tangent_basis(nx, ny, nz):
         ax, ay, az = 0.0, 1.0, 0.0
     else:
         ax, ay, az = 0.0, 0.0, 1.0
-    # e1 = normalize(a - (a.n) n)
+    # t1 = normalize(a - (a.n) n)
     an = ax * nx + ay * ny + az * nz
-    e1x, e1y, e1z = ax - an * nx, ay - an * ny, az - an * nz
-    s = 1.0 / math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
-    e1x, e1y, e1z = e1x * s, e1y * s, e1z * s
-    e2x = ny * e1z - nz * e1y
-    e2y = nz * e1x - nx * e1z
-    e2z = nx * e1y - ny * e1x
-    return e1x, e1y, e1z, e2x, e2y, e2z
+    t1x, t1y, t1z = ax - an * nx, ay - an * ny, az - an * nz
+    s = 1.0 / math.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+    t1x, t1y, t1z = t1x * s, t1y * s, t1z * s
+    t2x = ny * t1z - nz * t1y
+    t2y = nz * t1x - nx * t1z
+    t2z = nx * t1y - ny * t1x
+    return t1x, t1y, t1z, t2x, t2y, t2z
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -98,10 +98,10 @@ def normalized(x, y, z):
 
 
 @njit(cache=True, error_model="numpy")
-def body_hessian_forms(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled):
-    """(e1.H e1, e1.H e2, e2.H e2) of the world-frame Hessian of h at world direction n
+def body_hessian_forms(q, s, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled):
+    """(t1.H t1, t1.H t2, t2.H t2) of the world-frame Hessian of h at world direction n
     (the tangent forms of body_eval)."""
-    r = body_eval(q, s, nx, ny, nz, e1x, e1y, e1z, e2x, e2y, e2z, kink_scaled)
+    r = body_eval(q, s, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled)
     return r[4], r[5], r[6]
 
 

@@ -61,6 +61,8 @@ class CylinderWall:
 
 
 
+#: a centre nearer the axis than this (m) is on it: any radial direction serves (an underflow guard)
+MIN_AXIS_DISTANCE = 1e-300
 #: directions sampled across the window of radial directions a particle can reach (odd:
 #: the centre's direction is one), before the golden-section refinement of the best two
 #: local maxima (cylinder_contact); around the whole circle when the particle reaches the axis
@@ -72,13 +74,13 @@ CYLINDER_ANGLE_TOL = 1e-9
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside):
-    """For the radial direction n(theta) = cos(theta) e1 + sin(theta) e2 (unit, normal to
+def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, theta, inside):
+    """For the radial direction n(theta) = cos(theta) u1 + sin(theta) u2 (unit, normal to
     the axis d through a): the body's extent c.n + h(n) along n (inside) or its least
     extent c.n - h(-n) (outside), c = x - a, h the support function; and the support point
     offset (world, from the centre)."""
     ct, st = math.cos(theta), math.sin(theta)
-    nx, ny, nz = ct * e1[0] + st * e2[0], ct * e1[1] + st * e2[1], ct * e1[2] + st * e2[2]
+    nx, ny, nz = ct * u1[0] + st * u2[0], ct * u1[1] + st * u2[1], ct * u1[2] + st * u2[2]
     sign = 1.0 if inside else -1.0
     px, py, pz, h = support_world(q, s, sign * nx, sign * ny, sign * nz)
     value = (x[0] - ax) * nx + (x[1] - ay) * ny + (x[2] - az) * nz + sign * h
@@ -86,24 +88,24 @@ def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside):
 
 
 @njit(cache=True, error_model="numpy")
-def _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, a_t, b_t, inside):
+def _golden_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, a_t, b_t, inside):
     """Golden-section search for the largest _radial_extent on [a_t, b_t] (rad), to
     CYLINDER_ANGLE_TOL; returns (value, angle)."""
     golden = 0.5 * (math.sqrt(5.0) - 1.0)
     c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
-    fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
-    fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+    fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, c_t, inside)[0]
+    fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, d_t, inside)[0]
     while b_t - a_t > CYLINDER_ANGLE_TOL:
         if fc >= fd:
             b_t, d_t, fd = d_t, c_t, fc
             c_t = b_t - golden * (b_t - a_t)
-            fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, c_t, inside)[0]
+            fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, c_t, inside)[0]
         else:
             a_t, c_t, fc = c_t, d_t, fd
             d_t = a_t + golden * (b_t - a_t)
-            fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, d_t, inside)[0]
+            fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, d_t, inside)[0]
     mid = 0.5 * (a_t + b_t)
-    return _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, mid, inside)[0], mid
+    return _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, mid, inside)[0], mid
 
 
 @njit(cache=True, error_model="numpy")
@@ -130,18 +132,18 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
     reach = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
     if (inside and rho + reach <= radius) or (not inside and rho - reach >= radius):
         return APART
-    # e1 along the centre's radial offset, e2 = d x e1
-    if rho > 1e-300:
-        e1 = (rx / rho, ry / rho, rz / rho)
+    # u1 along the centre's radial offset, u2 = d x u1 (the radial basis)
+    if rho > MIN_AXIS_DISTANCE:
+        u1 = (rx / rho, ry / rho, rz / rho)
     else:  # centre on the axis: any radial direction
         px_, py_, pz_ = (1.0, 0.0, 0.0) if abs(dx) < 0.9 else (0.0, 1.0, 0.0)
         k = px_ * dx + py_ * dy + pz_ * dz
         ex, ey, ez = px_ - k * dx, py_ - k * dy, pz_ - k * dz
         norm = math.sqrt(ex * ex + ey * ey + ez * ez)
-        e1 = (ex / norm, ey / norm, ez / norm)
-    e2 = (dy * e1[2] - dz * e1[1], dz * e1[0] - dx * e1[2], dx * e1[1] - dy * e1[0])
+        u1 = (ex / norm, ey / norm, ez / norm)
+    u2 = (dy * u1[2] - dz * u1[1], dz * u1[0] - dx * u1[2], dx * u1[1] - dy * u1[0])
     if is_sphere(s):
-        nx, ny, nz = e1
+        nx, ny, nz = u1
         r = s[0]
         best = rho + r if inside else rho - r
         sign = 1.0 if inside else -1.0
@@ -154,7 +156,7 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
         step = 2.0 * half / (count - 1)
         values = np.empty(count)
         for k in range(count):
-            values[k] = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + k * step, inside)[0]
+            values[k] = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, -half + k * step, inside)[0]
         # refine the two best sampled local maxima (an elongated body has one per end) and keep the larger
         first, second = -1, -1
         for k in range(count - 1 if full else count):  # (around the circle the last is the first again)
@@ -169,11 +171,11 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
         for k in (first, second):
             if k < 0:
                 continue
-            value, at = _golden_max(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, -half + (k - 1) * step,
+            value, at = _golden_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, -half + (k - 1) * step,
                                     -half + (k + 1) * step, inside)  # fmt: skip
             if value > best:
                 best, theta = value, at
-        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, e1, e2, theta, inside)
+        best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, theta, inside)
     overlap = best - radius if inside else radius - best
     if overlap <= 0.0:
         return APART

@@ -45,6 +45,12 @@ FLAT_SINE = 1e-7
 #: the most (cell, feature) entries of a mesh's bins (16 bytes each while binning, 8 after); cells
 #: grow beyond one particle reach to stay below it (a floor of many square metres under small particles)
 MAX_ENTRIES = 20_000_000
+#: vertices closer than this fraction of the mesh's size are one (STL repeats the corners of every triangle)
+MERGE_TOL = 1e-9
+#: a triangle of area below this times the size squared is degenerate (dropped)
+DEGENERATE_AREA = 1e-12
+#: the least reach (m) the bins are built for (a mesh binned before any particle exists)
+MIN_BIN_REACH = 1e-300
 
 
 def read_mesh(source, scale: float = 1.0, offset=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, str]:
@@ -134,11 +140,11 @@ class MeshWall:
         size = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
         if size == 0.0:
             raise ValueError(f"mesh '{name}' has all its vertices at one point")
-        vertices, faces = _merge_vertices(vertices, faces, 1e-9 * size)
+        vertices, faces = _merge_vertices(vertices, faces, MERGE_TOL * size)
         a, b, c = (vertices[faces[:, k]] for k in range(3))
         area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-        degenerate = np.flatnonzero(repeated | (area <= 1e-12 * size * size))
+        degenerate = np.flatnonzero(repeated | (area <= DEGENERATE_AREA * size * size))
         _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
         duplicate = np.setdiff1d(np.arange(len(faces)), np.union1d(first, degenerate))
         if len(degenerate):
@@ -259,7 +265,7 @@ class MeshWall:
         entries (k: start[k]..start[k + 1]), the entries' feature codes); rebuilt when a
         larger reach is asked for."""
         if self._bins is None or reach > self._bins_reach:
-            self._bins_reach = max(reach, 1e-300)
+            self._bins_reach = max(reach, MIN_BIN_REACH)
             self._bins = _bin_features(self.vertices, self.faces, self.edges, self.corners, self._bins_reach)
         return self._bins
 

@@ -58,6 +58,12 @@ EDGE_ANGLE_TOL = 1e-10
 EDGE_LEVEL_TOL = 1e-3
 #: the vertex's cone test tolerance, relative to the neighbour's distance
 CONE_TOLERANCE = 1e-9
+#: a face's support point is reused from the last face when their normals differ by less than this (sum of
+#: |component| differences: the same plane's triangles, up to round-off)
+SAME_NORMAL_TOL = 1e-14
+#: an edge is flat (no feature) when a face's far vertex lies within this fraction of the edge's length of the
+#: other face's plane; an arc of normals shorter than this (rad) has no interior
+FLAT_EDGE_TOL = 1e-12
 #: candidate contacts of one particle with one mesh kept before merging
 MAX_CANDIDATES = 64
 #: the point's radius relative to the particle's least semi-axis in the vertex test
@@ -86,7 +92,7 @@ def face_contact(c, q, s, reach, vertices, i0, i1, i2, normals, f, out, cache):
     if point_triangle_sq(c[0], c[1], c[2], ax, ay, az, bx, by, bz, dx, dy, dz) > reach * reach:
         return False
     mx, my, mz = sign * n0, sign * n1, sign * n2
-    if cache[7] > 0.0 and abs(mx - cache[0]) + abs(my - cache[1]) + abs(mz - cache[2]) < 1e-14:
+    if cache[7] > 0.0 and abs(mx - cache[0]) + abs(my - cache[1]) + abs(mz - cache[2]) < SAME_NORMAL_TOL:
         px, py, pz, h = cache[3], cache[4], cache[5], cache[6]
     else:
         px, py, pz, h = support_world(q, s, -mx, -my, -mz)
@@ -175,7 +181,7 @@ def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, ri
         # the side from which the edge is convex: each face's far vertex behind the other face's plane
         k1 = (o2[0] - a[0]) * n1[0] + (o2[1] - a[1]) * n1[1] + (o2[2] - a[2]) * n1[2]
         k2 = (o1[0] - a[0]) * n2[0] + (o1[1] - a[1]) * n2[1] + (o1[2] - a[2]) * n2[2]
-        if abs(k1) < 1e-12 * length or abs(k2) < 1e-12 * length:
+        if abs(k1) < FLAT_EDGE_TOL * length or abs(k2) < FLAT_EDGE_TOL * length:
             return False  # (flat)
         s1, s2 = (-1.0 if k1 > 0.0 else 1.0), (-1.0 if k2 > 0.0 else 1.0)
         m0 = (s1 * n1[0], s1 * n1[1], s1 * n1[2])
@@ -185,7 +191,7 @@ def edge_contact(c, q, s, reach, vertices, normals, ia, ib, f1, io1, f2, io2, ri
     cosine = m1[0] * m0[0] + m1[1] * m0[1] + m1[2] * m0[2]
     tx, ty, tz = m1[0] - cosine * m0[0], m1[1] - cosine * m0[1], m1[2] - cosine * m0[2]
     tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-    if tn < 1e-12:
+    if tn < FLAT_EDGE_TOL:
         return False
     t = (tx / tn, ty / tn, tz / tn)
     arc = math.atan2(tn, cosine)
