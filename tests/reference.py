@@ -68,6 +68,7 @@ def quat_to_matrix_via_products(q):
 __all__ = [
     "area_reference",
     "free_rigid_body_reference",
+    "minimise_on_sphere",
     "moments_by_quadrature",
     "parametric_point",
     "quat_to_matrix_via_products",
@@ -153,7 +154,6 @@ def penetration_depth_reference(shape_i, x_i, q_i, shape_j, x_j, q_j, grid=6000,
     """min over unit n of h_i(n) + h_j(-n) - n.(x_j - x_i): a dense Fibonacci grid, then
     Nelder-Mead (scipy) in tangent coordinates from the best grid points, restarted until
     it stops improving. Returns (depth (m), unit normal i -> j)."""
-    from scipy import optimize
 
     ri, rj = quat_to_matrix_via_products(q_i), quat_to_matrix_via_products(q_j)
     d = np.asarray(x_j, float) - np.asarray(x_i, float)
@@ -164,10 +164,19 @@ def penetration_depth_reference(shape_i, x_i, q_i, shape_j, x_j, q_j, grid=6000,
 
     dirs = _fibonacci_sphere(grid)
     values = g_many(dirs)
+    return minimise_on_sphere(g_many, [dirs[k] for k in np.argsort(values)[:refine]], restarts=6, xatol=1e-13,
+                              fatol=1e-17, moved=1e-12)  # fmt: skip
+
+
+def minimise_on_sphere(g_many, starts, restarts, xatol, fatol, moved):
+    """The least of g over unit vectors (g_many: (m, 3) -> (m,)) from each start: Nelder-Mead
+    (scipy) in tangent coordinates, restarted (up to ``restarts`` times) from where it ended
+    until it moves less than ``moved``. Returns (value, unit vector) of the best start."""
+    from scipy import optimize
+
     best = None
-    for k in np.argsort(values)[:refine]:
-        n0 = dirs[k]
-        for _ in range(6):
+    for n0 in starts:
+        for _ in range(restarts):
             t1 = np.cross(n0, [1.0, 0, 0] if abs(n0[0]) < 0.6 else [0, 1.0, 0])
             t1 /= np.linalg.norm(t1)
             t2 = np.cross(n0, t1)
@@ -177,13 +186,13 @@ def penetration_depth_reference(shape_i, x_i, q_i, shape_j, x_j, q_j, grid=6000,
                 return g_many((n / np.linalg.norm(n))[None])[0]
 
             res = optimize.minimize(f, [0.0, 0.0], method="Nelder-Mead",
-                                    options={"xatol": 1e-13, "fatol": 1e-17, "maxiter": 4000,
+                                    options={"xatol": xatol, "fatol": fatol, "maxiter": 4000,
                                              "initial_simplex": [[0, 0], [0.02, 0], [0, 0.02]]})  # fmt: skip
             n1 = n0 + res.x[0] * t1 + res.x[1] * t2
             n1 /= np.linalg.norm(n1)
-            moved = np.linalg.norm(n1 - n0)
+            step = np.linalg.norm(n1 - n0)
             n0 = n1
-            if moved < 1e-12:
+            if step < moved:
                 break
         val = g_many(n0[None])[0]
         if best is None or val < best[0]:

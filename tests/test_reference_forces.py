@@ -33,7 +33,7 @@ from scipy import optimize, special
 
 import sqdem
 
-from .reference import quat_to_matrix_via_products, support_gradient, support_value
+from .reference import minimise_on_sphere, quat_to_matrix_via_products, support_gradient, support_value
 
 GLASS = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.4, rolling_friction=0.1)
 RUBBER = sqdem.Material(1100.0, 2e7, 0.45, 0.6, 0.8)
@@ -114,29 +114,7 @@ def penetration_depth(bi, bj):
 
     values = g(GRID)
     starts = [d / np.linalg.norm(d)] + [GRID[k] for k in np.argsort(values)[:2]]
-    best = None
-    for n0 in starts:
-        for _ in range(4):
-            t1 = np.cross(n0, [1.0, 0.0, 0.0] if abs(n0[0]) < 0.6 else [0.0, 1.0, 0.0])
-            t1 /= np.linalg.norm(t1)
-            t2 = np.cross(n0, t1)
-
-            def f(t, n0=n0, t1=t1, t2=t2):
-                n = n0 + t[0] * t1 + t[1] * t2
-                return g((n / np.linalg.norm(n))[None])[0]
-
-            res = optimize.minimize(f, [0.0, 0.0], method="Nelder-Mead",
-                                    options={"xatol": 1e-10, "fatol": 1e-15, "maxiter": 4000,
-                                             "initial_simplex": [[0, 0], [0.02, 0], [0, 0.02]]})  # fmt: skip
-            n1 = n0 + res.x[0] * t1 + res.x[1] * t2
-            n1 /= np.linalg.norm(n1)
-            moved = np.linalg.norm(n1 - n0)
-            n0 = n1
-            if moved < 1e-9:
-                break
-        value = g(n0[None])[0]
-        if best is None or value < best[0]:
-            best = (value, n0)
+    best = minimise_on_sphere(g, starts, restarts=4, xatol=1e-10, fatol=1e-15, moved=1e-9)
     return _polish(bi, bj, best[1])
 
 
