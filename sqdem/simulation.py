@@ -1,4 +1,10 @@
-"""Simulation: owns the particle store, domain, materials and force terms; runs the step loop.
+"""Simulation: owns the parts of a run and runs the step loop (docs/architecture.md).
+
+It holds the particle store, the domain and its decomposition (``comm``: one ghost path for
+one process and MPI), the material table (sqdem.materials: mixing, overrides, the contact
+law's parameters), the walls, the pours, the contact pipeline (sqdem.contact.pipeline:
+detection, forces, the pair history) and the observables. Files are the I/O side's
+(sqdem.io: case files, checkpoints through io.snapshot, output).
 
 One step (DESIGN.md §4)::
 
@@ -100,7 +106,7 @@ STAT_NAMES = (
 
 #: statistics that count events every rank sees (steps, re-neighbourings): global values are
 #: the maximum over ranks, not the sum
-_EVENT_STATS = ("steps", "neighbor_builds")
+EVENT_STATS = ("steps", "neighbor_builds")
 
 #: Phases of the step loop timed in ``Simulation.timing`` (s, summed over steps).
 TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communication")
@@ -666,7 +672,7 @@ class Simulation:
         steps and re-neighbourings as every rank counts them."""
         local = np.array([self.stats[k] for k in STAT_NAMES], dtype=np.int64)
         total, most = self.comm.sum(local), self.comm.max(local)
-        return {k: int(most[i] if k in _EVENT_STATS else total[i]) for i, k in enumerate(STAT_NAMES)}
+        return {k: int(most[i] if k in EVENT_STATS else total[i]) for i, k in enumerate(STAT_NAMES)}
 
     def totals(self) -> dict[str, int]:
         """Global counts (collective under MPI): particles, this step's contacts and wall

@@ -15,7 +15,7 @@ from ..materials import MaterialTable
 from ..neighbor import NeighborList
 from ..particles import ParticleStore
 from ..shape import Superquadric
-from ..simulation import _EVENT_STATS, STAT_NAMES
+from ..simulation import EVENT_STATS, STAT_NAMES
 from ..walls import WallSet
 
 log = logging.getLogger("sqdem")
@@ -95,7 +95,7 @@ def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     sim._skin_from_particles = float(snap["sim.time"][1]) or None
     sim.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
     if sim.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
-        sim.stats = {k: (v if k in _EVENT_STATS else 0) for k, v in sim.stats.items()}
+        sim.stats = {k: (v if k in EVENT_STATS else 0) for k, v in sim.stats.items()}
     sim.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
     pours = snap["sim.pours"]
     if len(pours) and not sim.pours:
