@@ -88,6 +88,9 @@ class MaterialTable:
         self.materials: list[Material] = []
         self.overrides: dict[tuple[str, int, int], float] = {}
         self._table: tuple[object, np.ndarray] | None = None  # (what it was built for, table)
+        #: counts the changes (a material added, an override set): what was derived from an
+        #: earlier revision is stale
+        self.revision = 0
 
     def __len__(self) -> int:
         return len(self.materials)
@@ -104,6 +107,7 @@ class MaterialTable:
                 return k
         self.materials.append(material)
         self._table = None
+        self.revision += 1
         return len(self.materials) - 1
 
     def set_pair(self, a: int, b: int, **values: float | None) -> None:
@@ -122,6 +126,7 @@ class MaterialTable:
                 raise ValueError(f"{name} = {value!r} is out of range: it must be finite and >= 0")
             self.overrides[(name, *key)] = value
         self._table = None
+        self.revision += 1
 
     def pair_property(self, name: str, a: int, b: int) -> float:
         """A PAIR_PROPERTIES value between materials a and b: an override if set, else the

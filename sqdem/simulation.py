@@ -188,6 +188,7 @@ class Simulation:
         self.store = ParticleStore()
         #: the materials, their pair overrides and the contact laws' parameter table
         self.material_table = MaterialTable()
+        self._law_cache: tuple | None = None  # (material table, its revision, law, parameter table): _law_table
         self.shapes: list[Superquadric] = []
         self._external: list[forces.ExternalForce] = []
         self.step = 0
@@ -375,9 +376,13 @@ class Simulation:
                                "sjkr" if mt.any_pair("cohesion_energy_density") else "off")  # fmt: skip
 
     def _law_table(self) -> tuple[laws.ContactLaw, np.ndarray]:
-        """The contact law and its material table (laws.PairParams columns)."""
-        law = self.contact_law
-        return law, self.material_table.table(law, self.law_settings, laws.PairParams._fields)
+        """The contact law and its material table (laws.PairParams columns), derived again
+        only when the materials or their overrides changed (not every step)."""
+        mt, cache = self.material_table, self._law_cache
+        if cache is None or cache[0] is not mt or cache[1] != mt.revision:  # (restore replaces the table)
+            law = self.contact_law
+            cache = self._law_cache = (mt, mt.revision, law, mt.table(law, self.law_settings, laws.PairParams._fields))
+        return cache[2], cache[3]
 
     #: dt above this fraction of the Rayleigh time draws a warning
     RAYLEIGH_FRACTION = 0.2
