@@ -33,7 +33,13 @@ from scipy import optimize, special
 
 import sqdem
 
-from .reference import minimise_on_sphere, quat_to_matrix_via_products, support_gradient, support_value
+from .reference import (
+    _fibonacci_sphere,
+    minimise_on_sphere,
+    quat_to_matrix_via_products,
+    support_gradient,
+    support_value,
+)
 
 GLASS = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.4, rolling_friction=0.1)
 RUBBER = sqdem.Material(1100.0, 2e7, 0.45, 0.6, 0.8)
@@ -88,14 +94,6 @@ class Body:
     def support_point(self, n):
         """x + grad h(n) for one world direction n (the closed form's gradient, tests/reference.py)."""
         return self.x + self.rot @ support_gradient(self.shape.semi_axes, self.shape.blockiness, n @ self.rot)[0]
-
-
-def _fibonacci_sphere(k):
-    i = np.arange(k) + 0.5
-    z = 1 - 2 * i / k
-    r = np.sqrt(1 - z * z)
-    phi = np.pi * (1 + 5**0.5) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 GRID = _fibonacci_sphere(4000)
