@@ -21,7 +21,7 @@ results.
 
 from __future__ import annotations
 
-from .packing import Inserted, InsertionError, insertion_rng, pack
+from .packing import Inserted, InsertionError, Orientation, insertion_rng, pack
 from .pour import Pour
 from .regions import Box, Cylinder, Region, Sphere, lattice
 
@@ -35,5 +35,6 @@ __all__ = [
     "Sphere",
     "insertion_rng",
     "lattice",
+    "Orientation",
     "pack",
 ]

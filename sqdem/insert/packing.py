@@ -13,7 +13,7 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from ..contact.pairloop import overlapping
-from ..rotation import random_quaternions
+from ..rotation import axis_angle_to_quat, quat_multiply, random_quaternions
 from ..shape import Superquadric
 from .regions import Box, Region, _check_region, _check_rng, _count
 
@@ -55,6 +55,66 @@ class Inserted:
     def shapes(self) -> list[Superquadric]:
         """The shape of each particle."""
         return [self.templates[t] for t in self.template]
+
+
+class Orientation:
+    """How inserted particles are oriented (body -> world unit quaternions, scalar first).
+
+    ``Orientation.of(spec)`` accepts:
+      - ``"random"``: uniform on SO(3) (the Haar measure; the default);
+      - ``"identity"`` or a unit quaternion (4 numbers): every particle the same (aligned);
+      - ``{"axis": (x, y, z)}``, optionally with ``"quaternion": q``: q (default the
+        identity) followed by a turn by a uniform random angle about the world axis (all
+        particles share that axis: cylinders standing, tablets lying flat in any yaw).
+
+    The overlap test of :func:`pack` and :class:`~sqdem.insert.Pour` is done on these final
+    orientations."""
+
+    def __init__(self, kind: str, quaternion: np.ndarray, axis: np.ndarray | None = None) -> None:
+        self.kind, self.quaternion, self.axis = kind, quaternion, axis
+
+    @classmethod
+    def of(cls, spec: Any) -> Orientation:
+        if isinstance(spec, Orientation):
+            return spec
+        if isinstance(spec, str):
+            if spec == "random":
+                return cls("random", np.array([1.0, 0.0, 0.0, 0.0]))
+            if spec == "identity":
+                return cls("fixed", np.array([1.0, 0.0, 0.0, 0.0]))
+            raise ValueError(f"orientation = {spec!r} is out of range: it must be 'random', 'identity', a unit "
+                             "quaternion (4 numbers) or {'axis': (x, y, z)}")  # fmt: skip
+        if isinstance(spec, dict):
+            unknown = set(spec) - {"axis", "quaternion"}
+            if unknown or "axis" not in spec:
+                raise ValueError(f"orientation = {spec!r} is out of range: a table needs 'axis' (and optionally "
+                                 "'quaternion'), nothing else")  # fmt: skip
+            axis = np.asarray(spec["axis"], dtype=float)
+            if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.any(axis):
+                raise ValueError(f"orientation axis = {spec['axis']!r} is out of range: it must be 3 finite numbers, "
+                                 "not all zero")  # fmt: skip
+            q0 = cls.of(spec.get("quaternion", "identity")).quaternion
+            return cls("axis", q0, axis / np.linalg.norm(axis))
+        q = np.asarray(spec, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(float(np.linalg.norm(q)) - 1.0) > 1e-6:
+            raise ValueError(f"orientation = {spec!r} is out of range: a quaternion must be 4 finite numbers of "
+                             "norm 1 (within 1e-6)")  # fmt: skip
+        return cls("fixed", q / np.linalg.norm(q))
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """(n, 4) orientations; only 'random' and 'axis' draw from ``rng``."""
+        if self.kind == "random":
+            return random_quaternions(n, rng)
+        if self.kind == "fixed":
+            return np.tile(self.quaternion, (n, 1))
+        turn = axis_angle_to_quat(np.tile(self.axis, (n, 1)), rng.uniform(0.0, 2.0 * math.pi, n))
+        return quat_multiply(turn, np.broadcast_to(self.quaternion, (n, 4)))
+
+    def __repr__(self) -> str:
+        if self.kind == "random":
+            return "Orientation('random')"
+        axis = None if self.axis is None else self.axis.tolist()
+        return f"Orientation({self.kind!r}, {self.quaternion.tolist()}, axis={axis})"
 
 
 def _empty(templates) -> Inserted:
@@ -285,7 +345,8 @@ class _Placer:
     """Placed particles (existing first) in flat arrays, with candidate scratch rows after
     them, a k-d tree over most of the placed centres and a small one over recent ones."""
 
-    def __init__(self, ex, n_new, rows_t, rad_t, inr_t):
+    def __init__(self, ex, n_new, rows_t, rad_t, inr_t, orientation: Orientation):
+        self.orientation = orientation
         ex_x, ex_q, ex_rows, ex_rad, ex_inr = ex  # already only those near the region
         k = len(ex_x)
         cap = k + n_new + _BATCH_CANDIDATES
@@ -341,7 +402,7 @@ class _Placer:
             if got is None:
                 return None
             self.x[rows], drawn = got
-        self.q[rows] = random_quaternions(c, rng)
+        self.q[rows] = self.orientation.draw(rng, c)
         self.semi[rows], self.blk[rows] = self.rows_t[templ, :3], self.rows_t[templ, 3:]
         self.rad[rows], self.inr[rows] = self.rad_t[templ], self.inr_t[templ]
         return rows, drawn
@@ -408,7 +469,8 @@ class _Placer:
         return new
 
 
-def _place(region, templates, queue_templates, rng, existing, max_attempts) -> tuple[np.ndarray, np.ndarray, int, int]:
+def _place(region, templates, queue_templates, rng, existing, max_attempts,
+           orientation: Orientation) -> tuple[np.ndarray, np.ndarray, int, int]:  # fmt: skip
     """Place particles in queue order (template index per queue position) by random
     sequential insertion. Returns (positions, orientations, count, fitted): the first
     ``count`` queue positions, all placed; count < len(queue) when the particle at
@@ -424,7 +486,7 @@ def _place(region, templates, queue_templates, rng, existing, max_attempts) -> t
     """
     n = len(queue_templates)
     rows_t, rad_t, inr_t = _shape_rows(templates, "templates")
-    placer = _Placer(existing, n, rows_t, rad_t, inr_t)
+    placer = _Placer(existing, n, rows_t, rad_t, inr_t, orientation)
     row_of = np.full(n, -1, dtype=np.int64)
     attempts = np.zeros(n, dtype=np.int64)
     pending = np.arange(n)
@@ -500,14 +562,18 @@ def pack(
     fractions=None,
     existing: Any = None,
     max_attempts_per_particle: int = 2000,
+    orientation: Any = "random",
 ) -> Inserted:
     """Place ``n`` particles at random, without overlaps, entirely inside ``region``.
 
     templates : the shapes; fractions : number fractions per template (default equal;
         >= 0, sum > 0, normalised). The counts are fixed first (largest remainders, each
         within 1 of n * fraction), then the particles are placed largest volume first.
-    rng : every draw (positions uniform in the region, orientations uniform on SO(3))
-        comes from it; the same seed gives a bit-identical result.
+    rng : every draw (positions uniform in the region, orientations) comes from it; the
+        same seed gives a bit-identical result.
+    orientation : see :class:`Orientation` ("random": uniform on SO(3), the default;
+        "identity" or a quaternion: all aligned; {"axis": ...}: random about an axis). The
+        overlap test is done on the particles as oriented.
     existing : particles to avoid (they are not returned): None, an :class:`Inserted`, a
         tuple (positions (k, 3) m, orientations (k, 4), shapes) with shapes one
         Superquadric per particle or a pair (template list, index array (k,)), or an
@@ -532,6 +598,7 @@ def pack(
     if max_attempts < 1:
         raise ValueError(f"max_attempts_per_particle = {max_attempts} is out of range: it must be an integer >= 1")
     f = _check_fractions(fractions, len(templates))
+    orientation = Orientation.of(orientation)
     counts = _apportion(n, f)
     _check_fit(region, templates, counts > 0)
     ex = _existing_arrays(existing, *_reach_box(region, templates))
@@ -541,7 +608,7 @@ def pack(
     radii = np.array([t.bounding_radius for t in templates])
     order = np.lexsort((np.arange(len(templates)), -radii, -volumes))  # largest volume first
     queue = np.repeat(order, counts[order])
-    x, q, count, placed = _place(region, templates, queue, rng, ex, max_attempts)
+    x, q, count, placed = _place(region, templates, queue, rng, ex, max_attempts, orientation)
     if count < n:
         phi = float(counts @ volumes) / region.volume
         inside = region.contains(ex[0]) if len(ex[0]) else np.zeros(0, dtype=bool)

@@ -11,6 +11,7 @@ import numpy as np
 from ..shape import Superquadric
 from .packing import (
     Inserted,
+    Orientation,
     _check_fit,
     _check_fractions,
     _check_templates,
@@ -38,6 +39,7 @@ class Pour:
         (interval 0: at every call); the event at t_k inserts the particles due up to
         min(t_k + interval, stop), so ``count(t)`` = floor(particle rate * (that time - start)).
     velocity : m/s, given to every inserted particle. seed, index : the stream keys.
+    orientation : as in :func:`pack` (:class:`Orientation`); the overlap test uses it.
 
     The only state is :attr:`inserted` (settable, for checkpoints). The batch inserted
     when ``inserted`` = k draws from ``insertion_rng(seed, index, k)``, and the template of
@@ -63,8 +65,10 @@ class Pour:
         seed: int = 0,
         index: int = 0,
         max_attempts_per_particle: int = 2000,
+        orientation: Any = "random",
     ) -> None:
         self.region = _check_region(region)
+        self.orientation = Orientation.of(orientation)
         self.templates = _check_templates(templates)
         self.fractions = _check_fractions(fractions, len(self.templates))
         _check_fit(self.region, self.templates, self.fractions > 0)
@@ -166,7 +170,7 @@ class Pour:
         queue = _sequence_templates(np.arange(start, start + missing), self.fractions)
         rng = insertion_rng(self.seed, self.index, start)
         x, q, placed, _ = _place(self.region, self.templates, queue, rng, _existing_arrays(existing, *self._reach),
-                                 self.max_attempts)  # fmt: skip
+                                 self.max_attempts, self.orientation)  # fmt: skip
         self._inserted = start + placed
         return Inserted(x, q, queue[:placed], self.templates, np.tile(self.velocity, (placed, 1)))
 

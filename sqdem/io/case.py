@@ -19,7 +19,6 @@ import numpy as np
 from .. import insert as insertion
 from .. import integrate
 from ..materials import Material
-from ..rotation import random_quaternions
 from ..shape import Superquadric
 from ..simulation import Simulation
 from .schema import REQUIRED, CaseError, Checker, Key, markdown
@@ -112,7 +111,10 @@ SCHEMA: dict[str, Key] = {
         "region": Key("table", "where: {shape = box | cylinder | sphere, ...}", REQUIRED, keys=_REGION),
         "count": Key("int", "lattice (at most; default all sites) or random: number of particles", None, lo=1),
         "spacing": Key("float_or_vec3", "lattice: site spacing", None, "m", lo=0.0, lo_open=True),
-        "orientation": Key("str", "initial orientations", "random", choices=("random", "identity")),
+        "orientation": Key("str", "initial orientations: random (uniform), identity (all aligned with the axes) or "
+                           "axis (identity, then a random turn about orientation_axis); the overlap test of random "
+                           "and pour uses them", "random", choices=("random", "identity", "axis")),
+        "orientation_axis": Key("vec3", "orientation = axis: the world axis of the random turn", [0.0, 0.0, 1.0]),
         "velocity": Key("vec3", "initial velocity", [0.0, 0.0, 0.0], "m/s"),
         "rate": Key("float", "pour: particles per second", None, "1/s", lo=0.0, lo_open=True),
         "mass_rate": Key("float", "pour: kilograms per second (instead of rate)", None, "kg/s", lo=0.0,
@@ -449,13 +451,18 @@ def build(case: Case, insert: bool = True):
         shapes, fractions, mats = _mixture(case, spec)
         region = make_region(spec["region"])
         rng = insertion.insertion_rng(s["seed"], k)
+        try:
+            orientation = insertion.Orientation.of(
+                {"axis": spec["orientation_axis"]} if spec["orientation"] == "axis" else spec["orientation"])
+        except ValueError as exc:
+            raise CaseError(f"{where}: {exc}") from None
         if spec["kind"] == "pour":
             by_mass = spec["mass_rate"] is not None
             pour = insertion.Pour(region, shapes, spec["mass_rate"] if by_mass else spec["rate"], fractions=fractions,
                             by="mass" if by_mass else "number", densities=[m.density for m in mats],
                             start=spec["start"], stop=spec["stop"] if spec["stop"] is not None else INF,
                             interval=spec["interval"] or 100 * s["dt"], velocity=spec["velocity"], seed=s["seed"],
-                            index=k)  # fmt: skip
+                            index=k, orientation=orientation)  # fmt: skip
             sim.add_pour(pour, mats)
             continue
         if not insert:
@@ -471,18 +478,17 @@ def build(case: Case, insert: bool = True):
                                     "radius)")  # fmt: skip
                 positions = sites[:count]
                 template = rng.choice(len(shapes), size=count, p=fractions / fractions.sum())
-                orientations = random_quaternions(count, rng)
+                orientations = orientation.draw(rng, count)
             else:
                 x, q, (known, types) = sim.existing_particles()
                 existing = (x, q, (list(known), types))
-                placed = insertion.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing)
+                placed = insertion.pack(region, shapes, spec["count"], rng, fractions=fractions, existing=existing,
+                                        orientation=orientation)  # fmt: skip
                 positions, orientations, template = placed.positions, placed.orientations, placed.template
         except CaseError:
             raise
         except ValueError as exc:
             raise CaseError(f"{where}: {exc}") from None
-        if spec["orientation"] == "identity":
-            orientations = np.tile([1.0, 0.0, 0.0, 0.0], (len(positions), 1))
         for t in np.unique(template):
             rows = template == t
             velocity = np.tile(spec["velocity"], (int(rows.sum()), 1))
