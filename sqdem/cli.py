@@ -101,19 +101,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     p_bench = sub.add_parser("bench", help="benchmarks (docs/performance.md)")
     bench_sub = p_bench.add_subparsers(dest="bench", required=True, parser_class=_OneLineParser)
+    shape_help = "sphere, e2, e4, e8, ellipsoid, or E1,E2: a 1 mm rounded body of blockiness (E1, E2) (default e4)"
+
+    def common(p, steps: int) -> None:
+        p.add_argument("--shape", default="e4", help=shape_help)
+        p.add_argument("--threads", type=int, help="Numba threads (default: all)")
+        p.add_argument("--steps", type=int, default=steps, help=f"timed steps (default {steps})")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     p_bed = bench_sub.add_parser("bed", help="a settled bed in an open box of plane walls, timed")
-    p_bed.add_argument("--shape", default="e4", choices=("sphere", "e2", "e4", "e8", "ellipsoid"))
+    common(p_bed, 2000)
     p_bed.add_argument("--side", type=int, default=32, help="lattice sites along x and y (default 32)")
     p_bed.add_argument("--layers", type=int, default=10, help="lattice layers (default 10)")
-    p_bed.add_argument("--threads", type=int, help="Numba threads (default: all)")
     p_bed.add_argument("--settle", type=int, default=12_000, help="settling steps before timing (default 12000)")
     p_bed.add_argument("--warmup", type=int, default=100, help="steps after settling, not timed (default 100)")
-    p_bed.add_argument("--steps", type=int, default=2000, help="timed steps (default 2000)")
-    p_bed.add_argument(
-        "--settled",
-        metavar="FILE",
-        help="checkpoint of the settled bed: loaded if it exists (and matches), else written after settling",
-    )
+    p_bed.add_argument("--settled", metavar="FILE",
+                       help="checkpoint of the settled bed: loaded if it exists (and matches), else written after "
+                            "settling")  # fmt: skip
     p_bed.add_argument(
         "--tile",
         type=int,
@@ -121,8 +126,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="time TILE x TILE copies of the settled bed side by side (scaling runs; default 1)",
     )
     p_bed.add_argument("--no-second-process", action="store_true", help="skip timing a second process's start")
-    p_bed.add_argument("--json", action="store_true", help="print one JSON object")
-    p_bed.add_argument("--quiet", action="store_true", help="no settling progress on stderr")
+    p_drum = bench_sub.add_parser("drum", help="a horizontal drum turning at Froude number 0.1, timed in steady "
+                                  "rotation")  # fmt: skip
+    common(p_drum, 2000)
+    p_drum.add_argument("--fill", type=int, default=20_000, help="fill and spin-up steps before timing (default "
+                        "20000)")  # fmt: skip
+    p_drum.add_argument("--warmup", type=int, default=100, help="steps after the fill, not timed (default 100)")
+    p_drum.add_argument("--settled", metavar="FILE",
+                        help="checkpoint of the filled, turning drum: loaded if it exists (and matches), else "
+                             "written after the fill")  # fmt: skip
+    p_fill = bench_sub.add_parser("fill", help="747 aligned rounded cubes poured into a cylinder (LIGGGHTS-PFM's "
+                                  "fill_cylinder), the whole run timed")  # fmt: skip
+    common(p_fill, 110_000)
     args = parser.parse_args(argv)
 
     try:
@@ -135,9 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "run":
             return _run(args)
         elif args.command == "bench":
-            from .bench import main_bed
+            from .bench import main_bench
 
-            return main_bed(args)
+            return main_bench(args)
         elif args.command == "render":
             from .io.render import render_frame
 

@@ -102,6 +102,12 @@ STAT_NAMES = (
     "unconverged",
     "wall_contacts",
     "radius_refreshes",
+    # (added later: checkpoints without them start them at 0)
+    "contacts_made",  # pair contacts that touch this step and did not the step before
+    "contacts_broken",  # ... that touched the step before and do not now
+    "followed",  # pairs decided by following last step's contact normal (narrow.PATH_FOLLOWED)
+    "kept_apart",  # pairs proved apart by last step's separating direction (PATH_KEPT_APART)
+    "full_solves",  # pairs that took the full solve (PATH_SOLVED)
 )
 
 #: statistics that count events every rank sees (steps, re-neighbourings): global values are

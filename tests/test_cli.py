@@ -36,6 +36,9 @@ def test_shape_table(capsys):
         (["shape", "--semi-axes", "1", "1"], "expected 3 arguments"),
         (["shape", "--semi-axes", "1", "1", "1", "--density", "-3"], "density = -3.0"),
         (["nonsense"], "invalid choice"),
+        (["bench", "drum", "--shape", "cube"], "shape = 'cube'"),
+        (["bench", "bed", "--shape", "1.5,4", "--steps", "1"], "blockiness[0] (e1) = 1.5"),
+        (["bench", "fill", "--shape", "4,4,4"], "shape = '4,4,4'"),
     ],
 )
 def test_bad_input_one_line_exit_2(args, needle):

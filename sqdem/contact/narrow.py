@@ -40,6 +40,14 @@ APART = 0
 TOUCHING = 1
 SEPARATED = 2  # apart, and out[1:4] holds a direction that separates the two (g < 0)
 
+# which path of superquadric_pair decided the pair (the narrow-phase path statistics)
+PATH_BOUNDING_SPHERE = 0  # rejected by the bounding spheres
+PATH_SPHERES = 1  # two spheres: the exact formula
+PATH_FOLLOWED = 2  # touching last step, followed from its normal (touching, or a certificate of separation)
+PATH_KEPT_APART = 3  # apart last step, and its separating direction still separates
+PATH_BOXES = 4  # rejected by the oriented bounding boxes
+PATH_SOLVED = 5  # the full solve (Newton from the best start, and the fallback where needed)
+
 # kinds of warm start
 WARM_NONE = 0
 WARM_NORMAL = 1  # last step's contact normal
@@ -356,14 +364,14 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     Fills out = (overlap, nx, ny, nz, px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world
     points when touching, out[1:4] = a separating direction when SEPARATED, and returns (status, newton iterations,
     fallback used, fallback still unconverged, rejected by bounding sphere, rejected by
-    OBB, next step's warm start (3 floats))."""
+    OBB, the deciding path (PATH_*), next step's warm start (3 floats))."""
     dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist >= ri + rj:
-        return APART, 0, False, False, True, False, 0.0, 0.0, 0.0
+        return APART, 0, False, False, True, False, PATH_BOUNDING_SPHERE, 0.0, 0.0, 0.0
     if is_sphere(si) and is_sphere(sj):
         hit, rejected = sphere_contact(xi, xj, si[0], sj[0], out)
-        return (TOUCHING if hit else APART), 0, False, False, rejected, False, out[1], out[2], out[3]
+        return (TOUCHING if hit else APART), 0, False, False, rejected, False, PATH_SPHERES, out[1], out[2], out[3]
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
     persisted = 0  # Newton evaluations spent following the contact before a full solve
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
@@ -375,18 +383,19 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
                           k.ny, k.nz, k.wx, k.wy, k.wz)  # fmt: skip
         persisted = p.evaluations
         if p.status == SEPARATED:
-            return separated(out, p.nx, p.ny, p.nz), persisted, False, False, False, False, p.nx, p.ny, p.nz
+            return (separated(out, p.nx, p.ny, p.nz), persisted, False, False, False, False, PATH_FOLLOWED, p.nx, p.ny,
+                    p.nz)  # fmt: skip
         # verification: the boxes' axis of least overlap must not give a lower g (a switch
         # of the deepest face or edge onto that axis, which following one minimum cannot see)
         if p.status == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p.g, scale)):
             fill_record(out, p.g, p.nx, p.ny, p.nz, xi, p.pix, p.piy, p.piz, p.pjx, p.pjy, p.pjz)
-            return TOUCHING, persisted, False, False, False, False, p.wx, p.wy, p.wz
+            return TOUCHING, persisted, False, False, False, False, PATH_FOLLOWED, p.wx, p.wy, p.wz
     if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
         nx, ny, nz = normalized(warm[0], warm[1], warm[2])
         if gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
-            return separated(out, nx, ny, nz), 0, False, False, False, False, nx, ny, nz
+            return separated(out, nx, ny, nz), 0, False, False, False, False, PATH_KEPT_APART, nx, ny, nz
     if obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
-        return APART, 0, False, False, False, True, 0.0, 0.0, 0.0
+        return APART, 0, False, False, False, True, PATH_BOXES, 0.0, 0.0, 0.0
     use_warm = warm_kind == WARM_NORMAL
     # starting direction
     if use_warm:
@@ -408,7 +417,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
             g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
-        return separated(out, nx, ny, nz), persisted, False, False, False, False, nx, ny, nz
+        return separated(out, nx, ny, nz), persisted, False, False, False, False, PATH_SOLVED, nx, ny, nz
     conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
         nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
@@ -429,9 +438,9 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
         if g2 <= g:
             g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
     if g <= 0.0:
-        return separated(out, nx, ny, nz), iters, fallback, unconverged, False, False, nx, ny, nz
+        return separated(out, nx, ny, nz), iters, fallback, unconverged, False, False, PATH_SOLVED, nx, ny, nz
     fill_record(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
-    return TOUCHING, iters, fallback, unconverged, False, False, nx, ny, nz
+    return TOUCHING, iters, fallback, unconverged, False, False, PATH_SOLVED, nx, ny, nz
 
 
 @njit(cache=True, error_model="numpy", inline="always")

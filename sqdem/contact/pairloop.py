@@ -9,6 +9,9 @@ from numba import njit, prange
 from .._jit import kernel
 from .narrow import (
     APART,
+    PATH_FOLLOWED,
+    PATH_KEPT_APART,
+    PATH_SOLVED,
     SEPARATED,
     TOUCHING,
     VERIFY_INTERVAL,
@@ -41,9 +44,10 @@ def stagger(keys, k):
     return k
 
 
-# columns of detect_pairs' counts: contacts, Newton iterations, rejected by the bounding
-# sphere, rejected by the boxes, fallbacks, unconverged
-N_COUNTS = 6
+#: columns of detect_pairs' counts (the pipeline adds them to the run's statistics by these names)
+COUNT_NAMES = ("contacts", "newton_iterations", "rejected_bounding_sphere", "rejected_obb", "fallbacks", "unconverged",
+               "contacts_made", "contacts_broken", "followed", "kept_apart", "full_solves")  # fmt: skip
+N_COUNTS = len(COUNT_NAMES)
 
 
 def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
@@ -72,7 +76,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
             sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
             if is_sphere(si) and is_sphere(sj):
                 # spheres without the general routine (tuples, not array views: see below)
-                it, fallback, unconverged, rej_obb = 0, False, False, False
+                it, fallback, unconverged, rej_obb, path = 0, False, False, False, -1
                 hit, rej_sphere = sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0],
                                                   sj[0], record)  # fmt: skip
                 status = TOUCHING if hit else APART
@@ -84,7 +88,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 # positions, orientations and the warm start as tuples, not array views: the
                 # support functions are called many times per pair, and a view argument costs
                 # reference counting at every call (measured: 725 vs 411 ns per g evaluation)
-                status, it, fallback, unconverged, rej_sphere, rej_obb, wx, wy, wz = superquadric_pair(
+                status, it, fallback, unconverged, rej_sphere, rej_obb, path, wx, wy, wz = superquadric_pair(
                     (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), si, radius[i],
                     (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), sj, radius[j],
                     (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, record,
@@ -96,6 +100,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     history[k, 1] = wy
                     history[k, 2] = wz
             touching[k] = hit
+            was_touching = valid[k] == WARM_NORMAL
             valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)
             if per_pair:
                 iterations[k] = it
@@ -113,6 +118,11 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
             counts[c, 3] += rej_obb
             counts[c, 4] += fallback
             counts[c, 5] += unconverged
+            counts[c, 6] += hit and not was_touching
+            counts[c, 7] += was_touching and not hit
+            counts[c, 8] += path == PATH_FOLLOWED
+            counts[c, 9] += path == PATH_KEPT_APART
+            counts[c, 10] += path == PATH_SOLVED
 
 
 detect_pairs = kernel(_detect_pairs)

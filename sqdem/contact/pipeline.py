@@ -13,7 +13,7 @@ import numpy as np
 
 from .history import PairHistory
 from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces
-from .pairloop import DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
+from .pairloop import COUNT_NAMES, DETECT_CHUNKS, N_COUNTS, compact_contacts, detect_pairs
 
 log = logging.getLogger("sqdem")
 
@@ -64,18 +64,15 @@ class ContactPipeline:
             s.full("blockiness"), s.full("bounding_radius"), h.data, h.valid, out, touching, *no_per_pair, counts,
             step, h.keys,
         )  # fmt: skip
-        contacts, iterations, rej_sphere, rej_obb, fallbacks, unconverged = (int(v) for v in counts.sum(axis=0))
+        counted = dict(zip(COUNT_NAMES, (int(v) for v in counts.sum(axis=0)), strict=True))
+        for name, value in counted.items():
+            stats[name] += value
+        unconverged, fallbacks = counted["unconverged"], counted["fallbacks"]
         stats["pairs_listed"] += n_pairs
-        stats["rejected_bounding_sphere"] += rej_sphere
-        stats["rejected_obb"] += rej_obb
-        stats["narrow_phase_calls"] += n_pairs - rej_sphere - rej_obb
-        stats["contacts"] += contacts
-        stats["newton_iterations"] += iterations
+        stats["narrow_phase_calls"] += n_pairs - counted["rejected_bounding_sphere"] - counted["rejected_obb"]
         if unconverged:
-            stats["unconverged"] += unconverged
             log.warning("step %d: %d contact(s) did not converge even in the fallback search", step, unconverged)
         if fallbacks:
-            stats["fallbacks"] += fallbacks
             log.info("step %d: %d contact(s) needed the fallback search (%d so far)", step, fallbacks,
                      stats["fallbacks"])  # fmt: skip
         k, rows_i, rows_j, ids_i, ids_j, hit = compact_contacts(touching, neighbor.pairs_i, neighbor.pairs_j,

@@ -93,7 +93,10 @@ def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     sim._forces_current, sim._ready = bool(forces_current), bool(ready)
     sim.time = float(snap["sim.time"][0])
     sim._skin_from_particles = float(snap["sim.time"][1]) or None
-    sim.stats = dict(zip(STAT_NAMES, (int(v) for v in snap["sim.stats"]), strict=True))
+    saved = [int(v) for v in snap["sim.stats"]]  # checkpoints of older versions hold fewer (a prefix)
+    if len(saved) > len(STAT_NAMES):
+        raise ValueError(f"the checkpoint holds {len(saved)} statistics; this version knows {len(STAT_NAMES)}")
+    sim.stats = {k: (saved[i] if i < len(saved) else 0) for i, k in enumerate(STAT_NAMES)}
     if sim.comm.rank > 0:  # the checkpoint's counts are global: rank 0 carries them
         sim.stats = {k: (v if k in EVENT_STATS else 0) for k, v in sim.stats.items()}
     sim.lost_ids = [int(i) for i in snap["sim.lost_ids"]]
