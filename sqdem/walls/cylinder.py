@@ -64,12 +64,12 @@ class CylinderWall:
 #: a centre nearer the axis than this (m) is on it: any radial direction serves (an underflow guard)
 MIN_AXIS_DISTANCE = 1e-300
 #: directions sampled across the window of radial directions a particle can reach (odd:
-#: the centre's direction is one), before the golden-section refinement of the best two
+#: the centre's direction is one), before Brent's refinement of the best two
 #: local maxima (cylinder_contact); around the whole circle when the particle reaches the axis
 CYLINDER_SAMPLES = 13
 CYLINDER_SAMPLES_AROUND = 73
-#: the refinement stops when the bracket is this narrow (rad): the extent's error is then
-#: below 1e-16 of the particle's size
+#: the refinement (Brent's method) stops when the bracket is this narrow (rad): the extent's
+#: error is then below 1e-16 of the particle's size
 CYLINDER_ANGLE_TOL = 1e-9
 
 
@@ -87,25 +87,65 @@ def _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, theta, inside):
     return value, px, py, pz, nx, ny, nz
 
 
+#: Brent's golden-section fraction (3 - sqrt 5) / 2
+_GOLDEN_FRACTION = 0.3819660112501051
+
+
 @njit(cache=True, error_model="numpy")
-def _golden_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, a_t, b_t, inside):
-    """Golden-section search for the largest _radial_extent on [a_t, b_t] (rad), to
-    CYLINDER_ANGLE_TOL; returns (value, angle)."""
-    golden = 0.5 * (math.sqrt(5.0) - 1.0)
-    c_t, d_t = b_t - golden * (b_t - a_t), a_t + golden * (b_t - a_t)
-    fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, c_t, inside)[0]
-    fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, d_t, inside)[0]
-    while b_t - a_t > CYLINDER_ANGLE_TOL:
-        if fc >= fd:
-            b_t, d_t, fd = d_t, c_t, fc
-            c_t = b_t - golden * (b_t - a_t)
-            fc = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, c_t, inside)[0]
+def _brent_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, a_t, b_t, inside):
+    """The largest _radial_extent on [a_t, b_t] (rad) by Brent's method (parabolic steps
+    through the best three points, golden-section steps where they do not progress; Brent,
+    *Algorithms for Minimization without Derivatives*, 1973, ch. 5) until the bracket is
+    CYLINDER_ANGLE_TOL wide; returns (value, angle) of the best point evaluated. Where the
+    extent is smooth (rounded bodies) it converges superlinearly, about 10 evaluations
+    instead of golden section's 35; at the near-kinks of blocky faces it falls back to
+    golden-section steps."""
+    tol = 0.25 * CYLINDER_ANGLE_TOL  # the loop ends once the bracket is within 4 tol
+    xb = a_t + _GOLDEN_FRACTION * (b_t - a_t)
+    fx = -_radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, xb, inside)[0]  # minimise -extent
+    w, fw, v, fv = xb, fx, xb, fx
+    d = e = 0.0
+    while True:
+        m = 0.5 * (a_t + b_t)
+        if abs(xb - m) <= 2.0 * tol - 0.5 * (b_t - a_t):
+            break
+        golden = True
+        if abs(e) > tol:  # try the parabola through (v, w, x)
+            r = (xb - w) * (fx - fv)
+            pq = (xb - v) * (fx - fw)
+            p = (xb - v) * pq - (xb - w) * r
+            pq = 2.0 * (pq - r)
+            if pq > 0.0:
+                p = -p
+            else:
+                pq = -pq
+            if abs(p) < abs(0.5 * pq * e) and p > pq * (a_t - xb) and p < pq * (b_t - xb):
+                e, d = d, p / pq
+                u = xb + d
+                if u - a_t < 2.0 * tol or b_t - u < 2.0 * tol:
+                    d = tol if xb < m else -tol
+                golden = False
+        if golden:
+            e = (b_t - xb) if xb < m else (a_t - xb)
+            d = _GOLDEN_FRACTION * e
+        u = xb + d if abs(d) >= tol else xb + (tol if d > 0.0 else -tol)
+        fu = -_radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, u, inside)[0]
+        if fu <= fx:
+            if u < xb:
+                b_t = xb
+            else:
+                a_t = xb
+            v, fv, w, fw, xb, fx = w, fw, xb, fx, u, fu
         else:
-            a_t, c_t, fc = c_t, d_t, fd
-            d_t = a_t + golden * (b_t - a_t)
-            fd = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, d_t, inside)[0]
-    mid = 0.5 * (a_t + b_t)
-    return _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, mid, inside)[0], mid
+            if u < xb:
+                a_t = u
+            else:
+                b_t = u
+            if fu <= fw or w == xb:
+                v, fv, w, fw = w, fw, u, fu
+            elif fu <= fv or v == xb or v == w:
+                v, fv = u, fu
+    return -fx, xb
 
 
 @njit(cache=True, error_model="numpy")
@@ -122,8 +162,8 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
     not crossing it). Both are maximised over the angle of n: CYLINDER_SAMPLES directions
     across the window the body can reach (half-angle asin(reach / distance of the centre),
     reach = the corner radius of its box; CYLINDER_SAMPLES_AROUND around the circle when
-    the body reaches the axis), then golden-section search around the best two sampled
-    local maxima (spheres: closed form). A body that encloses a post's axis has no positive
+    the body reaches the axis), then Brent's method around the best two sampled local
+    maxima (spheres: closed form). A body that encloses a post's axis has no positive
     extent: it is reported as touching with an overlap larger than the radius."""
     cx, cy, cz = x[0] - ax, x[1] - ay, x[2] - az
     t = cx * dx + cy * dy + cz * dz
@@ -171,7 +211,7 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
         for k in (first, second):
             if k < 0:
                 continue
-            value, at = _golden_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, -half + (k - 1) * step,
+            value, at = _brent_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, -half + (k - 1) * step,
                                     -half + (k + 1) * step, inside)  # fmt: skip
             if value > best:
                 best, theta = value, at
