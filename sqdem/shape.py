@@ -429,7 +429,7 @@ def _superquadric_mesh(shape: Superquadric, res: int) -> tuple[np.ndarray, np.nd
 # ---------------------------------------------------------------------------------------
 # Support function with gradient and Hessian (for the narrow phase's Newton iteration).
 # ---------------------------------------------------------------------------------------
-_RATIO_FLOOR = 1e-12  # |v_k|/f below this is clamped in the Hessian's |v_k/f|^(q-2) factor
+HESSIAN_RATIO_FLOOR = 1e-12  # |v_k|/f below this is clamped in the Hessian's |v_k/f|^(q-2) factor
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -444,7 +444,7 @@ def _qnorm_parts(v0, v1, q, kink_scaled):
     f = _qnorm(a0, a1, q)
     if f == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0
-    t0, t1 = max(a0 / f, _RATIO_FLOOR), max(a1 / f, _RATIO_FLOOR)
+    t0, t1 = max(a0 / f, HESSIAN_RATIO_FLOOR), max(a1 / f, HESSIAN_RATIO_FLOOR)
     if q == 2.0:
         p0 = 1.0
         p1 = 1.0
@@ -498,7 +498,7 @@ def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
         hyy = b * b / h
         hxy = 0.0
     else:  # n along body z, blocky z profile (flat there): the largest finite value
-        big = (1.0 if kink_scaled else q1 - 1.0) * _RATIO_FLOOR ** (q1 - 2.0) / max(h, 1e-300)
+        big = (1.0 if kink_scaled else q1 - 1.0) * HESSIAN_RATIO_FLOOR ** (q1 - 2.0) / max(h, 1e-300)
         hxx = big * a * a
         hyy = big * b * b
         hxy = 0.0
@@ -512,7 +512,7 @@ def support_hessian_scalar(nx, ny, nz, a, b, c, e1, e2, kink_scaled=False):
 def _single_hessian(nx, ny, nz, a, b, c, e, kink_scaled):
     """support_hessian_scalar for e1 = e2 = e: h = ||m||_q, m = (a nx, b ny, c nz), whose
     Hessian in m is (q-1)/h (diag(d) - u u^T), u_k = sign(m_k) (|m_k|/h)^(q-1),
-    d_k = (|m_k|/h)^(q-2) (ratios clamped at _RATIO_FLOOR, and scaled towards
+    d_k = (|m_k|/h)^(q-2) (ratios clamped at HESSIAN_RATIO_FLOOR, and scaled towards
     d_k/(q-1) for ``kink_scaled`` as in :func:`_qnorm_parts`); H = A Hm A, A = diag(a, b, c)."""
     h, ux, uy, uz, _ = _single_parts(a * nx, b * ny, c * nz, e)
     if h == 0.0:
@@ -526,13 +526,13 @@ def _single_hessian(nx, ny, nz, a, b, c, e, kink_scaled):
         # (|m_k|/h)^(q-2) = |u_k| / (|m_k|/h), the ratio floored like the nested form's
         inv_h = 1.0 / h
         rho_x, rho_y, rho_z = abs(a * nx) * inv_h, abs(b * ny) * inv_h, abs(c * nz) * inv_h
-        dx = abs(ux) / rho_x if rho_x >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
-        dy = abs(uy) / rho_y if rho_y >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
-        dz = abs(uz) / rho_z if rho_z >= _RATIO_FLOOR else _RATIO_FLOOR ** (q - 2.0)
+        dx = abs(ux) / rho_x if rho_x >= HESSIAN_RATIO_FLOOR else HESSIAN_RATIO_FLOOR ** (q - 2.0)
+        dy = abs(uy) / rho_y if rho_y >= HESSIAN_RATIO_FLOOR else HESSIAN_RATIO_FLOOR ** (q - 2.0)
+        dz = abs(uz) / rho_z if rho_z >= HESSIAN_RATIO_FLOOR else HESSIAN_RATIO_FLOOR ** (q - 2.0)
         if kink_scaled and q < 2.0:
             boost = 1.0 / (q - 1.0) - 1.0
-            dx *= 1.0 + boost * (1.0 - max(rho_x, _RATIO_FLOOR)) ** 8
-            dy *= 1.0 + boost * (1.0 - max(rho_y, _RATIO_FLOOR)) ** 8
-            dz *= 1.0 + boost * (1.0 - max(rho_z, _RATIO_FLOOR)) ** 8
+            dx *= 1.0 + boost * (1.0 - max(rho_x, HESSIAN_RATIO_FLOOR)) ** 8
+            dy *= 1.0 + boost * (1.0 - max(rho_y, HESSIAN_RATIO_FLOOR)) ** 8
+            dz *= 1.0 + boost * (1.0 - max(rho_z, HESSIAN_RATIO_FLOOR)) ** 8
     return (h, a * ux, b * uy, c * uz, k * (dx - ux * ux) * a * a, k * (dy - uy * uy) * b * b,
             k * (dz - uz * uz) * c * c, -k * ux * uy * a * b, -k * ux * uz * a * c, -k * uy * uz * b * c)  # fmt: skip

@@ -247,7 +247,8 @@ def test_persisting_contact_matches_full_solve(rng, blockiness):
         assert status == detect.TOUCHING
         assert abs(fast[0] - full[0]) <= 1e-9 * 1.0, step
         assert np.degrees(np.arccos(min(1.0, fast[1:4] @ full[1:4]))) < 1e-4, step
-        persisted += kind == detect.WARM_NORMAL and iters <= detect.PERSIST_ITERATIONS
+        persisted += kind == detect.WARM_NORMAL and iters <= max(detect.PERSIST_ITERATIONS,
+                                                                   detect.PERSIST_CHART_ITERATIONS)  # fmt: skip
         warm, kind = np.array([wx, wy, wz]), detect.WARM_NORMAL
     depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
     assert fast[0] == pytest.approx(depth, rel=1e-6)
@@ -267,6 +268,48 @@ def test_persisting_contact_matches_full_solve(rng, blockiness):
         assert 0.0 < fast[0] and abs(fast[0] - full[0]) <= 1e-9, step
         warm = np.array([wx, wy, wz])
     assert fast_status != detect.TOUCHING
+
+
+@pytest.mark.parametrize("blockiness", [4.0, 8.0])
+@pytest.mark.parametrize("twist", [0.0, 0.4])
+def test_followed_face_contacts_converge_in_chart_coordinates(rng, blockiness, twist):
+    """Blocky bodies resting face on face (aligned or twisted about the normal) or on an
+    edge, sliding and turning slowly: near the face normals g has near-kinks where plain
+    Newton diverges (docs/performance.md); the chart steps (narrow._chart_step) follow the
+    contact in a few evaluations, and agree with the full solve and with the independent
+    reference."""
+    from sqdem.contact import narrow as detect
+
+    e = blockiness
+    si = sqdem.Superquadric((1.0, 0.9, 0.7), (e, e))
+    sj = sqdem.Superquadric((0.8, 1.0, 0.6), (e, e))
+    row_i, row_j = np.r_[si.semi_axes, si.blockiness], np.r_[sj.semi_axes, sj.blockiness]
+    qi = np.array([1.0, 0.0, 0.0, 0.0])
+    tilt = axis_angle_to_quat(rng.standard_normal(3), 2e-3)
+    qj = sqdem.rotation.quat_multiply(tilt, axis_angle_to_quat([0.0, 0.0, 1.0], twist))
+    u = np.array([0.25, -0.15, 1.0])
+    u /= np.linalg.norm(u)
+    _, hi = _touching_bracket(si, qi, sj, qj, u, 60)
+    xj = u * (hi - 1e-3)
+    velocity, spin = np.array([2e-5, -1e-5, 0.0]), rng.standard_normal(3) * 2e-6  # per step: m, rad
+    warm, kind = np.zeros(3), detect.WARM_NONE
+    followed = 0
+    for step in range(40):
+        xj = xj + velocity
+        turn = axis_angle_to_quat(spin, np.linalg.norm(spin))
+        qj = sqdem.rotation.quat_normalize(sqdem.rotation.quat_multiply(turn, qj))
+        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
+        fast, full = np.empty(13), np.empty(13)
+        status, iters, *_, path, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast,
+                                                                       False)  # fmt: skip
+        assert detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0] == status
+        assert status == detect.TOUCHING
+        assert abs(fast[0] - full[0]) <= 1e-9, step
+        followed += path == detect.PATH_FOLLOWED
+        warm, kind = np.array([wx, wy, wz]), detect.WARM_NORMAL
+    depth, _ = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
+    assert fast[0] == pytest.approx(depth, rel=1e-6)
+    assert followed >= 36  # of the 39 followed steps (0 for e = 8 aligned before the chart steps)
 
 
 def test_persisting_grazing_contact_never_reports_negative_overlap(rng):

@@ -32,6 +32,7 @@ from collections import namedtuple
 
 from numba import njit
 
+from ..shape import HESSIAN_RATIO_FLOOR
 from .obb import least_overlap_axis, obb_axes_overlap
 from .support import body_eval, body_hessian_forms, compass, gap, is_sphere, normalized, solve_tangent, tangent_basis
 
@@ -277,32 +278,166 @@ def _pattern_search(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, step, scale):
 #: changed more gets the full solve.
 PERSIST_STEP = 1e-4
 PERSIST_VALUE_TOL = 1e-9
-#: ... and, where the plain steps diverge at a kink, PERSIST_KINK_VALUE_TOL for the steps
-#: with the kink-preconditioned Hessian (whose values are reported unextrapolated)
+#: ... and, after steps taken in support-point coordinates or with the kink-preconditioned
+#: Hessian (blocky shapes, below), PERSIST_KINK_VALUE_TOL, the values then reported
+#: unextrapolated (exact at the normal, above the minimum by at most about that decrease)
 PERSIST_KINK_VALUE_TOL = 1e-12
-#: ... taking up to this many plain Newton steps, each below PERSIST_MAX_STEP (rad)
+#: ... taking up to this many Newton steps, each below PERSIST_MAX_STEP (rad)
 PERSIST_ITERATIONS = 3
 PERSIST_MAX_STEP = 1e-2
+#: ... up to this many for blocky pairs, whose steps are taken in the chart coordinates
+#: that unfold the near-kinks of g (_chart_step)
+PERSIST_CHART_ITERATIONS = 5
+#: a step of _chart_step moves a chart coordinate w by at most this (w = 1 is 45 degrees
+#: from the chart's centre: a guard where the coordinate's Jacobian vanishes, at the kink)
+CHART_MAX_STEP = 0.5
+#: _chart_step: two axes' kink circles cross near n when |n . unit(e_a x e_b)| exceeds this
+#: (within 45 degrees); axes nearer parallel than this sine do not make a chart
+CHART_MIN_COSINE = 0.7
+MIN_CHART_SINE = 0.3
+#: the support Hessian's clamp of |m_k| / h (sqdem.shape.HESSIAN_RATIO_FLOOR), where the chart's
+#: slope d phi / d w is taken no smaller than there
+CHART_SLOPE_FLOOR = HESSIAN_RATIO_FLOOR
 #: every this many steps (staggered over the pairs) a followed contact is also checked
 #: against the boxes' axis of least overlap (_better_axis: the box test and one g); where
 #: that axis gives a lower g (a switch of the deepest face or edge) the full solve runs
 VERIFY_INTERVAL = 8
 
+# how _persist steps: plain Newton on the sphere; in chart coordinates that unfold the
+# near-kinks (pairs with a blocky e1 = e2 body); with the kink-preconditioned Hessian
+# (other blocky pairs: e1 != e2)
+PERSIST_PLAIN = 0
+PERSIST_CHART = 1
+PERSIST_KINK = 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _power(x, p):
+    """x^p for x >= 0: by multiplication for integer p in [0, 16] (no pow), else pow."""
+    k = int(p)
+    if k == p and 0 <= k <= 16:
+        r = 1.0
+        for _ in range(k):
+            r *= x
+        return r
+    return x**p
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def mappable(s):
+    """Whether _chart_step unfolds the near-kinks of shape s: blocky, e1 = e2."""
+    return s[3] == s[4] and s[3] > 2.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _body_axis(q, k):
+    """Body axis k (0, 1, 2) of orientation q in the world frame: column k of R(q)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    if k == 0:
+        return 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
+    if k == 1:
+        return 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)
+    return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _kink_coordinate_step(phi, dphi, e):
+    """The chart coordinate phi = nu.e_k after its change dphi (see _chart_step),
+    linearised in w = sign(phi) |phi|^(1/(e-1)) rather than in phi."""
+    w = math.copysign(abs(phi) ** (1.0 / (e - 1.0)), phi)
+    # d phi / d w, at |phi| no smaller than where the support Hessian is clamped (the Newton
+    # step came from the Hessian there: mapping it with the slope at phi itself would
+    # overshoot by the ratio of the two)
+    slope = (e - 1.0) * max(abs(phi), CHART_SLOPE_FLOOR) ** ((e - 2.0) / (e - 1.0))
+    dw = max(-CHART_MAX_STEP, min(CHART_MAX_STEP, dphi / slope))
+    v = w + dw
+    return math.copysign(_power(abs(v), e - 1.0), v)
+
 
 @njit(cache=True, error_model="numpy")
-def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
-    """Up to PERSIST_ITERATIONS plain Newton steps from the unit n (each from one fused
-    evaluation of g, the support points and the Hessians). Returns a Persisted: TOUCHING
-    with the values predicted after the last step once a step is accepted (see
-    PERSIST_STEP), SEPARATED (g(n) < 0: a certificate), else APART (the caller solves
-    from scratch). With ``kink_scaled`` the steps use the kink-preconditioned Hessian
-    (they converge where the true one overshoots, at the face normals of blocky shapes,
-    but its quadratic model predicts less well): an accepted step then reports the values
-    evaluated at the normal before it (exact there, above the minimum by about the
-    predicted decrease) and that normal, with the stepped one as the next warm start."""
+def _chart_step(qi, si, qj, sj, nx, ny, nz, snx, sny, snz):
+    """The unit normal after the tangent Newton step sn (world) from n, taken in chart
+    coordinates that unfold the near-kinks of the support functions.
+
+    Body i's support function ||diag(a, b, c) R^T n||_q, q = e/(e-1) (e1 = e2 = e), has a
+    near-kink |n.e_k|^q across each great circle n.e_k = 0 of its axes e_k (its face
+    normals lie on two of them); body j's likewise. There plain Newton on the sphere
+    overshoots (it diverges, docs/performance.md). The chart: the axes e_a, e_b (of either
+    body, mappable ones only) whose circles pass nearest n and cross near it, c =
+    unit(e_a x e_b) towards n, nu = n / (n.c) = c + phi_a f_a + phi_b f_b with phi = nu.e
+    and (f_a, f_b) the dual basis of (e_a, e_b). In w = sign(phi) |phi|^(1/(e-1)) (the
+    support point's coordinate on that face, up to scale) g is smooth for integer e. The
+    step sn, linearised in w instead of phi, lands on the minimum of the model
+    c |t|^q + b t in one step from either side of the kink (docs/algorithms.md). Without
+    two such axes, the plain step."""
+    ia, best = -1, math.inf
+    for k in range(6):
+        if not mappable(si if k < 3 else sj):
+            continue
+        ex, ey, ez = _body_axis(qi if k < 3 else qj, k % 3)
+        dk = abs(nx * ex + ny * ey + nz * ez)
+        if dk < best:
+            best, ia = dk, k
+    if ia < 0:
+        return normalized(nx + snx, ny + sny, nz + snz)
+    ax, ay, az = _body_axis(qi if ia < 3 else qj, ia % 3)
+    ib, best = -1, math.inf
+    for k in range(6):
+        if k == ia or not mappable(si if k < 3 else sj):
+            continue
+        ex, ey, ez = _body_axis(qi if k < 3 else qj, k % 3)
+        dk = abs(nx * ex + ny * ey + nz * ez)
+        if dk >= best:
+            continue
+        cx, cy, cz = ay * ez - az * ey, az * ex - ax * ez, ax * ey - ay * ex
+        cc = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if cc > MIN_CHART_SINE and abs(cx * nx + cy * ny + cz * nz) > CHART_MIN_COSINE * cc:
+            best, ib = dk, k
+    if ib < 0:
+        return normalized(nx + snx, ny + sny, nz + snz)
+    bx, by, bz = _body_axis(qi if ib < 3 else qj, ib % 3)
+    cx, cy, cz = normalized(ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
+    nc = nx * cx + ny * cy + nz * cz
+    if nc < 0.0:
+        cx, cy, cz, nc = -cx, -cy, -cz, -nc
+    gam = ax * bx + ay * by + az * bz
+    det = 1.0 - gam * gam
+    fax, fay, faz = (ax - gam * bx) / det, (ay - gam * by) / det, (az - gam * bz) / det
+    fbx, fby, fbz = (bx - gam * ax) / det, (by - gam * ay) / det, (bz - gam * az) / det
+    ux, uy, uz = nx / nc, ny / nc, nz / nc  # nu
+    dc = snx * cx + sny * cy + snz * cz
+    dux, duy, duz = (snx - dc * ux) / nc, (sny - dc * uy) / nc, (snz - dc * uz) / nc  # d nu
+    ea = (si if ia < 3 else sj)[3]
+    eb = (si if ib < 3 else sj)[3]
+    pa = _kink_coordinate_step(ux * ax + uy * ay + uz * az, dux * ax + duy * ay + duz * az, ea)
+    pb = _kink_coordinate_step(ux * bx + uy * by + uz * bz, dux * bx + duy * by + duz * bz, eb)
+    return normalized(cx + pa * fax + pb * fbx, cy + pa * fay + pb * fby, cz + pa * faz + pb * fbz)
+
+
+@njit(cache=True, error_model="numpy")
+def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, mode):
+    """Newton steps from the unit n (each from one fused evaluation of g, the support
+    points and the Hessians). Returns a Persisted: TOUCHING once a step is accepted (see
+    PERSIST_STEP), SEPARATED (g(n) < 0: a certificate), else APART (the caller solves from
+    scratch).
+
+    ``mode`` PERSIST_PLAIN: up to PERSIST_ITERATIONS plain steps, an accepted step reporting
+    the values the quadratic model predicts after it. PERSIST_CHART (blocky pairs): up to
+    PERSIST_CHART_ITERATIONS evaluations, the steps taken in chart coordinates that unfold
+    the near-kinks (_chart_step), the first accepted as plain (most followed pairs barely
+    moved). PERSIST_KINK: up to PERSIST_ITERATIONS steps with
+    the kink-preconditioned Hessian (they converge where the true one overshoots, but its
+    quadratic model predicts less well). After a chart or kink-preconditioned step, an
+    accepted step reports the values evaluated at the normal before it (exact there, above
+    the minimum by about the predicted decrease, PERSIST_KINK_VALUE_TOL) and that normal,
+    with the stepped one as the next warm start."""
+    kink_scaled = mode == PERSIST_KINK
+    iterations = PERSIST_CHART_ITERATIONS if mode == PERSIST_CHART else PERSIST_ITERATIONS
     last_step2 = math.inf
+    chart = mode == PERSIST_CHART
+    last_g, plain_x, plain_y, plain_z = math.inf, nx, ny, nz
     it = 0
-    for it in range(PERSIST_ITERATIONS):
+    for it in range(iterations):
         t1x, t1y, t1z, t2x, t2y, t2z = tangent_basis(nx, ny, nz)
         hi, pix, piy, piz, a11, a12, a22 = body_eval(qi, si, nx, ny, nz, t1x, t1y, t1z, t2x, t2y, t2z, kink_scaled)
         hj, pjx, pjy, pjz, b11, b12, b22 = body_eval(qj, sj, -nx, -ny, -nz, t1x, t1y, t1z, t2x, t2y, t2z,
@@ -311,6 +446,14 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         pjx, pjy, pjz = pjx + dx, pjy + dy, pjz + dz
         if g < 0.0:
             return Persisted(SEPARATED, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, nx, ny, nz)
+        if chart and g > last_g + VALUE_TOL * scale:
+            # the chart step went uphill (g is not of its one-kink-per-coordinate form
+            # there, e.g. two nearly parallel kinks): the plain step from the last normal
+            # instead, and plain steps from now on
+            chart = False
+            nx, ny, nz = plain_x, plain_y, plain_z
+            continue
+        last_g = g
         gx, gy, gz = pix - pjx, piy - pjy, piz - pjz
         G1 = t1x * gx + t1y * gy + t1z * gz
         G2 = t2x * gx + t2y * gy + t2z * gz
@@ -318,13 +461,22 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
         if not definite:
             break
         step2 = s1 * s1 + s2 * s2
-        mx, my, mz = normalized(nx + s1 * t1x + s2 * t2x, ny + s1 * t1y + s2 * t2y, nz + s1 * t1z + s2 * t2z)
+        snx, sny, snz = s1 * t1x + s2 * t2x, s1 * t1y + s2 * t2y, s1 * t1z + s2 * t2z
         decrease = -0.5 * (G1 * s1 + G2 * s2)
+        # after a chart step or a kink-preconditioned one the values are reported as
+        # evaluated (exact), at the stricter tolerance
+        exact = kink_scaled or (mode == PERSIST_CHART and it > 0)
+        tol = (PERSIST_KINK_VALUE_TOL if exact else PERSIST_VALUE_TOL) * scale
         # accepted when small, and not predicting a minimum at or below zero (a pair about
         # to part: the full solve decides, with a certificate)
-        tol = (PERSIST_KINK_VALUE_TOL if kink_scaled else PERSIST_VALUE_TOL) * scale
-        if step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g:
-            if kink_scaled:
+        accepted = step2 <= PERSIST_STEP * PERSIST_STEP and decrease <= tol and decrease < g
+        plain_x, plain_y, plain_z = normalized(nx + snx, ny + sny, nz + snz)
+        if chart and not (accepted and not exact):
+            mx, my, mz = _chart_step(qi, si, qj, sj, nx, ny, nz, snx, sny, snz)
+        else:
+            mx, my, mz = plain_x, plain_y, plain_z
+        if accepted:
+            if exact:
                 return Persisted(TOUCHING, it + 1, g, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, mx, my, mz)
             # dP_i = H_i dn and dP_j = -H_j dn, both in the tangent plane (H n = 0)
             ci1, ci2 = a11 * s1 + a12 * s2, a12 * s1 + a22 * s2
@@ -332,7 +484,7 @@ def _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, kink_scaled):
             return Persisted(TOUCHING, it + 1, g - decrease, pix + ci1 * t1x + ci2 * t2x, piy + ci1 * t1y + ci2 * t2y,
                              piz + ci1 * t1z + ci2 * t2z, pjx - cj1 * t1x - cj2 * t2x, pjy - cj1 * t1y - cj2 * t2y,
                              pjz - cj1 * t1z - cj2 * t2z, mx, my, mz, mx, my, mz)  # fmt: skip
-        if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or step2 > last_step2:
+        if step2 > PERSIST_MAX_STEP * PERSIST_MAX_STEP or (mode != PERSIST_CHART and step2 > last_step2):
             # far from the last solution, or diverging (the overshoot of the true Hessian at
             # the face-normal kinks of blocky shapes): the full solve
             break
@@ -376,11 +528,14 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     persisted = 0  # Newton evaluations spent following the contact before a full solve
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
         nx, ny, nz = normalized(warm[0], warm[1], warm[2])
-        p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, False)
-        if p.status == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
-            k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, True)
-            p = Persisted(k.status, p.evaluations + k.evaluations, k.g, k.pix, k.piy, k.piz, k.pjx, k.pjy, k.pjz, k.nx,
-                          k.ny, k.nz, k.wx, k.wy, k.wz)  # fmt: skip
+        if mappable(si) or mappable(sj):  # blocky: near-kinks at the face normals
+            p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, PERSIST_CHART)
+        else:
+            p = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, PERSIST_PLAIN)
+            if p.status == APART and max(si[3], si[4], sj[3], sj[4]) > 2.0:  # diverging at a kink?
+                k = _persist(nx, ny, nz, qi, si, qj, sj, dx, dy, dz, scale, PERSIST_KINK)
+                p = Persisted(k.status, p.evaluations + k.evaluations, k.g, k.pix, k.piy, k.piz, k.pjx, k.pjy, k.pjz,
+                              k.nx, k.ny, k.nz, k.wx, k.wy, k.wz)  # fmt: skip
         persisted = p.evaluations
         if p.status == SEPARATED:
             return (separated(out, p.nx, p.ny, p.nz), persisted, False, False, False, False, PATH_FOLLOWED, p.nx, p.ny,
