@@ -206,3 +206,33 @@ def test_long_blocky_particle_lying_in_a_narrow_drum_stays_finite():
     st = sim.state()
     assert np.all(np.isfinite(st.positions)) and np.all(np.isfinite(st.velocities))
     assert sim.totals()["wall_contacts"] >= 1 and st.positions[0, 1] < -0.16  # it rests on the drum's bottom
+
+
+@pytest.mark.parametrize("blockiness", [(4.0, 4.0), (8.0, 8.0), (6.0, 3.0)])
+def test_followed_drum_contacts_match_the_full_search(blockiness):
+    """Blocky bodies tumbling in a turning drum: each step's wall contacts, followed from
+    last step's normal (CYLINDER_FOLLOW_BRACKET), equal the cold search's (the sampled
+    window and Brent's method) at the same poses, overlap within 1e-12 of the size."""
+    m = Material(2500.0, 5e6, 0.3, 0.5, 0.5)
+    big_r, a = 0.02, 0.002
+    shape = Superquadric((a, 0.8 * a, 0.6 * a), blockiness)
+    sim = Simulation(((-0.025, -0.025, -0.005), (0.025, 0.025, 0.005)), gravity=(0.0, -9.81, 0.0), dt=1e-5)
+    sim.add_cylinder((0, 0, 0), (0, 0, 1), big_r, m, inside=True, angular_velocity=8.0)
+    rng = np.random.default_rng(3)
+    sim.add_particles(shape, m, [[-0.006, -0.016, 0.0], [0.0, -0.0165, 0.0], [0.006, -0.016, 0.0]],
+                      random_quaternions(3, rng))  # fmt: skip
+    row = (*shape.semi_axes, *shape.blockiness)
+    sim.run(1500)  # they fall onto the drum (2 mm)
+    compared = 0
+    for _ in range(300):
+        sim.run(3)
+        st, c = sim.state(), sim.wall_contacts
+        for k in range(len(c["overlap"])):
+            i = int(np.flatnonzero(st.ids == c["ids"][k])[0])
+            out = np.empty(13)
+            assert cylinder_contact(tuple(st.positions[i]), tuple(st.orientations[i]), row, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                    1.0, big_r, True, out) == TOUCHING  # fmt: skip
+            assert abs(out[0] - c["overlap"][k]) <= 1e-12 * a
+            assert np.linalg.norm(out[1:4] - c["normal"][k]) < 1e-6
+            compared += 1
+    assert compared > 150

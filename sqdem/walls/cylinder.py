@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..contact.narrow import APART, TOUCHING, fill_record
+from ..contact.narrow import APART, TOUCHING, VERIFY_INTERVAL, fill_record
 from ..contact.support import is_sphere, support_world
 from .common import vector3
 
@@ -60,7 +60,6 @@ class CylinderWall:
         return (t >= self.axial[0]) & (t <= self.axial[1])
 
 
-
 #: a centre nearer the axis than this (m) is on it: any radial direction serves (an underflow guard)
 MIN_AXIS_DISTANCE = 1e-300
 #: directions sampled across the window of radial directions a particle can reach (odd:
@@ -71,6 +70,11 @@ CYLINDER_SAMPLES_AROUND = 73
 #: the refinement (Brent's method) stops when the bracket is this narrow (rad): the extent's
 #: error is then below 1e-16 of the particle's size
 CYLINDER_ANGLE_TOL = 1e-9
+#: a particle touching the cylinder last step is followed: Brent's method on this
+#: half-width (rad) about last step's contact direction instead of the sampled window,
+#: accepted when the maximum lies inside it (else the full search), and the full search
+#: every VERIFY_INTERVAL steps (staggered by particle id), as followed pair contacts
+CYLINDER_FOLLOW_BRACKET = 0.01
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -149,7 +153,7 @@ def _brent_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, a_t, b_t, inside):
 
 
 @njit(cache=True, error_model="numpy")
-def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
+def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out, wx=math.nan, wy=0.0, wz=0.0):
     """Contact of a superquadric with the infinite cylinder of ``radius`` (m) about the
     axis through a with unit direction d, the particles ``inside`` it (a drum) or outside
     (a post). Returns TOUCHING or APART and fills out as plane_contact (normal particle ->
@@ -164,7 +168,9 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
     reach = the corner radius of its box; CYLINDER_SAMPLES_AROUND around the circle when
     the body reaches the axis), then Brent's method around the best two sampled local
     maxima (spheres: closed form). A body that encloses a post's axis has no positive
-    extent: it is reported as touching with an overlap larger than the radius."""
+    extent: it is reported as touching with an overlap larger than the radius. With last
+    step's contact normal w (particle -> wall; NaN: none) the maximum is followed from
+    it instead (CYLINDER_FOLLOW_BRACKET)."""
     cx, cy, cz = x[0] - ax, x[1] - ay, x[2] - az
     t = cx * dx + cy * dy + cz * dz
     rx, ry, rz = cx - t * dx, cy - t * dy, cz - t * dz  # the centre's radial offset
@@ -182,16 +188,27 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
         norm = math.sqrt(ex * ex + ey * ey + ez * ez)
         u1 = (ex / norm, ey / norm, ez / norm)
     u2 = (dy * u1[2] - dz * u1[1], dz * u1[0] - dx * u1[2], dx * u1[1] - dy * u1[0])
+    # the directions the body can reach (their half-angle)
+    full = rho <= reach
+    half = math.pi if full else math.asin(reach / rho)
+    done = False
     if is_sphere(s):
         nx, ny, nz = u1
         r = s[0]
         best = rho + r if inside else rho - r
         sign = 1.0 if inside else -1.0
         px, py, pz = sign * r * nx, sign * r * ny, sign * r * nz
-    else:
-        # the directions the body can reach; an odd count samples theta = 0, the centre's direction
-        full = rho <= reach
-        half = math.pi if full else math.asin(reach / rho)
+        done = True
+    elif not full and wx == wx:  # touching last step: follow its direction
+        sign = 1.0 if inside else -1.0
+        th = math.atan2(sign * (wx * u2[0] + wy * u2[1] + wz * u2[2]), sign * (wx * u1[0] + wy * u1[1] + wz * u1[2]))
+        if abs(th) < half:
+            lo, hi = max(-half, th - CYLINDER_FOLLOW_BRACKET), min(half, th + CYLINDER_FOLLOW_BRACKET)
+            _, at = _brent_max(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, lo, hi, inside)
+            if (at - lo > CYLINDER_ANGLE_TOL or lo == -half) and (hi - at > CYLINDER_ANGLE_TOL or hi == half):
+                done = True  # a maximum inside the bracket
+                best, px, py, pz, nx, ny, nz = _radial_extent(x, q, s, ax, ay, az, dx, dy, dz, u1, u2, at, inside)
+    if not done:  # an odd count samples theta = 0, the centre's direction
         count = CYLINDER_SAMPLES_AROUND if full else CYLINDER_SAMPLES
         step = 2.0 * half / (count - 1)
         values = np.empty(count)
@@ -225,10 +242,13 @@ def cylinder_contact(x, q, s, ax, ay, az, dx, dy, dz, radius, inside, out):
 
 
 @njit(cache=True, error_model="numpy")
-def detect_cylinders(n, x, q, semi_axes, blockiness, cylinders, first_wall, rows, walls, records, start):
+def detect_cylinders(n, x, q, semi_axes, blockiness, cylinders, first_wall, rows, walls, records, start, last_normals,
+                     ids, step):  # fmt: skip
     """Rows 0..n-1 against every cylinder (cylinders: (m, 8) axis point, unit direction,
     radius, 1.0 inside / 0.0 outside), appending contacts after the first ``start`` of
     rows/walls/records (wall index first_wall + k for cylinder k), as detect_planes.
+    last_normals (n, m, 3): last step's contact normal of row i with cylinder k (NaN:
+    none), followed except every VERIFY_INTERVAL steps (staggered by the rows' ``ids``).
     Returns the new total count."""
     cap = rows.shape[0]
     scratch = np.empty(13)
@@ -236,10 +256,13 @@ def detect_cylinders(n, x, q, semi_axes, blockiness, cylinders, first_wall, rows
     for i in range(n):
         s = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
         qi = (q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+        verify = (ids[i] + step) % VERIFY_INTERVAL == 0
         for w in range(cylinders.shape[0]):
             cy = cylinders[w]
+            wx = math.nan if verify else last_normals[i, w, 0]
             if cylinder_contact((x[i, 0], x[i, 1], x[i, 2]), qi, s, cy[0], cy[1], cy[2], cy[3], cy[4], cy[5], cy[6],
-                                cy[7] > 0.5, scratch) == TOUCHING:  # fmt: skip
+                                cy[7] > 0.5, scratch, wx, last_normals[i, w, 1],
+                                last_normals[i, w, 2]) == TOUCHING:  # fmt: skip
                 if c < cap:
                     rows[c], walls[c] = i, first_wall + w
                     for col in range(7):

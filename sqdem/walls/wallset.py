@@ -30,7 +30,6 @@ _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
 }  # fmt: skip
 
 
-
 class WallSet:
     """The walls of a simulation (planes, cylinders, meshes) and their contacts' state
     between steps."""
@@ -74,10 +73,14 @@ class WallSet:
         rows = (store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"))
         meshes = [self._mesh_arguments(k, time, reach) for k in mesh_ids] if n else []
 
+        ids_now = store.array("id")
+        last_normals = self._last_normals(ids_now, cylinder_ids) if len(cylinders) else None
+
         def detect() -> int:
             count = detect_planes(n, *rows, planes, *self._buffers) if len(planes) else 0
             if len(cylinders):
-                count = detect_cylinders(n, *rows, cylinders, len(plane_ids), *self._buffers, count)
+                count = detect_cylinders(n, *rows, cylinders, len(plane_ids), *self._buffers, count, last_normals,
+                                         ids_now, step)  # fmt: skip
             for j, arguments in enumerate(meshes):
                 count = detect_mesh(n, *rows, *arguments, len(plane_ids) + len(cylinder_ids) + j, *self._buffers, count)
             return count
@@ -97,7 +100,7 @@ class WallSet:
                 keep[mine] &= wl.acts_at(point[mine], time)
         if not keep.all():
             particle, wall, record = particle[keep], wall[keep], record[keep]
-        ids = store.array("id")[particle]
+        ids = ids_now[particle]
         keys = (ids.astype(np.int64) << 32) | wall
         normal = record[:, 1:4]
         if np.array_equal(keys, self._keys) and (len(keys) < 2 or (keys[1:] != keys[:-1]).all()):
@@ -119,6 +122,21 @@ class WallSet:
                          "point": point, "force": force}  # fmt: skip
         self.loads = loads
         return len(particle), refreshes
+
+    def _last_normals(self, ids: np.ndarray, walls: list[int]) -> np.ndarray:
+        """(n, len(walls), 3): last step's contact normal of each particle (``ids``) with each
+        of ``walls`` (NaN where it had none), the cylinders' warm starts."""
+        out = np.full((len(ids), len(walls), 3), np.nan)
+        if not len(self._keys) or not len(ids):
+            return out
+        order = np.argsort(self._keys, kind="stable")
+        sorted_keys = self._keys[order]
+        for k, w in enumerate(walls):
+            want = (ids.astype(np.int64) << 32) | w
+            at = np.minimum(np.searchsorted(sorted_keys, want), len(sorted_keys) - 1)
+            hit = sorted_keys[at] == want
+            out[hit, k] = self._normals[order[at[hit]]]
+        return out
 
     def _mesh_arguments(self, k: int, time: float, reach: float) -> tuple:
         """The arguments of walls.triangle.detect_mesh for mesh wall k at ``time``, its
@@ -143,13 +161,13 @@ class WallSet:
         for w, wl in enumerate(self.walls):
             row = motion[w]
             if isinstance(wl, PlaneWall):
-                row[u:u + 3], row[w_:w_ + 3] = wl.velocity, wl.angular_velocity
-                row[c:c + 3], row[t:t + 3] = wl.origin + wl.velocity * time, placed[w][0]
+                row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
+                row[c : c + 3], row[t : t + 3] = wl.origin + wl.velocity * time, placed[w][0]
             elif isinstance(wl, MeshWall):
-                row[u:u + 3], row[w_:w_ + 3] = wl.velocity, wl.angular_velocity
-                row[c:c + 3] = row[t:t + 3] = wl.centre(time)
+                row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
+                row[c : c + 3] = row[t : t + 3] = wl.centre(time)
             else:
-                row[w_:w_ + 3], row[c:c + 3], row[t:t + 3] = wl.angular_velocity * wl.axis, wl.point, wl.point
+                row[w_ : w_ + 3], row[c : c + 3], row[t : t + 3] = wl.angular_velocity * wl.axis, wl.point, wl.point
                 row[k] = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
         return motion
 
