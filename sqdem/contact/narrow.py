@@ -167,12 +167,19 @@ def _newton_from(nx, ny, nz, g, pix, piy, piz, pjx, pjy, pjz, qi, si, qj, sj, dx
             k1, k2 = s1, s2
         best_g = math.inf
         best_cand = -1
-        for cand in range(2 if blocky else 1):
-            c1, c2 = (s1, s2) if cand == 0 else (k1, k2)
+        # candidates: the Newton step, the kink-preconditioned one, and (blocky e1 = e2
+        # bodies) the Newton step taken in chart coordinates (_chart_step)
+        chartable = mappable(si) or mappable(sj)
+        for cand in range((3 if chartable else 2) if blocky else 1):
+            c1, c2 = (k1, k2) if cand == 1 else (s1, s2)
             clen = math.sqrt(c1 * c1 + c2 * c2)
             if clen > MAX_STEP:
                 continue
-            tx, ty, tz = normalized(nx + c1 * t1x + c2 * t2x, ny + c1 * t1y + c2 * t2y, nz + c1 * t1z + c2 * t2z)
+            if cand == 2:
+                tx, ty, tz = _chart_step(qi, si, qj, sj, nx, ny, nz, c1 * t1x + c2 * t2x, c1 * t1y + c2 * t2y,
+                                         c1 * t1z + c2 * t2z)  # fmt: skip
+            else:
+                tx, ty, tz = normalized(nx + c1 * t1x + c2 * t2x, ny + c1 * t1y + c2 * t2y, nz + c1 * t1z + c2 * t2z)
             rc = gap(tx, ty, tz, qi, si, qj, sj, dx, dy, dz)
             if (rc[0] <= g + ARMIJO * (G1 * c1 + G2 * c2) or rc[0] < 0.0) and rc[0] < best_g:
                 best_g, best_len, r, bx, by, bz = rc[0], clen, rc, tx, ty, tz
