@@ -218,6 +218,30 @@ def test_bad_input():
         sqdem.detect_contact("ball", [0, 0, 0], [1, 0, 0, 0], s, [0, 0, 1], [1, 0, 0, 0])
 
 
+def _moving_pair(si, qi, sj, qj, xj, velocity, spin, steps):
+    """Body i fixed at the origin, body j moved by ``velocity`` (m) and turned by ``spin``
+    (rad, about its direction) each step; each step the pair is detected followed from
+    the last step's result (no box-axis verification) and cold, and the two must agree on
+    the status. Yields (step, status, Newton iterations, path, the warm start's kind, the
+    followed record, the cold record, x_j, q_j, next step's warm start)."""
+    from sqdem.contact import narrow as detect
+
+    row_i, row_j = np.r_[si.semi_axes, si.blockiness], np.r_[sj.semi_axes, sj.blockiness]
+    warm, kind = np.zeros(3), detect.WARM_NONE
+    turn = axis_angle_to_quat(spin, np.linalg.norm(spin))
+    for step in range(steps):
+        xj = xj + velocity
+        qj = sqdem.rotation.quat_normalize(sqdem.rotation.quat_multiply(turn, qj))
+        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
+        fast, full = np.empty(13), np.empty(13)
+        status, iters, *_, path, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast,
+                                                                       False)  # fmt: skip
+        assert detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0] == status
+        warm = np.array([wx, wy, wz])
+        yield step, status, iters, path, kind, fast, full, xj, qj, warm
+        kind = detect.WARM_NORMAL
+
+
 @pytest.mark.parametrize("blockiness", [(4.0, 4.0), (8.0, 8.0), (6.0, 3.0), (2.0, 2.0)])
 def test_persisting_contact_matches_full_solve(rng, blockiness):
     """A contact followed step by step from its last normal (a few Newton steps with the
@@ -234,22 +258,16 @@ def test_persisting_contact_matches_full_solve(rng, blockiness):
     _, hi = _touching_bracket(si, qi, sj, qj, u, 60)
     xj = u * (hi - 1e-3)  # 1e-3 of the size deep
     velocity, spin = rng.standard_normal(3) * 1e-5, rng.standard_normal(3) * 1e-5  # per step: m, rad
-    warm, kind = np.zeros(3), detect.WARM_NONE
     persisted = 0
-    for step in range(40):
-        xj = xj + velocity
-        turn = axis_angle_to_quat(spin, np.linalg.norm(spin))
-        qj = sqdem.rotation.quat_normalize(sqdem.rotation.quat_multiply(turn, qj))
-        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
-        fast, full = np.empty(13), np.empty(13)
-        status, iters, *_, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast, False)
-        assert detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0] == status
+    steps = list(_moving_pair(si, qi, sj, qj, xj, velocity, spin, 40))
+    for step, status, iters, _, kind, fast, full, *_ in steps:
         assert status == detect.TOUCHING
         assert abs(fast[0] - full[0]) <= 1e-9 * 1.0, step
         assert np.degrees(np.arccos(min(1.0, fast[1:4] @ full[1:4]))) < 1e-4, step
         persisted += kind == detect.WARM_NORMAL and iters <= max(detect.PERSIST_ITERATIONS,
                                                                    detect.PERSIST_CHART_ITERATIONS)  # fmt: skip
-        warm, kind = np.array([wx, wy, wz]), detect.WARM_NORMAL
+    *_, xj, qj, warm = steps[-1]
+    kind = detect.WARM_NORMAL
     depth, normal = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
     assert fast[0] == pytest.approx(depth, rel=1e-6)
     assert persisted >= 30
@@ -283,7 +301,6 @@ def test_followed_face_contacts_converge_in_chart_coordinates(rng, blockiness, t
     e = blockiness
     si = sqdem.Superquadric((1.0, 0.9, 0.7), (e, e))
     sj = sqdem.Superquadric((0.8, 1.0, 0.6), (e, e))
-    row_i, row_j = np.r_[si.semi_axes, si.blockiness], np.r_[sj.semi_axes, sj.blockiness]
     qi = np.array([1.0, 0.0, 0.0, 0.0])
     tilt = axis_angle_to_quat(rng.standard_normal(3), 2e-3)
     qj = sqdem.rotation.quat_multiply(tilt, axis_angle_to_quat([0.0, 0.0, 1.0], twist))
@@ -292,21 +309,13 @@ def test_followed_face_contacts_converge_in_chart_coordinates(rng, blockiness, t
     _, hi = _touching_bracket(si, qi, sj, qj, u, 60)
     xj = u * (hi - 1e-3)
     velocity, spin = np.array([2e-5, -1e-5, 0.0]), rng.standard_normal(3) * 2e-6  # per step: m, rad
-    warm, kind = np.zeros(3), detect.WARM_NONE
     followed = 0
-    for step in range(40):
-        xj = xj + velocity
-        turn = axis_angle_to_quat(spin, np.linalg.norm(spin))
-        qj = sqdem.rotation.quat_normalize(sqdem.rotation.quat_multiply(turn, qj))
-        args = (np.zeros(3), qi, row_i, si.bounding_radius, xj, qj, row_j, sj.bounding_radius)
-        fast, full = np.empty(13), np.empty(13)
-        status, iters, *_, path, wx, wy, wz = detect.superquadric_pair(*args, warm, kind, np.empty((15, 4)), fast,
-                                                                       False)  # fmt: skip
-        assert detect.superquadric_pair(*args, np.zeros(3), detect.WARM_NONE, np.empty((15, 4)), full)[0] == status
+    steps = list(_moving_pair(si, qi, sj, qj, xj, velocity, spin, 40))
+    for step, status, _, path, _, fast, full, *_ in steps:
         assert status == detect.TOUCHING
         assert abs(fast[0] - full[0]) <= 1e-9, step
         followed += path == detect.PATH_FOLLOWED
-        warm, kind = np.array([wx, wy, wz]), detect.WARM_NORMAL
+    *_, xj, qj, _ = steps[-1]
     depth, _ = penetration_depth_reference(si, np.zeros(3), qi, sj, xj, qj)
     assert fast[0] == pytest.approx(depth, rel=1e-6)
     assert followed >= 36  # of the 39 followed steps (0 for e = 8 aligned before the chart steps)

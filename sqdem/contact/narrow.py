@@ -32,6 +32,7 @@ from collections import namedtuple
 
 from numba import njit
 
+from ..rotation import rotate_scalar
 from ..shape import HESSIAN_RATIO_FLOOR
 from .obb import least_overlap_axis, obb_axes_overlap
 from .support import body_eval, body_hessian_forms, compass, gap, is_sphere, normalized, solve_tangent, tangent_basis
@@ -337,25 +338,17 @@ def mappable(s):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _body_axis(q, k):
-    """Body axis k (0, 1, 2) of orientation q in the world frame: column k of R(q)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    if k == 0:
-        return 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
-    if k == 1:
-        return 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)
-    return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _kink_coordinate_step(phi, dphi, e):
     """The chart coordinate phi = nu.e_k after its change dphi (see _chart_step),
     linearised in w = sign(phi) |phi|^(1/(e-1)) rather than in phi."""
     w = math.copysign(abs(phi) ** (1.0 / (e - 1.0)), phi)
-    # d phi / d w, at |phi| no smaller than where the support Hessian is clamped (the Newton
-    # step came from the Hessian there: mapping it with the slope at phi itself would
-    # overshoot by the ratio of the two)
-    slope = (e - 1.0) * max(abs(phi), CHART_SLOPE_FLOOR) ** ((e - 2.0) / (e - 1.0))
+    # d phi / d w = (e - 1) |w|^(e-2), at |phi| no smaller than where the support Hessian is
+    # clamped (the Newton step came from the Hessian there: mapping it with the slope at phi
+    # itself would overshoot by the ratio of the two)
+    if abs(phi) >= CHART_SLOPE_FLOOR:
+        slope = (e - 1.0) * _power(abs(w), e - 2.0)
+    else:
+        slope = (e - 1.0) * CHART_SLOPE_FLOOR ** ((e - 2.0) / (e - 1.0))
     dw = max(-CHART_MAX_STEP, min(CHART_MAX_STEP, dphi / slope))
     v = w + dw
     return math.copysign(_power(abs(v), e - 1.0), v)
@@ -377,22 +370,29 @@ def _chart_step(qi, si, qj, sj, nx, ny, nz, snx, sny, snz):
     step sn, linearised in w instead of phi, lands on the minimum of the model
     c |t|^q + b t in one step from either side of the kink (docs/algorithms.md). Without
     two such axes, the plain step."""
+    # the bodies' axes in the world: the columns of R (as obb.obb_axes_overlap)
+    axes = (rotate_scalar(qi[0], qi[1], qi[2], qi[3], 1.0, 0.0, 0.0),
+            rotate_scalar(qi[0], qi[1], qi[2], qi[3], 0.0, 1.0, 0.0),
+            rotate_scalar(qi[0], qi[1], qi[2], qi[3], 0.0, 0.0, 1.0),
+            rotate_scalar(qj[0], qj[1], qj[2], qj[3], 1.0, 0.0, 0.0),
+            rotate_scalar(qj[0], qj[1], qj[2], qj[3], 0.0, 1.0, 0.0),
+            rotate_scalar(qj[0], qj[1], qj[2], qj[3], 0.0, 0.0, 1.0))  # fmt: skip
     ia, best = -1, math.inf
     for k in range(6):
         if not mappable(si if k < 3 else sj):
             continue
-        ex, ey, ez = _body_axis(qi if k < 3 else qj, k % 3)
+        ex, ey, ez = axes[k]
         dk = abs(nx * ex + ny * ey + nz * ez)
         if dk < best:
             best, ia = dk, k
     if ia < 0:
         return normalized(nx + snx, ny + sny, nz + snz)
-    ax, ay, az = _body_axis(qi if ia < 3 else qj, ia % 3)
+    ax, ay, az = axes[ia]
     ib, best = -1, math.inf
     for k in range(6):
         if k == ia or not mappable(si if k < 3 else sj):
             continue
-        ex, ey, ez = _body_axis(qi if k < 3 else qj, k % 3)
+        ex, ey, ez = axes[k]
         dk = abs(nx * ex + ny * ey + nz * ez)
         if dk >= best:
             continue
@@ -402,7 +402,7 @@ def _chart_step(qi, si, qj, sj, nx, ny, nz, snx, sny, snz):
             best, ib = dk, k
     if ib < 0:
         return normalized(nx + snx, ny + sny, nz + snz)
-    bx, by, bz = _body_axis(qi if ib < 3 else qj, ib % 3)
+    bx, by, bz = axes[ib]
     cx, cy, cz = normalized(ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
     nc = nx * cx + ny * cy + nz * cz
     if nc < 0.0:
@@ -522,15 +522,16 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
     tried too (_better_axis); else the full solve runs. ``obb_axes`` (15, 4) is scratch.
     Fills out = (overlap, nx, ny, nz, px, py, pz, Pix, Piy, Piz, Pjx, Pjy, Pjz) with world
     points when touching, out[1:4] = a separating direction when SEPARATED, and returns (status, newton iterations,
-    fallback used, fallback still unconverged, rejected by bounding sphere, rejected by
-    OBB, the deciding path (PATH_*), next step's warm start (3 floats))."""
+    fallback used, fallback still unconverged, the deciding path (PATH_*: rejected by the
+    bounding spheres or the boxes among them), next step's warm start (3 floats))."""
     dx, dy, dz = xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist >= ri + rj:
-        return APART, 0, False, False, True, False, PATH_BOUNDING_SPHERE, 0.0, 0.0, 0.0
+        return APART, 0, False, False, PATH_BOUNDING_SPHERE, 0.0, 0.0, 0.0
     if is_sphere(si) and is_sphere(sj):
         hit, rejected = sphere_contact(xi, xj, si[0], sj[0], out)
-        return (TOUCHING if hit else APART), 0, False, False, rejected, False, PATH_SPHERES, out[1], out[2], out[3]
+        path = PATH_BOUNDING_SPHERE if rejected else PATH_SPHERES
+        return (TOUCHING if hit else APART), 0, False, False, path, out[1], out[2], out[3]
     scale = max(si[0], si[1], si[2], sj[0], sj[1], sj[2])
     persisted = 0  # Newton evaluations spent following the contact before a full solve
     if warm_kind == WARM_NORMAL:  # touching last step: most pairs have barely moved
@@ -545,19 +546,18 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
                               k.nx, k.ny, k.nz, k.wx, k.wy, k.wz)  # fmt: skip
         persisted = p.evaluations
         if p.status == SEPARATED:
-            return (separated(out, p.nx, p.ny, p.nz), persisted, False, False, False, False, PATH_FOLLOWED, p.nx, p.ny,
-                    p.nz)  # fmt: skip
+            return separated(out, p.nx, p.ny, p.nz), persisted, False, False, PATH_FOLLOWED, p.nx, p.ny, p.nz
         # verification: the boxes' axis of least overlap must not give a lower g (a switch
         # of the deepest face or edge onto that axis, which following one minimum cannot see)
         if p.status == TOUCHING and (not verify or not _better_axis(qi, si, qj, sj, dx, dy, dz, obb_axes, p.g, scale)):
             fill_record(out, p.g, p.nx, p.ny, p.nz, xi, p.pix, p.piy, p.piz, p.pjx, p.pjy, p.pjz)
-            return TOUCHING, persisted, False, False, False, False, PATH_FOLLOWED, p.wx, p.wy, p.wz
+            return TOUCHING, persisted, False, False, PATH_FOLLOWED, p.wx, p.wy, p.wz
     if warm_kind == WARM_SEPARATING:  # apart last step: most pairs still are (before the box test: cheaper)
         nx, ny, nz = normalized(warm[0], warm[1], warm[2])
         if gap(nx, ny, nz, qi, si, qj, sj, dx, dy, dz)[0] < 0.0:
-            return separated(out, nx, ny, nz), 0, False, False, False, False, PATH_KEPT_APART, nx, ny, nz
+            return separated(out, nx, ny, nz), 0, False, False, PATH_KEPT_APART, nx, ny, nz
     if obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, obb_axes):
-        return APART, 0, False, False, False, True, PATH_BOXES, 0.0, 0.0, 0.0
+        return APART, 0, False, False, PATH_BOXES, 0.0, 0.0, 0.0
     use_warm = warm_kind == WARM_NORMAL
     # starting direction
     if use_warm:
@@ -579,7 +579,7 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
             g0, r0 = r[0], r
             nx, ny, nz = obb_axes[k, 0], obb_axes[k, 1], obb_axes[k, 2]
     if g0 < 0.0:
-        return separated(out, nx, ny, nz), persisted, False, False, False, False, PATH_SOLVED, nx, ny, nz
+        return separated(out, nx, ny, nz), persisted, False, False, PATH_SOLVED, nx, ny, nz
     conv, iters, g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = _newton_from(
         nx, ny, nz, g0, r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], qi, si, qj, sj, dx, dy, dz, scale, NEWTON_MAX_ITER
     )
@@ -600,9 +600,9 @@ def superquadric_pair(xi, qi, si, ri, xj, qj, sj, rj, warm, warm_kind, obb_axes,
         if g2 <= g:
             g, nx, ny, nz, pix, piy, piz, pjx, pjy, pjz = g2, mx, my, mz, a0, a1, a2, b0, b1, b2
     if g <= 0.0:
-        return separated(out, nx, ny, nz), iters, fallback, unconverged, False, False, PATH_SOLVED, nx, ny, nz
+        return separated(out, nx, ny, nz), iters, fallback, unconverged, PATH_SOLVED, nx, ny, nz
     fill_record(out, g, nx, ny, nz, xi, pix, piy, piz, pjx, pjy, pjz)
-    return TOUCHING, iters, fallback, unconverged, False, False, PATH_SOLVED, nx, ny, nz
+    return TOUCHING, iters, fallback, unconverged, PATH_SOLVED, nx, ny, nz
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -9,9 +9,12 @@ from numba import njit, prange
 from .._jit import kernel
 from .narrow import (
     APART,
+    PATH_BOUNDING_SPHERE,
+    PATH_BOXES,
     PATH_FOLLOWED,
     PATH_KEPT_APART,
     PATH_SOLVED,
+    PATH_SPHERES,
     SEPARATED,
     TOUCHING,
     VERIFY_INTERVAL,
@@ -76,9 +79,10 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
             sj = (semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2], blockiness[j, 0], blockiness[j, 1])
             if is_sphere(si) and is_sphere(sj):
                 # spheres without the general routine (tuples, not array views: see below)
-                it, fallback, unconverged, rej_obb, path = 0, False, False, False, -1
-                hit, rej_sphere = sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0],
-                                                  sj[0], record)  # fmt: skip
+                it, fallback, unconverged = 0, False, False
+                hit, rejected = sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), si[0], sj[0],
+                                               record)  # fmt: skip
+                path = PATH_BOUNDING_SPHERE if rejected else PATH_SPHERES
                 status = TOUCHING if hit else APART
                 if hit:
                     history[k, 0] = record[1]
@@ -88,7 +92,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                 # positions, orientations and the warm start as tuples, not array views: the
                 # support functions are called many times per pair, and a view argument costs
                 # reference counting at every call (measured: 725 vs 411 ns per g evaluation)
-                status, it, fallback, unconverged, rej_sphere, rej_obb, path, wx, wy, wz = superquadric_pair(
+                status, it, fallback, unconverged, path, wx, wy, wz = superquadric_pair(
                     (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), si, radius[i],
                     (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), sj, radius[j],
                     (history[k, 0], history[k, 1], history[k, 2]), valid[k], scratch, record,
@@ -99,6 +103,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     history[k, 0] = wx
                     history[k, 1] = wy
                     history[k, 2] = wz
+            rej_sphere, rej_obb = path == PATH_BOUNDING_SPHERE, path == PATH_BOXES
             touching[k] = hit
             was_touching = valid[k] == WARM_NORMAL
             valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)

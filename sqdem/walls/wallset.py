@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ..contact.history import match_wall_contacts
+from ..contact.history import match_keys, match_wall_contacts
 from ..contact.loops import (
     MOTION_ANGULAR_VELOCITY,
     MOTION_CENTRE,
@@ -28,6 +28,11 @@ _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
     "ids": np.empty(0, dtype=np.int64), "rows": np.empty(0, dtype=np.int64), "walls": np.empty(0, dtype=np.int64),
     "overlap": np.empty(0), "normal": np.empty((0, 3)), "point": np.empty((0, 3)), "force": np.empty(0),
 }  # fmt: skip
+
+
+def _wall_keys(ids: np.ndarray, walls) -> np.ndarray:
+    """The keys of wall contacts: (particle id << 32) | wall index."""
+    return (ids.astype(np.int64) << 32) | walls
 
 
 class WallSet:
@@ -101,7 +106,7 @@ class WallSet:
         if not keep.all():
             particle, wall, record = particle[keep], wall[keep], record[keep]
         ids = ids_now[particle]
-        keys = (ids.astype(np.int64) << 32) | wall
+        keys = _wall_keys(ids, wall)
         normal = record[:, 1:4]
         if np.array_equal(keys, self._keys) and (len(keys) < 2 or (keys[1:] != keys[:-1]).all()):
             state = self._state  # the same contacts as last step (a resting bed), one per key: no matching
@@ -127,15 +132,9 @@ class WallSet:
         """(n, len(walls), 3): last step's contact normal of each particle (``ids``) with each
         of ``walls`` (NaN where it had none), the cylinders' warm starts."""
         out = np.full((len(ids), len(walls), 3), np.nan)
-        if not len(self._keys) or not len(ids):
-            return out
-        order = np.argsort(self._keys, kind="stable")
-        sorted_keys = self._keys[order]
         for k, w in enumerate(walls):
-            want = (ids.astype(np.int64) << 32) | w
-            at = np.minimum(np.searchsorted(sorted_keys, want), len(sorted_keys) - 1)
-            hit = sorted_keys[at] == want
-            out[hit, k] = self._normals[order[at[hit]]]
+            hit, src = match_keys(self._keys, _wall_keys(ids, w))
+            out[hit, k] = self._normals[src]
         return out
 
     def _mesh_arguments(self, k: int, time: float, reach: float) -> tuple:
