@@ -20,7 +20,8 @@ import numba
 import numpy as np
 
 import sqdem
-from sqdem.contact.pairloop import DETECT_CHUNKS, FLAG_FALLBACK, N_COUNTS, detect_pairs
+from sqdem.contact.pairloop import FLAG_FALLBACK, detect
+from sqdem.contact.slots import ContactSlots
 from sqdem.neighbor import NeighborList
 from sqdem.particles import ParticleStore
 from sqdem.rotation import axis_angle_to_quat, quat_multiply, random_quaternions
@@ -48,30 +49,27 @@ def make_pairs(shape, m, rng):
             lo, hi = (mid, hi) if sqdem.detect_contact(shape, xi[k], qi[k], shape, u * mid, qj[k]) else (lo, mid)
         xj[k] = u * (hi - depth[k])
     store.add(shape, 2500.0, np.concatenate([xi, xj]), np.concatenate([qi, qj]))
-    return store, np.arange(m), np.arange(m, 2 * m)
+    return store, np.arange(m, dtype=np.int32), np.arange(m, 2 * m, dtype=np.int32)
 
 
 def run_pairs(store, pi, pj, warm, valid):
     m = len(pi)
-    out = np.empty((m, 13))
-    touching = np.empty(m, dtype=np.bool_)
     iters = np.empty(m, dtype=np.int32)
     flags = np.empty(m, dtype=np.int8)
-    counts = np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
+    slots = ContactSlots()
 
     def kernel():  # the same dispatch as the step loop (threaded variant from 256 pairs); the
         # kernel overwrites the warm starts with its solutions, so each call gets fresh copies
         history, ok = warm.copy(), valid.copy()
         t0 = time.perf_counter()
-        detect_pairs(m, pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
-                     store.full("bounding_radius"), history, ok, out, touching, iters, flags, counts, 0,
-                     np.empty(0, dtype=np.int64))  # fmt: skip
-        return time.perf_counter() - t0
+        detect(pi, pj, store.full("x"), store.full("q"), store.full("semi_axes"), store.full("blockiness"),
+               store.full("bounding_radius"), history, ok, slots, iterations=iters, flags=flags)  # fmt: skip
+        return time.perf_counter() - t0, history
 
     kernel()  # compile / warm caches
     reps = 3
-    dt = sum(kernel() for _ in range(reps)) / reps / m
-    return dt, out, touching, iters, flags
+    dt = sum(kernel()[0] for _ in range(reps)) / reps / m
+    return dt, kernel()[1], slots.slot_of >= 0, iters, flags
 
 
 def narrow_phase(threads, m, rng):
@@ -80,7 +78,7 @@ def narrow_phase(threads, m, rng):
     for name, shape in SHAPES.items():
         store, pi, pj = make_pairs(shape, m, rng)
         cold = np.zeros((m, 3))
-        dt, out, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.int8))
+        dt, solved, touching, iters, flags = run_pairs(store, pi, pj, cold, np.zeros(m, dtype=np.int8))
         print(f"| {name} | cold | {dt * 1e9:.0f} | {iters[touching].mean():.2f} | "
               f"{np.mean(flags[touching] & FLAG_FALLBACK > 0):.4f} | {touching.sum()} |")  # fmt: skip
         # next step: small rotation and motion, warm start from the solution
@@ -88,8 +86,8 @@ def narrow_phase(threads, m, rng):
         turn = axis_angle_to_quat(rng.standard_normal((2 * m, 3)), np.full(2 * m, 1e-3))
         q[:] = quat_multiply(q, turn)
         store.array("x")[:] += rng.uniform(-1e-6, 1e-6, (2 * m, 3))
-        warm = out[:, 1:4].copy()
-        dt, out, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.astype(np.int8))
+        warm = solved[:, :3].copy()  # the normals (and separating directions) just found
+        dt, _, touching2, iters, flags = run_pairs(store, pi, pj, warm, touching.astype(np.int8))
         both = touching & touching2
         print(f"| {name} | warm | {dt * 1e9:.0f} | {iters[both].mean():.2f} | "
               f"{np.mean(flags[both] & FLAG_FALLBACK > 0):.4f} | {touching2.sum()} |")  # fmt: skip

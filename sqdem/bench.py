@@ -120,18 +120,15 @@ def tile_bed(sim: Simulation, shape: str, side: int, copies: int) -> Simulation:
 
 
 def memory_bytes(sim: Simulation) -> int:
-    """Bytes held in the simulation's per-particle and per-pair arrays: the store at its
-    capacity, the neighbour list (pairs, incidence, build positions), pair and wall
-    histories, contact records, and the scratch buffers the step reuses (pair-loop
-    results, per-pair forces, wall-contact buffers)."""
+    """Bytes held in the simulation's per-particle, per-pair and per-contact arrays: the
+    store at its capacity, the neighbour list (pairs, incidence, build positions), the pair
+    history, the contact table (records, loads: the scratch the force loop reuses), and
+    the wall contacts, their history and buffers."""
     total = sum(sim.store.full(name).nbytes for name in sim.store.field_names)
     nb = sim.neighbor
     if nb is not None:
         total += sum(a.nbytes for a in (nb.pairs_i, nb.pairs_j, nb._x_build, nb.offsets, nb.entries))
-    h = sim.history
-    total += h.keys.nbytes + h.data.nbytes + h.valid.nbytes + h.sign.nbytes
-    total += sum(v.nbytes for v in sim.contacts.values()) + sum(v.nbytes for v in sim.wall_contacts.values())
-    total += sum(b.nbytes for b in sim.pipeline._buffers)
+    total += sim.pipeline.nbytes() + sum(v.nbytes for v in sim.wall_contacts.values())
     total += sum(b.nbytes for b in sim.walls._buffers) + sim.walls._keys.nbytes + sim.walls._state.nbytes
     return int(total)
 

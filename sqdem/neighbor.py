@@ -27,6 +27,10 @@ import numpy as np
 from numba import njit, prange
 
 MAX_LEVELS = 6
+#: dtype of the pair list's row indices and of the incidence entries 2 k + side: 32 bits
+#: halve the list's memory; they hold up to MAX_PAIRS pairs (build raises beyond)
+PAIR_INDEX = np.int32
+MAX_PAIRS = (np.iinfo(PAIR_INDEX).max - 1) // 2
 
 
 @njit(cache=True, error_model="numpy")
@@ -123,15 +127,15 @@ def _cell_range(xi, reach, lo, cell, dims):
 def _build_pairs(x, radius, ids, level, n_local, n_total, skin, lo, n_levels, cells, dims_all, starts, start_off,
                  orders, order_off, rmax_level):  # fmt: skip
     counts = np.zeros(n_total + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int64)
+    dummy = np.empty(0, dtype=PAIR_INDEX)
     for i in prange(n_total):
         counts[i + 1] = _scan_pairs(i, x, radius, ids, level, n_local, skin, lo, n_levels, cells, dims_all, starts,
                                     start_off, orders, order_off, rmax_level, dummy, False)  # fmt: skip
     for i in range(n_total):
         counts[i + 1] += counts[i]
     total = counts[n_total]
-    pi = np.empty(total, dtype=np.int64)
-    pj = np.empty(total, dtype=np.int64)
+    pi = np.empty(total, dtype=PAIR_INDEX)
+    pj = np.empty(total, dtype=PAIR_INDEX)
     for i in prange(n_total):
         lo_k = counts[i]
         hi_k = counts[i + 1]
@@ -154,7 +158,7 @@ def _incidence(n_rows, pairs_i, pairs_j):
     for r in range(n_rows):
         offsets[r + 1] += offsets[r]
     fill = offsets[:-1].copy()
-    entries = np.empty(2 * pairs_i.shape[0], dtype=np.int64)
+    entries = np.empty(2 * pairs_i.shape[0], dtype=PAIR_INDEX)
     for k in range(pairs_i.shape[0]):
         entries[fill[pairs_i[k]]] = 2 * k
         fill[pairs_i[k]] += 1
@@ -174,14 +178,14 @@ class NeighborList:
         if not math.isfinite(skin) or skin <= 0.0:
             raise ValueError(f"neighbor skin = {skin!r} is out of range: it must be finite and > 0 (m)")
         self.skin = skin
-        self.pairs_i = np.empty(0, dtype=np.int64)
-        self.pairs_j = np.empty(0, dtype=np.int64)
+        self.pairs_i = np.empty(0, dtype=PAIR_INDEX)
+        self.pairs_j = np.empty(0, dtype=PAIR_INDEX)
         self._x_build = np.empty((0, 3))
         self.builds = 0
         # per row (locals and ghosts): the pairs it is in (see _incidence), so that forces
         # can be gathered per particle in parallel without races
         self.offsets = np.zeros(1, dtype=np.int64)
-        self.entries = np.empty(0, dtype=np.int64)
+        self.entries = np.empty(0, dtype=PAIR_INDEX)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The pair list and the positions it was built at (for checkpoints)."""
@@ -192,7 +196,7 @@ class NeighborList:
     def from_snapshot(cls, snap: dict[str, np.ndarray], n_rows: int) -> NeighborList:
         """The list a snapshot holds, over a store of n_rows rows (locals and ghosts)."""
         nb = cls(float(snap["skin"][0]))
-        nb.pairs_i, nb.pairs_j = snap["pairs_i"].astype(np.int64), snap["pairs_j"].astype(np.int64)
+        nb.pairs_i, nb.pairs_j = snap["pairs_i"].astype(PAIR_INDEX), snap["pairs_j"].astype(PAIR_INDEX)
         nb._x_build = snap["x_build"].copy()
         nb.builds = int(snap["builds"][0])
         nb.offsets, nb.entries = _incidence(int(n_rows), nb.pairs_i, nb.pairs_j)
@@ -210,7 +214,7 @@ class NeighborList:
         self._x_build = store.array("x").copy()
         self.builds += 1
         if n_total == 0:
-            self.pairs_i = self.pairs_j = np.empty(0, dtype=np.int64)
+            self.pairs_i = self.pairs_j = np.empty(0, dtype=PAIR_INDEX)
             self.offsets, self.entries = _incidence(0, self.pairs_i, self.pairs_j)
             return
         x = store.array("x", ghosts=True)
@@ -253,4 +257,8 @@ class NeighborList:
             x, radius, store.array("id", ghosts=True), level, n_local, n_total, self.skin, lo, n_levels, cells,
             dims_all, starts, start_off, orders, order_off, rmax_level,
         )  # fmt: skip
+        if len(self.pairs_i) > MAX_PAIRS:
+            n = len(self.pairs_i)
+            raise ValueError(f"the pair list has {n} pairs, more than the {MAX_PAIRS} that 32-bit indices hold "
+                             "(neighbor.PAIR_INDEX): use a smaller neighbor_skin or more MPI ranks")  # fmt: skip
         self.offsets, self.entries = _incidence(n_total, self.pairs_i, self.pairs_j)

@@ -282,6 +282,7 @@ class Simulation:
         if shape not in self.shapes:
             self.shapes.append(shape)
         self.store.clear_ghosts()
+        self.pipeline.forget()  # the contacts' rows are about to change
         select = self.comm.select_owned(self.domain)
         ids = self.store.add(shape, material.density, positions, orientations, velocities, angular_velocities,
                              type_id=self.shapes.index(shape), material=mat, select=select)  # fmt: skip

@@ -171,6 +171,23 @@ def test_results_do_not_depend_on_the_thread_count():
     _same_state(*states)
 
 
+def test_the_threaded_and_serial_kernels_agree(monkeypatch):
+    """Every kernel compiled twice (serial, threaded) gives the same run: all threaded
+    (threshold 0) and all serial end bit-identical. (The thread-count test above runs the
+    threaded variants both times: a write the threaded variant drops would pass it.)"""
+    from sqdem import _jit
+    from sqdem.bench import build_bed
+
+    states = []
+    for threshold in (0, 10**12):
+        monkeypatch.setattr(_jit, "PARALLEL_THRESHOLD", threshold)
+        sim = build_bed("e4", 4, 3)  # 48 particles falling onto the floor and each other
+        sim.run(2500)
+        assert sim.stats["contacts"] > 1000
+        states.append(sim.state())
+    _same_state(*states)
+
+
 def test_sorting_particles_by_cell_changes_only_round_off():
     """Above SORT_MIN_PARTICLES the store is reordered by cell at each re-neighbouring;
     states (by id) agree with an unsorted run to round-off, contacts are the same."""

@@ -26,6 +26,7 @@ from . import radius
 from .laws import STATE_RADIUS, Geometry, Motion, pair_params
 from .laws.compose import source_digest
 from .radius import held_radius, radius_due, row_radius, wall_radius
+from .slots import LOAD_FORCE, LOAD_MOMENT, RECORD_FORCE, RECORD_NORMAL, RECORD_OVERLAP, RECORD_POINT
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
 #: velocity u (m/s), the angular velocity w (rad/s), the point c it turns about (m), its curvature
@@ -42,9 +43,11 @@ MOTION_WIDTH = 13
 #: velocities (rad/s, world), orientations, semi-axes (m), blockiness, masses (kg),
 #: volume-equivalent radii (m), material indices
 Bodies = namedtuple("Bodies", ["x", "v", "omega", "q", "semi_axes", "blockiness", "mass", "r_volume", "material"])
-#: this step's touching pairs: rows i and j, index of the pair in the pair list (its state
-#: row), overlap (m), normal (i -> j), contact point (m)
-PairContacts = namedtuple("PairContacts", ["rows_i", "rows_j", "pair", "overlap", "normal", "point"])
+#: this step's touching pairs: the pair list's rows (pairs_i, pairs_j) and, for the contact
+#: table's first m slots (contact.slots), each contact's pair index (its state row). (The
+#: table's records and loads, which the loop writes, are arguments of their own: written
+#: through a record's fields, Numba 0.68's threaded variant dropped the writes.)
+PairContacts = namedtuple("PairContacts", ["pairs_i", "pairs_j", "pair"])
 #: this step's wall contacts: particle rows, wall indices, overlap (m), normal (particle ->
 #: wall), point (m); each wall's motion record (MOTION_*) and material index
 WallContacts = namedtuple("WallContacts", ["particle", "wall", "overlap", "normal", "point", "motion", "material"])
@@ -71,89 +74,93 @@ def evaluate(geometry, motion, params, state, row, dt):  # placeholder, bound by
     raise NotImplementedError
 
 
-def _one_contact(k, c, b, table, ctx, state):
-    """Pair contact k: (force on j (N), torque on i, torque on j (N m), normal force (N),
-    1 if the held radius was refreshed). Updates the contact's state row."""
-    i = c.rows_i[k]
-    j = c.rows_j[k]
-    nx, ny, nz = c.normal[k, 0], c.normal[k, 1], c.normal[k, 2]
-    x, v, omega = b.x, b.v, b.omega
-    aix, aiy, aiz = c.point[k, 0] - x[i, 0], c.point[k, 1] - x[i, 1], c.point[k, 2] - x[i, 2]
-    ajx, ajy, ajz = c.point[k, 0] - x[j, 0], c.point[k, 1] - x[j, 1], c.point[k, 2] - x[j, 2]
-    vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
-    vjx, vjy, vjz = _point_velocity(v, omega, j, ajx, ajy, ajz)
+def _one_contact(k, c, rec, b, table, ctx, state):
+    """Pair contact k (record rec[k]): force on j (N), the law's moment on j (N m), normal
+    force (N), and 1 if the held radius was refreshed. Updates the contact's state row."""
     row = c.pair[k]
+    i = c.pairs_i[row]
+    j = c.pairs_j[row]
+    nx, ny, nz = rec[k, RECORD_NORMAL], rec[k, RECORD_NORMAL + 1], rec[k, RECORD_NORMAL + 2]
+    px, py, pz = rec[k, RECORD_POINT], rec[k, RECORD_POINT + 1], rec[k, RECORD_POINT + 2]
+    x, v, omega = b.x, b.v, b.omega
+    vix, viy, viz = _point_velocity(v, omega, i, px - x[i, 0], py - x[i, 1], pz - x[i, 2])
+    vjx, vjy, vjz = _point_velocity(v, omega, j, px - x[j, 0], py - x[j, 1], pz - x[j, 2])
     r_eff, refresh = state[row, STATE_RADIUS], 0
     if radius_due(state, row, ctx.step, ctx.keys):
         ri = row_radius(b.q, i, _shape(b, i), nx, ny, nz, b.r_volume, ctx.radius_mode)
         rj = row_radius(b.q, j, _shape(b, j), -nx, -ny, -nz, b.r_volume, ctx.radius_mode)
         r_eff, refresh = held_radius(state, row, ri * rj / (ri + rj))
     mi, mj = b.mass[i], b.mass[j]
-    geometry = Geometry(c.overlap[k], nx, ny, nz, r_eff, mi * mj / (mi + mj))
+    geometry = Geometry(rec[k, RECORD_OVERLAP], nx, ny, nz, r_eff, mi * mj / (mi + mj))
     motion = Motion(vjx - vix, vjy - viy, vjz - viz, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
                     omega[i, 2] - omega[j, 2])  # fmt: skip
     params = pair_params(table, b.material[i], b.material[j])
     fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
-    return (fx, fy, fz, -(aiy * fz - aiz * fy) - mx, -(aiz * fx - aix * fz) - my, -(aix * fy - aiy * fx) - mz,
-            ajy * fz - ajz * fy + mx, ajz * fx - ajx * fz + my, ajx * fy - ajy * fx + mz, fn, refresh)  # fmt: skip
+    return fx, fy, fz, mx, my, mz, fn, refresh
 
 
-def _pair_forces(contacts, bodies, table, ctx, state, buf, force_out, refreshed):
+def _pair_forces(contacts, records, loads, bodies, table, ctx, state, refreshed):
     """Contact force of each particle-particle contact k (in parallel: each writes only its
-    own rows): buf[pair[k]] = (F on j (N), torque on i, torque on j (N m)); force_out[k] =
-    normal force (N); refreshed[k] = 1 where the held radius was refreshed; state rows
-    (laws.STATE_*) by pair. Then gather_forces adds them to the particles."""
-    for k in prange(contacts.rows_i.shape[0]):
-        r = one_contact(k, contacts, bodies, table, ctx, state)
-        row = contacts.pair[k]
-        buf[row, 0] = r[0]
-        buf[row, 1] = r[1]
-        buf[row, 2] = r[2]
-        buf[row, 3] = r[3]
-        buf[row, 4] = r[4]
-        buf[row, 5] = r[5]
-        buf[row, 6] = r[6]
-        buf[row, 7] = r[7]
-        buf[row, 8] = r[8]
-        force_out[k] = r[9]
-        refreshed[k] = r[10]
+    own slot): loads[k] = (F on j (N), the law's moment M on j (N m)); records[k,
+    RECORD_FORCE] = the normal force (N); refreshed[k] = 1 where the held radius was
+    refreshed; state rows (laws.STATE_*) by pair. Then gather_forces adds them to the
+    particles (torques from the contact point: on j (p - x_j) x F + M, on i the opposite
+    of (p - x_i) x F + M)."""
+    for k in prange(contacts.pair.shape[0]):
+        fx, fy, fz, mx, my, mz, fn, refresh = one_contact(k, contacts, records, bodies, table, ctx, state)
+        loads[k, LOAD_FORCE] = fx
+        loads[k, LOAD_FORCE + 1] = fy
+        loads[k, LOAD_FORCE + 2] = fz
+        loads[k, LOAD_MOMENT] = mx
+        loads[k, LOAD_MOMENT + 1] = my
+        loads[k, LOAD_MOMENT + 2] = mz
+        records[k, RECORD_FORCE] = fn
+        refreshed[k] = refresh
 
 
-def one_contact(k, c, b, table, ctx, state):  # placeholder, bound by pair_forces
+def one_contact(k, c, rec, b, table, ctx, state):  # placeholder, bound by pair_forces
     raise NotImplementedError
 
 
 @cache
 def pair_forces(law) -> Kernel:
     """The pair loop of ``law`` (a laws.ContactLaw); call ``pair_forces(law)(n, contacts,
-    bodies, table, ctx, state, buf, force_out, refreshed)``."""
+    records, loads, bodies, table, ctx, state, refreshed)``."""
     tag = _kernel_tag(law)
     one = specialise(_one_contact, tag, inline="always", evaluate=law.evaluate)
     return Kernel(_pair_forces, tag, one_contact=one)
 
 
-def _gather_forces(n_rows, offsets, entries, touching, buf, f, torque):
-    """Add each row's contact forces and torques (buf, per listed pair, see _pair_forces)
-    in ascending pair order: a row is pair k's i (entry 2k: -F) or j (2k + 1: +F)."""
+def _gather_forces(n_rows, offsets, entries, slot_of, records, loads, x, f, torque):
+    """Add each row's contact forces and torques in ascending pair order (so the sums do not
+    depend on the thread count): a row is pair k's i (entry 2k: -F) or j (2k + 1: +F), pair
+    k's contact is slot slot_of[k] (-1: none) of the contact table (records, loads)."""
     for r in prange(n_rows):
         for e in range(offsets[r], offsets[r + 1]):
-            k = entries[e] >> 1
-            if not touching[k]:
+            s = slot_of[entries[e] >> 1]
+            if s < 0:
                 continue
+            fx, fy, fz = loads[s, LOAD_FORCE], loads[s, LOAD_FORCE + 1], loads[s, LOAD_FORCE + 2]
+            ax = records[s, RECORD_POINT] - x[r, 0]
+            ay = records[s, RECORD_POINT + 1] - x[r, 1]
+            az = records[s, RECORD_POINT + 2] - x[r, 2]
+            tx = ay * fz - az * fy + loads[s, LOAD_MOMENT]
+            ty = az * fx - ax * fz + loads[s, LOAD_MOMENT + 1]
+            tz = ax * fy - ay * fx + loads[s, LOAD_MOMENT + 2]
             if entries[e] & 1:
-                f[r, 0] += buf[k, 0]
-                f[r, 1] += buf[k, 1]
-                f[r, 2] += buf[k, 2]
-                torque[r, 0] += buf[k, 6]
-                torque[r, 1] += buf[k, 7]
-                torque[r, 2] += buf[k, 8]
+                f[r, 0] += fx
+                f[r, 1] += fy
+                f[r, 2] += fz
+                torque[r, 0] += tx
+                torque[r, 1] += ty
+                torque[r, 2] += tz
             else:
-                f[r, 0] -= buf[k, 0]
-                f[r, 1] -= buf[k, 1]
-                f[r, 2] -= buf[k, 2]
-                torque[r, 0] += buf[k, 3]
-                torque[r, 1] += buf[k, 4]
-                torque[r, 2] += buf[k, 5]
+                f[r, 0] -= fx
+                f[r, 1] -= fy
+                f[r, 2] -= fz
+                torque[r, 0] -= tx
+                torque[r, 1] -= ty
+                torque[r, 2] -= tz
 
 
 gather_forces = kernel(_gather_forces)

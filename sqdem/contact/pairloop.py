@@ -7,6 +7,7 @@ import numpy as np
 from numba import njit, prange
 
 from .._jit import kernel
+from ..neighbor import PAIR_INDEX
 from .narrow import (
     APART,
     PATH_BOUNDING_SPHERE,
@@ -24,6 +25,7 @@ from .narrow import (
     sphere_contact,
     superquadric_pair,
 )
+from .slots import DETECT_CHUNKS, GEOMETRY_WIDTH, ContactSlots
 from .support import is_sphere
 
 # --- the per-step pair loop ---------------------------------------------------------------
@@ -32,9 +34,6 @@ FLAG_FALLBACK = 1
 FLAG_REJECTED_SPHERE = 2
 FLAG_REJECTED_OBB = 4
 FLAG_UNCONVERGED = 8  # even the fallback hit its evaluation cap (never seen in tests)
-#: detect_pairs works in this many chunks of the pair list (one scratch array and one row
-#: of counts each; a fixed number, so the result does not depend on the thread count)
-DETECT_CHUNKS = 16
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -51,28 +50,38 @@ def stagger(keys, k):
 COUNT_NAMES = ("contacts", "newton_iterations", "rejected_bounding_sphere", "rejected_obb", "fallbacks", "unconverged",
                "contacts_made", "contacts_broken", "followed", "kept_apart", "full_solves")  # fmt: skip
 N_COUNTS = len(COUNT_NAMES)
+_NO_KEYS = np.empty(0, dtype=np.int64)
+_NO_ITERATIONS = np.empty(0, dtype=np.int32)
+_NO_FLAGS = np.empty(0, dtype=np.int8)
 
 
-def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, out, touching, iterations,
-                  flags, counts, step, keys):  # fmt: skip
-    """Narrow phase over a pair list (rows into the store). Per pair k: touching[k],
-    out[k, :7] (overlap, normal, point, as superquadric_pair's first 7; written only
-    where touching), Newton iterations[k] and FLAG_* bits flags[k] (skipped when these
-    two arrays are empty, as in the step loop); history[k, :3] is the warm start of kind
+def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, iterations, flags, counts,
+                  step, keys, records, slot_pair, slot_base, fill, resume, slot_of):  # fmt: skip
+    """Narrow phase over a pair list (rows into the store), chunk by chunk (contact.slots):
+    each touching pair k gets a slot of the table (records, slot_pair, slot_base, fill,
+    resume, slot_of: slots.SlotArrays' fields, as arrays: written through a record's
+    fields, Numba 0.68's threaded variant dropped the writes) holding its record (overlap,
+    normal, point) and its index, and slot_of[k] its place in its chunk's run (-1: apart).
+    A chunk starts at resume[c] and stops when its run is full (resume[c]: the next pair)
+    or at its end. Newton iterations[k] and FLAG_* bits flags[k] are kept
+    where these two arrays are not empty; history[k, :3] is the warm start of kind
     valid[k] (WARM_*), overwritten by this step's normal or separating direction (and
-    valid[k] by its kind), and
-    history[k, 3:] the contact's state, zeroed when the pair is apart. ``step`` staggers
-    the full verification of persisting contacts (VERIFY_INTERVAL), with each pair's phase
-    from its ids ``keys[k]`` (contact.history.pair_keys; the pair's index where empty).
-    counts (DETECT_CHUNKS, N_COUNTS) int64 receives the statistics of each chunk."""
+    valid[k] by its kind), and history[k, 3:] the contact's state, zeroed when the pair is
+    apart. ``step`` staggers the full verification of persisting contacts
+    (VERIFY_INTERVAL), with each pair's phase from its ids ``keys[k]``
+    (contact.history.pair_keys; the pair's index where empty). counts (DETECT_CHUNKS,
+    N_COUNTS) int64 accumulates the statistics of each chunk."""
     n = pairs_i.shape[0]
     per_pair = iterations.shape[0] >= n and flags.shape[0] >= n
     for c in prange(DETECT_CHUNKS):
         scratch = np.empty((15, 4))
         record = np.empty(13)
-        for col in range(N_COUNTS):
-            counts[c, col] = 0
-        for k in range(c * n // DETECT_CHUNKS, (c + 1) * n // DETECT_CHUNKS):
+        end = (c + 1) * n // DETECT_CHUNKS
+        base, capacity, filled, stop = slot_base[c], slot_base[c + 1] - slot_base[c], fill[c], end
+        for k in range(resume[c], end):
+            if filled == capacity:  # the run is full: resume here in a larger one
+                stop = k
+                break
             i = pairs_i[k]
             j = pairs_j[k]
             si = (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
@@ -104,7 +113,6 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     history[k, 1] = wy
                     history[k, 2] = wz
             rej_sphere, rej_obb = path == PATH_BOUNDING_SPHERE, path == PATH_BOXES
-            touching[k] = hit
             was_touching = valid[k] == WARM_NORMAL
             valid[k] = WARM_NORMAL if hit else (WARM_SEPARATING if status == SEPARATED else WARM_NONE)
             if per_pair:
@@ -113,9 +121,13 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
             if hit:
                 counts[c, 0] += 1
-                for col in range(7):
-                    out[k, col] = record[col]
+                for col in range(GEOMETRY_WIDTH):
+                    records[base + filled, col] = record[col]
+                slot_pair[base + filled] = k
+                slot_of[k] = filled
+                filled += 1
             else:
+                slot_of[k] = -1
                 for col in range(3, history.shape[1]):
                     history[k, col] = 0.0  # a pair that separates forgets its contact state
             counts[c, 1] += it
@@ -128,33 +140,28 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
             counts[c, 8] += path == PATH_FOLLOWED
             counts[c, 9] += path == PATH_KEPT_APART
             counts[c, 10] += path == PATH_SOLVED
+        fill[c] = filled
+        resume[c] = stop
 
 
 detect_pairs = kernel(_detect_pairs)
 
 
-@njit(cache=True, error_model="numpy")
-def compact_contacts(touching, pairs_i, pairs_j, ids, out):
-    """The touching entries of a pair loop's results, in one pass: (pair indices k, rows
-    i and j, ids i and j, records (m, 7) = overlap, normal, point from out[k, :7])."""
-    m = 0
-    for k in range(touching.shape[0]):
-        m += touching[k]
-    index = np.empty(m, dtype=np.int64)
-    rows_i = np.empty(m, dtype=np.int64)
-    rows_j = np.empty(m, dtype=np.int64)
-    ids_i = np.empty(m, dtype=ids.dtype)
-    ids_j = np.empty(m, dtype=ids.dtype)
-    records = np.empty((m, 7))
-    c = 0
-    for k in range(touching.shape[0]):
-        if touching[k]:
-            i, j = pairs_i[k], pairs_j[k]
-            index[c], rows_i[c], rows_j[c], ids_i[c], ids_j[c] = k, i, j, ids[i], ids[j]
-            for col in range(7):
-                records[c, col] = out[k, col]
-            c += 1
-    return index, rows_i, rows_j, ids_i, ids_j, records
+def detect(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, slots: ContactSlots, step: int = 0,
+           keys=_NO_KEYS, iterations=_NO_ITERATIONS, flags=_NO_FLAGS) -> np.ndarray:  # fmt: skip
+    """The narrow phase over a pair list into the contact table ``slots`` (compacted:
+    slots [0, slots.m) hold the contacts in pair order); the arguments as detect_pairs'.
+    Returns the statistics (N_COUNTS,) int64 (COUNT_NAMES)."""
+    n = len(pairs_i)
+    counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
+    slots.start(n)
+    while True:  # a chunk whose run of slots filled resumes in a larger one
+        detect_pairs(n, pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, iterations, flags,
+                     counts, step, keys, *slots.arrays())  # fmt: skip
+        if not slots.grow_full():
+            break
+    slots.compact()
+    return counts.sum(axis=0)
 
 
 def overlapping(rows_i, rows_j, x, q, semi_axes, blockiness, radius) -> np.ndarray:
@@ -162,12 +169,9 @@ def overlapping(rows_i, rows_j, x, q, semi_axes, blockiness, radius) -> np.ndarr
     without statistics or state): the test insertion asks. x (n, 3) m, q (n, 4), semi_axes
     (n, 3) m, blockiness (n, 2), radius (n,) bounding radii (m)."""
     m = len(rows_i)
-    touching = np.empty(m, dtype=np.bool_)
     if m == 0:
-        return touching
-    no_per_pair = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int8)
-    detect_pairs(m, np.asarray(rows_i, dtype=np.int64), np.asarray(rows_j, dtype=np.int64), x, q, semi_axes,
-                 blockiness, radius, np.zeros((m, 3)), np.zeros(m, dtype=np.int8), np.empty((m, 7)), touching,
-                 *no_per_pair, np.empty((DETECT_CHUNKS, N_COUNTS), dtype=np.int64), 0,
-                 np.empty(0, dtype=np.int64))  # fmt: skip
-    return touching
+        return np.empty(0, dtype=np.bool_)
+    slots = ContactSlots()
+    detect(np.asarray(rows_i, dtype=PAIR_INDEX), np.asarray(rows_j, dtype=PAIR_INDEX), x, q, semi_axes, blockiness,
+           radius, np.zeros((m, 3)), np.zeros(m, dtype=np.int8), slots)  # fmt: skip
+    return slots.slot_of >= 0

@@ -10,7 +10,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..contact.pipeline import no_contacts
 from ..materials import MaterialTable
 from ..neighbor import NeighborList
 from ..particles import ParticleStore
@@ -109,7 +108,7 @@ def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     for job, (inserted, last_step) in zip(sim.pours, pours, strict=True):
         job.pour.inserted, job.last_step = int(inserted), int(last_step)
     sim._update_volume_radii()
-    sim.pipeline.contacts = no_contacts()
+    sim.pipeline.forget()
 
 
 def owned_part(sim, part: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
