@@ -315,11 +315,20 @@ class Superquadric:
 
     @cached_property
     def _second_moments(self) -> np.ndarray:
-        """(int x^2 dV, int y^2 dV, int z^2 dV) over the whole body, m^5."""
+        """(int x^2 dV, int y^2 dV, int z^2 dV) over the whole body, m^5. Axes the body's
+        symmetry makes equivalent get the same value, bit for bit (x and y where a = b; any
+        two of equal semi-axes where e1 = e2): the three Gamma-function forms round
+        differently, and a sphere or a cube whose moments differ in the last bit would miss
+        the integrator's exact rotation of isotropic bodies (integrate.advance_orientation)."""
         args = (*self.semi_axes, *self.blockiness)
-        return 8.0 * np.array(
-            [_octant_moment(*args, 2, 0, 0), _octant_moment(*args, 0, 2, 0), _octant_moment(*args, 0, 0, 2)]
-        )
+        moments = [_octant_moment(*args, 2, 0, 0), _octant_moment(*args, 0, 2, 0), _octant_moment(*args, 0, 0, 2)]
+        a, b, c = self.semi_axes
+        e1, e2 = self.blockiness
+        if a == b:
+            moments[1] = moments[0]
+        if e1 == e2 and c in (a, b):
+            moments[2] = moments[0] if c == a else moments[1]
+        return 8.0 * np.array(moments)
 
     def inertia(self, density: float) -> np.ndarray:
         """Principal moments of inertia (Ixx, Iyy, Izz) in the body frame, kg m^2 (eq. 8).

@@ -30,7 +30,7 @@ import numpy as np
 from . import forces, integrate
 from .contact import laws
 from .contact.history import PairHistory
-from .contact.pipeline import ContactPipeline
+from .contact.pipeline import ContactPipeline, SphereForces
 from .contact.radius import RADIUS_MODES
 from .domain import Domain
 from .materials import Material, MaterialTable, time_step_guidance
@@ -586,6 +586,10 @@ class Simulation:
         if np.any(order != np.arange(len(order))):
             self.store.permute(order)
 
+    #: where every particle is a sphere, detect and compute the pair forces in one pass
+    #: (contact.loops.sphere_pairs; the same results, bit for bit, as the two passes)
+    FUSE_SPHERES = True
+
     def _compute_forces(self, spring_dt: float | None = None) -> None:
         clock, t = time.perf_counter, self.timing
         t0 = clock()
@@ -594,12 +598,15 @@ class Simulation:
         for ext in self._external:
             ext.apply(self.store, self.time)
         t1 = clock()
-        self.pipeline.detect(self.store, self.neighbor, self.step, self.stats)
-        t2 = clock()
         law, table = self._law_table()
-        self.pipeline.forces(self.store, self.neighbor, self.walls, law, table, self._r_volume,
-                             RADIUS_MODES[self.contact_radius], self._spring_dt, self.step, self.time,
-                             self._largest_reach(), self.stats)  # fmt: skip
+        radius_mode = RADIUS_MODES[self.contact_radius]
+        spheres = None  # every particle a sphere: detection and pair forces in one pass (timed as detection)
+        if self.FUSE_SPHERES and self.shapes and all(shape.is_sphere for shape in self.shapes):
+            spheres = SphereForces(law, table, self._r_volume, radius_mode, self._spring_dt)
+        self.pipeline.detect(self.store, self.neighbor, self.step, self.stats, spheres)
+        t2 = clock()
+        self.pipeline.forces(self.store, self.neighbor, self.walls, law, table, self._r_volume, radius_mode,
+                             self._spring_dt, self.step, self.time, self._largest_reach(), self.stats)  # fmt: skip
         t3 = clock()
         self.comm.reverse(self.store)
         t["communication"] += clock() - t3

@@ -67,10 +67,30 @@ def test_the_table_is_sized_to_the_contacts_not_to_the_pairs():
     positions = np.column_stack([x, y, z]) + 3 * MM
     sim = Simulation(box=((0.0, 0.0, 0.0), (0.05, 0.03, 0.03)), dt=1e-6)
     sim.add_particles(Superquadric.sphere(radius), MATERIAL, positions)
-    sim.run(0)
+    sim.run(0)  # (the first detection's table is sized by slots.FIRST_GUESS; the next by the contacts)
+    sim.run(1)
     expected = len(cKDTree(positions).query_pairs(2 * radius))
     table, pairs = sim.pipeline.slots, len(sim.neighbor.pairs_i)
     assert table.m == expected == 19 and pairs > 5000
     asked = slots_module.SLOT_GROWTH * expected + slots_module.DETECT_CHUNKS * (slots_module.SLOT_SLACK + 1)
     assert len(table.records) <= slots_module.SLOT_SHRINK * asked < 0.2 * pairs
     assert len(table.slot_of) == pairs
+
+
+def test_the_one_pass_sphere_loop_gives_the_two_passes_results():
+    """Every particle a sphere: detection and forces in one pass (Simulation.FUSE_SPHERES)
+    end bit-identical to the narrow phase and the force loop run one after the other, with
+    the same statistics (contacts, made, broken, rejected by the bounding spheres)."""
+    runs = []
+    for fuse in (True, False):
+        sim = _falling_bed(Superquadric.sphere(1.0 * MM), n=300, height=25 * MM)
+        sim.FUSE_SPHERES = fuse
+        runs.append((_trajectory(sim, 2000, 250), sim.stats))
+    (fused, stats_fused), (two_pass, stats_two) = runs
+    assert stats_fused["contacts"] > 5000  # above the threaded kernels' threshold most steps
+    for name in ("contacts", "contacts_made", "contacts_broken", "rejected_bounding_sphere", "pairs_listed",
+                 "radius_refreshes", "wall_contacts"):  # fmt: skip
+        assert stats_fused[name] == stats_two[name], name
+    for got, want in zip(fused, two_pass, strict=True):
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)

@@ -19,14 +19,26 @@ import sys
 from collections import namedtuple
 from functools import cache
 
+import numpy as np
 from numba import njit, prange
 
 from .._jit import Kernel, kernel, specialise
 from . import radius
 from .laws import STATE_RADIUS, Geometry, Motion, pair_params
 from .laws.compose import source_digest
+from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
+from .pairloop import COUNT_NAMES
 from .radius import held_radius, radius_due, row_radius, wall_radius
-from .slots import LOAD_FORCE, LOAD_MOMENT, RECORD_FORCE, RECORD_NORMAL, RECORD_OVERLAP, RECORD_POINT
+from .slots import (
+    DETECT_CHUNKS,
+    GEOMETRY_WIDTH,
+    LOAD_FORCE,
+    LOAD_MOMENT,
+    RECORD_FORCE,
+    RECORD_NORMAL,
+    RECORD_OVERLAP,
+    RECORD_POINT,
+)
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
 #: velocity u (m/s), the angular velocity w (rad/s), the point c it turns about (m), its curvature
@@ -126,9 +138,83 @@ def one_contact(k, c, rec, b, table, ctx, state):  # placeholder, bound by pair_
 def pair_forces(law) -> Kernel:
     """The pair loop of ``law`` (a laws.ContactLaw); call ``pair_forces(law)(n, contacts,
     records, loads, bodies, table, ctx, state, refreshed)``."""
-    tag = _kernel_tag(law)
-    one = specialise(_one_contact, tag, inline="always", evaluate=law.evaluate)
-    return Kernel(_pair_forces, tag, one_contact=one)
+    return Kernel(_pair_forces, _kernel_tag(law), one_contact=_one_contact_of(law))
+
+
+@cache
+def _one_contact_of(law):
+    """_one_contact with ``law.evaluate`` bound in (one compiled copy per law, shared by the
+    pair loop and the sphere loop)."""
+    return specialise(_one_contact, _kernel_tag(law), inline="always", evaluate=law.evaluate)
+
+
+_COUNT_CONTACTS, _COUNT_REJECTED = COUNT_NAMES.index("contacts"), COUNT_NAMES.index("rejected_bounding_sphere")
+_COUNT_MADE, _COUNT_BROKEN = COUNT_NAMES.index("contacts_made"), COUNT_NAMES.index("contacts_broken")
+
+
+def _sphere_pairs(pairs_i, pairs_j, bodies, table, ctx, state, valid, counts, refreshes, records, slot_pair, slot_base,
+                  fill, resume, slot_of, loads):  # fmt: skip
+    """Detection and contact force of sphere pairs in one pass over the pair list (every
+    particle a sphere: semi_axes[:, 0] is the radius). The pairs are worked through as in
+    contact.pairloop.detect_pairs (its chunks, its runs of slots of the contact table,
+    resumed when full; its statistics counts and kinds of warm start valid[k]: WARM_NORMAL
+    while touching), and each contact's force as in _pair_forces, straight after its
+    detection, with the same arithmetic (so results are bit-identical to the two passes).
+    state: the law's state rows by pair (zeroed when apart); refreshes[c]: the held radii
+    refreshed in chunk c. No warm-start directions are kept (spheres need none)."""
+    n = pairs_i.shape[0]
+    x, semi = bodies.x, bodies.semi_axes
+    contacts = PairContacts(pairs_i, pairs_j, slot_pair)
+    for c in prange(DETECT_CHUNKS):
+        record = np.empty(13)
+        end = (c + 1) * n // DETECT_CHUNKS
+        base, capacity, filled, stop = slot_base[c], slot_base[c + 1] - slot_base[c], fill[c], end
+        refreshed = 0
+        for k in range(resume[c], end):
+            if filled == capacity:  # the run is full: resume here in a larger one
+                stop = k
+                break
+            i = pairs_i[k]
+            j = pairs_j[k]
+            hit, rejected = sphere_contact((x[i, 0], x[i, 1], x[i, 2]), (x[j, 0], x[j, 1], x[j, 2]), semi[i, 0],
+                                           semi[j, 0], record)  # fmt: skip
+            was_touching = valid[k] == WARM_NORMAL
+            if hit:
+                slot = base + filled
+                for col in range(GEOMETRY_WIDTH):
+                    records[slot, col] = record[col]
+                slot_pair[slot] = k
+                slot_of[k] = filled
+                filled += 1
+                fx, fy, fz, mx, my, mz, fn, refresh = one_contact(slot, contacts, records, bodies, table, ctx, state)
+                loads[slot, LOAD_FORCE] = fx
+                loads[slot, LOAD_FORCE + 1] = fy
+                loads[slot, LOAD_FORCE + 2] = fz
+                loads[slot, LOAD_MOMENT] = mx
+                loads[slot, LOAD_MOMENT + 1] = my
+                loads[slot, LOAD_MOMENT + 2] = mz
+                records[slot, RECORD_FORCE] = fn
+                refreshed += refresh
+                valid[k] = WARM_NORMAL
+                counts[c, _COUNT_CONTACTS] += 1
+                counts[c, _COUNT_MADE] += not was_touching
+            else:
+                slot_of[k] = -1
+                for col in range(state.shape[1]):
+                    state[k, col] = 0.0  # a pair that separates forgets its contact state
+                valid[k] = WARM_NONE
+                counts[c, _COUNT_REJECTED] += rejected
+                counts[c, _COUNT_BROKEN] += was_touching
+        fill[c] = filled
+        resume[c] = stop
+        refreshes[c] += refreshed
+
+
+@cache
+def sphere_pairs(law) -> Kernel:
+    """The one-pass sphere loop of ``law``; call ``sphere_pairs(law)(n, pairs_i, pairs_j,
+    bodies, table, ctx, state, valid, counts, refreshes, *slots.arrays(), slots.loads)``."""
+    return Kernel(_sphere_pairs, _kernel_tag(law), one_contact=_one_contact_of(law))
 
 
 def _gather_forces(n_rows, offsets, entries, slot_of, records, loads, x, f, torque):

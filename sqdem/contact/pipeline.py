@@ -9,13 +9,14 @@ per-contact arrays)."""
 from __future__ import annotations
 
 import logging
+from collections import namedtuple
 
 import numpy as np
 
 from .history import PairHistory
-from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces
-from .pairloop import COUNT_NAMES, detect
-from .slots import RECORD_FORCE, RECORD_NORMAL, RECORD_OVERLAP, RECORD_POINT, ContactSlots
+from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces, sphere_pairs
+from .pairloop import COUNT_NAMES, N_COUNTS, detect
+from .slots import DETECT_CHUNKS, RECORD_FORCE, RECORD_NORMAL, RECORD_OVERLAP, RECORD_POINT, ContactSlots
 
 log = logging.getLogger("sqdem")
 
@@ -30,12 +31,24 @@ def no_contacts() -> dict[str, np.ndarray]:
             for name in CONTACT_FIELDS}  # fmt: skip
 
 
+#: what the one-pass sphere loop needs of the contact law (see ContactPipeline.detect): the
+#: law and its material table, the volume-equivalent radii (m), the radius mode, the
+#: springs' time step (s)
+SphereForces = namedtuple("SphereForces", ["law", "table", "r_volume", "radius_mode", "spring_dt"])
+
+
+def _bodies(s, r_volume) -> Bodies:
+    return Bodies(s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
+                  s.full("mass"), r_volume, s.full("material"))  # fmt: skip
+
+
 class ContactPipeline:
     """Detection and contact forces of one step (see the module docstring)."""
 
     def __init__(self) -> None:
         self.history = PairHistory.for_pairs()
         self.slots = ContactSlots()
+        self._pair_forces_done = False  # this step's pair forces came with the detection (spheres)
         # the pair list and row ids the contact table refers to (kept from the detection)
         self._pairs = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
@@ -64,17 +77,24 @@ class ContactPipeline:
         h = self.history
         return h.keys.nbytes + h.data.nbytes + h.valid.nbytes + h.sign.nbytes + self.slots.nbytes()
 
-    def detect(self, store, neighbor, step: int, stats: dict[str, int]) -> None:
-        """Mid and narrow phase over the pair list; adds to ``stats``; keeps the warm starts."""
+    def detect(self, store, neighbor, step: int, stats: dict[str, int], spheres=None) -> None:
+        """Mid and narrow phase over the pair list; adds to ``stats``; keeps the warm starts.
+        With ``spheres`` (a SphereForces: every particle is a sphere), the pair forces are
+        computed in the same pass (loops.sphere_pairs), and forces() adds the gather and
+        the walls only."""
         s, h = store, self.history
         self._pairs = (neighbor.pairs_i, neighbor.pairs_j, s.array("id", ghosts=True))
+        self._pair_forces_done = spheres is not None
         n_pairs = len(neighbor.pairs_i)
         if n_pairs == 0:
             self.slots.start(0)
             return
-        counts = detect(neighbor.pairs_i, neighbor.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"),
-                        s.full("blockiness"), s.full("bounding_radius"), h.data, h.valid, self.slots, step,
-                        h.keys)  # fmt: skip
+        if spheres is None:
+            counts = detect(neighbor.pairs_i, neighbor.pairs_j, s.full("x"), s.full("q"), s.full("semi_axes"),
+                            s.full("blockiness"), s.full("bounding_radius"), h.data, h.valid, self.slots, step,
+                            h.keys)  # fmt: skip
+        else:
+            counts = self._spheres(store, neighbor, spheres, step, stats)
         counted = dict(zip(COUNT_NAMES, (int(v) for v in counts), strict=True))
         for name, value in counted.items():
             stats[name] += value
@@ -87,6 +107,26 @@ class ContactPipeline:
             log.info("step %d: %d contact(s) needed the fallback search (%d so far)", step, fallbacks,
                      stats["fallbacks"])  # fmt: skip
 
+    def _spheres(self, store, neighbor, spheres, step: int, stats: dict[str, int]) -> np.ndarray:
+        """The one-pass sphere loop into the contact table (its runs resumed as in
+        pairloop.detect); returns the statistics (N_COUNTS,)."""
+        s, h, slots = store, self.history, self.slots
+        n = len(neighbor.pairs_i)
+        bodies = _bodies(s, spheres.r_volume)
+        ctx = StepContext(spheres.spring_dt, step, h.keys, spheres.radius_mode)
+        counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
+        refreshes = np.zeros(DETECT_CHUNKS, dtype=np.int64)
+        loop = sphere_pairs(spheres.law)
+        slots.start(n)
+        while True:
+            loop(n, neighbor.pairs_i, neighbor.pairs_j, bodies, spheres.table, ctx, h.data[:, PairHistory.STATE:],
+                 h.valid, counts, refreshes, *slots.arrays(), slots.loads)  # fmt: skip
+            if not slots.grow_full():
+                break
+        slots.compact()
+        stats["radius_refreshes"] += int(refreshes.sum())
+        return counts.sum(axis=0)
+
     def forces(self, store, neighbor, walls, law, table, r_volume: np.ndarray, radius_mode: int, spring_dt: float,
                step: int, time: float, reach: float, stats: dict[str, int]) -> None:  # fmt: skip
         """Forces and torques of this step's pair and wall contacts by ``law`` (its material
@@ -96,9 +136,8 @@ class ContactPipeline:
         m = slots.m
         if not m and not walls:
             return
-        bodies = Bodies(s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"),
-                        s.full("blockiness"), s.full("mass"), r_volume, s.full("material"))  # fmt: skip
-        if m:
+        bodies = _bodies(s, r_volume)
+        if m and not self._pair_forces_done:
             refreshed = np.empty(m, dtype=np.int8)
             contacts = PairContacts(neighbor.pairs_i, neighbor.pairs_j, slots.pair[:m])
             ctx = StepContext(spring_dt, step, self.history.keys, radius_mode)
@@ -106,9 +145,10 @@ class ContactPipeline:
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
             pair_forces(law)(m, contacts, slots.records[:m], slots.loads[:m], bodies, table, ctx,
                              self.history.data[:, PairHistory.STATE:], refreshed)  # fmt: skip
+            stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
+        if m:
             gather_forces(s.n_total, s.n_total, neighbor.offsets, neighbor.entries, slots.slot_of, slots.records,
                           slots.loads, s.full("x"), s.full("f"), s.full("torque"))  # fmt: skip
-            stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
         if walls:
             contacts, refreshes = walls.apply(s, time, bodies, law, table, spring_dt, step, radius_mode, reach)
             stats["wall_contacts"] += contacts

@@ -64,7 +64,7 @@ def chunk_bounds(n_pairs: int) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def _compact(records, pair, base, fill, slot_of, bounds):
+def _compact(records, pair, loads, base, fill, slot_of, bounds):
     """Close the gaps between the chunks' runs (in ascending order: a run only moves down)
     and make slot_of absolute; returns the number of contacts."""
     start = 0
@@ -72,8 +72,10 @@ def _compact(records, pair, base, fill, slot_of, bounds):
         b = base[c]
         if b != start:
             for t in range(fill[c]):
-                for col in range(GEOMETRY_WIDTH):
+                for col in range(RECORD_WIDTH):
                     records[start + t, col] = records[b + t, col]
+                for col in range(LOAD_WIDTH):
+                    loads[start + t, col] = loads[b + t, col]
                 pair[start + t] = pair[b + t]
         if start != 0:
             for k in range(bounds[c], bounds[c + 1]):
@@ -124,7 +126,7 @@ class ContactSlots:
         np.cumsum(capacity, out=base[1:])
         total = int(base[-1])
         if total > len(self.records) or total * SLOT_SHRINK < len(self.records) or keep:
-            old_records, old_pair, old_base = self.records, self.pair, self.base
+            old_records, old_loads, old_pair, old_base = self.records, self.loads, self.pair, self.base
             self.records = np.empty((total, RECORD_WIDTH))
             self.loads = np.empty((total, LOAD_WIDTH))
             self.pair = np.empty(total, dtype=PAIR_INDEX)
@@ -132,6 +134,7 @@ class ContactSlots:
                 for c in range(DETECT_CHUNKS):
                     f, a, b = int(self.fill[c]), int(old_base[c]), int(base[c])
                     self.records[b : b + f] = old_records[a : a + f]
+                    self.loads[b : b + f] = old_loads[a : a + f]
                     self.pair[b : b + f] = old_pair[a : a + f]
         self.base = base
 
@@ -153,8 +156,9 @@ class ContactSlots:
         return True
 
     def compact(self) -> int:
-        """Slots [0, m) hold the contacts in pair order; slot_of their slots. Returns m."""
-        self.m = int(_compact(self.records, self.pair, self.base, self.fill, self.slot_of, self.bounds))
+        """Slots [0, m) hold the contacts in pair order (records and, where the sphere loop
+        wrote them already, loads); slot_of their slots. Returns m."""
+        self.m = int(_compact(self.records, self.pair, self.loads, self.base, self.fill, self.slot_of, self.bounds))
         return self.m
 
     def forget(self) -> None:
