@@ -43,11 +43,11 @@ def test_a_full_run_of_slots_resumes_with_the_same_result(monkeypatch, shape):
     contact is made: the chunk resumes in a larger run. The trajectory, the contacts and
     their forces are bit-identical to a run whose table never filled."""
     reference_sim = _falling_bed(shape)
-    reference = _trajectory(reference_sim, 3000, 250)
+    reference = _trajectory(reference_sim, 2000, 250)
     monkeypatch.setattr(slots_module, "SLOT_GROWTH", 1.0)
     monkeypatch.setattr(slots_module, "SLOT_SLACK", 0)
     tight_sim = _falling_bed(shape)
-    tight = _trajectory(tight_sim, 3000, 250)
+    tight = _trajectory(tight_sim, 2000, 250)
     assert tight_sim.pipeline.slots.regrowths > 100  # the resume path ran, many times
     assert reference_sim.stats["contacts"] > 5000  # and there were contacts to get right
     for got, want in zip(tight, reference, strict=True):

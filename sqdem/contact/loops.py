@@ -31,13 +31,14 @@ from .pairloop import COUNT_NAMES
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
-    GEOMETRY_WIDTH,
     LOAD_FORCE,
     LOAD_MOMENT,
     RECORD_FORCE,
     RECORD_NORMAL,
     RECORD_OVERLAP,
     RECORD_POINT,
+    chunk_run,
+    put,
 )
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
@@ -86,9 +87,10 @@ def evaluate(geometry, motion, params, state, row, dt):  # placeholder, bound by
     raise NotImplementedError
 
 
-def _one_contact(k, c, rec, b, table, ctx, state):
-    """Pair contact k (record rec[k]): force on j (N), the law's moment on j (N m), normal
-    force (N), and 1 if the held radius was refreshed. Updates the contact's state row."""
+def _one_contact(k, c, rec, loads, b, table, ctx, state):
+    """Pair contact k (record rec[k]): loads[k] = (force on j (N), the law's moment on j
+    (N m)), rec[k, RECORD_FORCE] = the normal force (N); updates the contact's state row;
+    returns 1 if the held radius was refreshed."""
     row = c.pair[k]
     i = c.pairs_i[row]
     j = c.pairs_j[row]
@@ -108,7 +110,14 @@ def _one_contact(k, c, rec, b, table, ctx, state):
                     omega[i, 2] - omega[j, 2])  # fmt: skip
     params = pair_params(table, b.material[i], b.material[j])
     fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
-    return fx, fy, fz, mx, my, mz, fn, refresh
+    loads[k, LOAD_FORCE] = fx
+    loads[k, LOAD_FORCE + 1] = fy
+    loads[k, LOAD_FORCE + 2] = fz
+    loads[k, LOAD_MOMENT] = mx
+    loads[k, LOAD_MOMENT + 1] = my
+    loads[k, LOAD_MOMENT + 2] = mz
+    rec[k, RECORD_FORCE] = fn
+    return refresh
 
 
 def _pair_forces(contacts, records, loads, bodies, table, ctx, state, refreshed):
@@ -119,18 +128,10 @@ def _pair_forces(contacts, records, loads, bodies, table, ctx, state, refreshed)
     particles (torques from the contact point: on j (p - x_j) x F + M, on i the opposite
     of (p - x_i) x F + M)."""
     for k in prange(contacts.pair.shape[0]):
-        fx, fy, fz, mx, my, mz, fn, refresh = one_contact(k, contacts, records, bodies, table, ctx, state)
-        loads[k, LOAD_FORCE] = fx
-        loads[k, LOAD_FORCE + 1] = fy
-        loads[k, LOAD_FORCE + 2] = fz
-        loads[k, LOAD_MOMENT] = mx
-        loads[k, LOAD_MOMENT + 1] = my
-        loads[k, LOAD_MOMENT + 2] = mz
-        records[k, RECORD_FORCE] = fn
-        refreshed[k] = refresh
+        refreshed[k] = one_contact(k, contacts, records, loads, bodies, table, ctx, state)
 
 
-def one_contact(k, c, rec, b, table, ctx, state):  # placeholder, bound by pair_forces
+def one_contact(k, c, rec, loads, b, table, ctx, state):  # placeholder, bound by pair_forces
     raise NotImplementedError
 
 
@@ -167,10 +168,9 @@ def _sphere_pairs(pairs_i, pairs_j, bodies, table, ctx, state, valid, counts, re
     contacts = PairContacts(pairs_i, pairs_j, slot_pair)
     for c in prange(DETECT_CHUNKS):
         record = np.empty(13)
-        end = (c + 1) * n // DETECT_CHUNKS
-        base, capacity, filled, stop = slot_base[c], slot_base[c + 1] - slot_base[c], fill[c], end
-        refreshed = 0
-        for k in range(resume[c], end):
+        first, end, base, capacity, filled = chunk_run(n, c, slot_base, fill, resume)
+        stop, refreshed = end, 0
+        for k in range(first, end):
             if filled == capacity:  # the run is full: resume here in a larger one
                 stop = k
                 break
@@ -180,21 +180,9 @@ def _sphere_pairs(pairs_i, pairs_j, bodies, table, ctx, state, valid, counts, re
                                            semi[j, 0], record)  # fmt: skip
             was_touching = valid[k] == WARM_NORMAL
             if hit:
-                slot = base + filled
-                for col in range(GEOMETRY_WIDTH):
-                    records[slot, col] = record[col]
-                slot_pair[slot] = k
-                slot_of[k] = filled
+                slot = put(records, slot_pair, slot_of, base, filled, k, record)
                 filled += 1
-                fx, fy, fz, mx, my, mz, fn, refresh = one_contact(slot, contacts, records, bodies, table, ctx, state)
-                loads[slot, LOAD_FORCE] = fx
-                loads[slot, LOAD_FORCE + 1] = fy
-                loads[slot, LOAD_FORCE + 2] = fz
-                loads[slot, LOAD_MOMENT] = mx
-                loads[slot, LOAD_MOMENT + 1] = my
-                loads[slot, LOAD_MOMENT + 2] = mz
-                records[slot, RECORD_FORCE] = fn
-                refreshed += refresh
+                refreshed += one_contact(slot, contacts, records, loads, bodies, table, ctx, state)
                 valid[k] = WARM_NORMAL
                 counts[c, _COUNT_CONTACTS] += 1
                 counts[c, _COUNT_MADE] += not was_touching

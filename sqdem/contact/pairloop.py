@@ -25,7 +25,7 @@ from .narrow import (
     sphere_contact,
     superquadric_pair,
 )
-from .slots import DETECT_CHUNKS, GEOMETRY_WIDTH, ContactSlots
+from .slots import DETECT_CHUNKS, ContactSlots, chunk_run, put
 from .support import is_sphere
 
 # --- the per-step pair loop ---------------------------------------------------------------
@@ -76,9 +76,9 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
     for c in prange(DETECT_CHUNKS):
         scratch = np.empty((15, 4))
         record = np.empty(13)
-        end = (c + 1) * n // DETECT_CHUNKS
-        base, capacity, filled, stop = slot_base[c], slot_base[c + 1] - slot_base[c], fill[c], end
-        for k in range(resume[c], end):
+        first, end, base, capacity, filled = chunk_run(n, c, slot_base, fill, resume)
+        stop = end
+        for k in range(first, end):
             if filled == capacity:  # the run is full: resume here in a larger one
                 stop = k
                 break
@@ -121,10 +121,7 @@ def _detect_pairs(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history
                     FLAG_REJECTED_OBB if rej_obb else 0) | (FLAG_UNCONVERGED if unconverged else 0)  # fmt: skip
             if hit:
                 counts[c, 0] += 1
-                for col in range(GEOMETRY_WIDTH):
-                    records[base + filled, col] = record[col]
-                slot_pair[base + filled] = k
-                slot_of[k] = filled
+                put(records, slot_pair, slot_of, base, filled, k, record)
                 filled += 1
             else:
                 slot_of[k] = -1

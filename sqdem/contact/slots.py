@@ -63,6 +63,25 @@ def chunk_bounds(n_pairs: int) -> np.ndarray:
     return np.arange(DETECT_CHUNKS + 1, dtype=np.int64) * n_pairs // DETECT_CHUNKS
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def chunk_run(n_pairs, c, slot_base, fill, resume):
+    """Chunk c's work in a detection pass: (its first pair to do, its end, its run's first
+    slot and capacity, the slots filled so far)."""
+    return resume[c], (c + 1) * n_pairs // DETECT_CHUNKS, slot_base[c], slot_base[c + 1] - slot_base[c], fill[c]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def put(records, slot_pair, slot_of, base, filled, k, record):
+    """Pair k's contact (record[:GEOMETRY_WIDTH]) into the next slot of its chunk's run
+    (base + filled; slot_of[k] = filled until compact); returns the slot."""
+    slot = base + filled
+    for col in range(GEOMETRY_WIDTH):
+        records[slot, col] = record[col]
+    slot_pair[slot] = k
+    slot_of[k] = filled
+    return slot
+
+
 @njit(cache=True, error_model="numpy")
 def _compact(records, pair, loads, base, fill, slot_of, bounds):
     """Close the gaps between the chunks' runs (in ascending order: a run only moves down)
