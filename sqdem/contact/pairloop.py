@@ -151,13 +151,8 @@ def detect(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid
     Returns the statistics (N_COUNTS,) int64 (COUNT_NAMES)."""
     n = len(pairs_i)
     counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
-    slots.start(n)
-    while True:  # a chunk whose run of slots filled resumes in a larger one
-        detect_pairs(n, pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history, valid, iterations, flags,
-                     counts, step, keys, *slots.arrays())  # fmt: skip
-        if not slots.grow_full():
-            break
-    slots.compact()
+    slots.fill_by(n, lambda table: detect_pairs(n, pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, history,
+                                                valid, iterations, flags, counts, step, keys, *table.arrays()))
     return counts.sum(axis=0)
 
 

@@ -108,22 +108,17 @@ class ContactPipeline:
                      stats["fallbacks"])  # fmt: skip
 
     def _spheres(self, store, neighbor, spheres, step: int, stats: dict[str, int]) -> np.ndarray:
-        """The one-pass sphere loop into the contact table (its runs resumed as in
-        pairloop.detect); returns the statistics (N_COUNTS,)."""
+        """The one-pass sphere loop into the contact table (slots.fill_by, as pairloop.detect);
+        returns the statistics (N_COUNTS,)."""
         s, h, slots = store, self.history, self.slots
         n = len(neighbor.pairs_i)
         bodies = _bodies(s, spheres.r_volume)
         ctx = StepContext(spheres.spring_dt, step, h.keys, spheres.radius_mode)
         counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
         refreshes = np.zeros(DETECT_CHUNKS, dtype=np.int64)
-        loop = sphere_pairs(spheres.law)
-        slots.start(n)
-        while True:
-            loop(n, neighbor.pairs_i, neighbor.pairs_j, bodies, spheres.table, ctx, h.data[:, PairHistory.STATE:],
-                 h.valid, counts, refreshes, *slots.arrays(), slots.loads)  # fmt: skip
-            if not slots.grow_full():
-                break
-        slots.compact()
+        loop, state = sphere_pairs(spheres.law), h.data[:, PairHistory.STATE :]
+        slots.fill_by(n, lambda table: loop(n, neighbor.pairs_i, neighbor.pairs_j, bodies, spheres.table, ctx, state,
+                                            h.valid, counts, refreshes, *table.arrays(), table.loads))
         stats["radius_refreshes"] += int(refreshes.sum())
         return counts.sum(axis=0)
 

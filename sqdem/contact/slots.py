@@ -157,6 +157,17 @@ class ContactSlots:
                     self.pair[b : b + f] = old_pair[a : a + f]
         self.base = base
 
+    def fill_by(self, n_pairs: int, detection_pass) -> int:
+        """Detect over n_pairs pairs into the table: ``detection_pass(self)`` runs a
+        chunked kernel over the table's arrays (it reads them from ``self`` at each call:
+        growing a run replaces them), again while a chunk stopped with its run full;
+        then compact. Returns the number of contacts."""
+        self.start(n_pairs)
+        detection_pass(self)
+        while self.grow_full():  # a chunk whose run of slots filled resumes in a larger one
+            detection_pass(self)
+        return self.compact()
+
     def arrays(self) -> SlotArrays:
         return SlotArrays(self.records, self.pair, self.base, self.fill, self.resume, self.slot_of)
 
@@ -183,7 +194,6 @@ class ContactSlots:
     def forget(self) -> None:
         """No contacts (the particles changed since the detection)."""
         self.m = 0
-        self.slot_of[:] = -1
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.records, self.loads, self.pair, self.slot_of))
