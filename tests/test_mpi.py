@@ -125,6 +125,7 @@ def _close(a, b, tol):
         np.testing.assert_allclose(a[name], b[name], rtol=0, atol=tol, err_msg=name)
 
 
+@pytest.mark.slow  # (a long validation: 10-20 s; CI runs it with the others)
 @pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
 def test_mpiexec_sqdem_run_resume_and_restart_on_other_counts(tmp_path):
     """`mpiexec -n 2 sqdem run`: the same particles as one process (pour, random packing,
