@@ -139,6 +139,10 @@ class Simulation:
         "liggghts" (LIGGGHTS' closed-form damping coefficient).
     normal_model : "hertz" (default) or "hooke" (linear spring, LIGGGHTS' hooke: the
         stiffness whose maximum overlap at ``hooke_velocity`` (m/s, > 0) equals Hertz's).
+    contact_model : "point" (default: every contact at its deepest point) or "patch"
+        (blocky particles' faces in contact, with each other and with plane walls, as a
+        pressure over the patch: its force at the patch's centre, from the energy of the
+        overlap; with Hertz's normal law only); see sqdem.contact.patch.
     processor_grid : (px, py, pz) subdomains of an MPI run (default: the grid of least
         subdomain surface for the number of processes); see sqdem.mpi.
     rebalance_threshold : in an MPI run, at a re-neighbouring where the most loaded rank
@@ -169,6 +173,7 @@ class Simulation:
         damping: str = "calibrated",
         normal_model: str = "hertz",
         hooke_velocity: float = 1.0,
+        contact_model: str = "point",
         processor_grid: Sequence[int] | None = None,
         rebalance_threshold: float = 1.2,
         comm=None,
@@ -233,6 +238,8 @@ class Simulation:
         if normal_model not in laws.NORMAL_LAWS:
             raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(laws.NORMAL_LAWS)}")
         self.normal_model = normal_model
+        laws.ContactLaw(normal_model, model=contact_model)  # validates the model and its normal law
+        self.contact_model = contact_model
         hooke_velocity = float(hooke_velocity)
         if not math.isfinite(hooke_velocity) or hooke_velocity <= 0.0:
             raise ValueError(f"hooke_velocity = {hooke_velocity!r} is out of range: it must be finite and > 0 (m/s)")
@@ -381,7 +388,8 @@ class Simulation:
         friction, rolling resistance where some pair has it, cohesion where some pair has it."""
         mt = self.material_table
         return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off",
-                               "sjkr" if mt.any_pair("cohesion_energy_density") else "off")  # fmt: skip
+                               "sjkr" if mt.any_pair("cohesion_energy_density") else "off",
+                               self.contact_model)  # fmt: skip
 
     def _law_table(self) -> tuple[laws.ContactLaw, np.ndarray]:
         """The contact law and its material table (laws.PairParams columns), derived again
@@ -645,6 +653,7 @@ class Simulation:
             "damping": self.damping,
             "normal_model": self.normal_model,
             "hooke_velocity": self.hooke_velocity,
+            "contact_model": self.contact_model,
         }
 
     # -- observables -----------------------------------------------------------------------------

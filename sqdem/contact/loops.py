@@ -15,6 +15,7 @@ one contact point, so every pair conserves linear and angular momentum to round-
 
 from __future__ import annotations
 
+import math
 import sys
 from collections import namedtuple
 from functools import cache
@@ -23,11 +24,12 @@ import numpy as np
 from numba import njit, prange
 
 from .._jit import Kernel, kernel, specialise
-from . import radius
-from .laws import STATE_RADIUS, Geometry, Motion, pair_params
+from . import patch, radius
+from .laws import STATE_RADIUS, STATE_SPRING, Geometry, Motion, hertz, pair_params
 from .laws.compose import source_digest
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
+from .patch import EMPTY_PATCH, NO_PATCH, PATCH, equivalent_contact, rocking_damping, tilt_inertia
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
@@ -43,19 +45,22 @@ from .slots import (
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
 #: velocity u (m/s), the angular velocity w (rad/s), the point c it turns about (m), its curvature
-#: (1/m: 0 flat, +1/R convex, -1/R concave) and the reference point of its torque (m)
+#: (1/m: 0 flat, +1/R convex, -1/R concave), the reference point of its torque (m) and 1.0 for
+#: a plane wall (the patch model's faces meet it as a plane), else 0.0
 MOTION_VELOCITY = 0
 MOTION_ANGULAR_VELOCITY = 3
 MOTION_CENTRE = 6
 MOTION_CURVATURE = 9
 MOTION_TORQUE_POINT = 10
-MOTION_WIDTH = 13
+MOTION_PLANE = 13
+MOTION_WIDTH = 14
 
 
 #: per-row particle arrays (locals then ghosts): centres (m), velocities (m/s), angular
 #: velocities (rad/s, world), orientations, semi-axes (m), blockiness, masses (kg),
-#: volume-equivalent radii (m), material indices
-Bodies = namedtuple("Bodies", ["x", "v", "omega", "q", "semi_axes", "blockiness", "mass", "r_volume", "material"])
+#: volume-equivalent radii (m), material indices, principal moments of inertia (kg m^2, body)
+Bodies = namedtuple("Bodies", ["x", "v", "omega", "q", "semi_axes", "blockiness", "mass", "r_volume", "material",
+                               "inertia"])  # fmt: skip
 #: this step's touching pairs: the pair list's rows (pairs_i, pairs_j) and, for the contact
 #: table's first m slots (contact.slots), each contact's pair index (its state row). (The
 #: table's records and loads, which the loop writes, are arguments of their own: written
@@ -90,26 +95,47 @@ def evaluate(geometry, motion, params, state, row, dt):  # placeholder, bound by
 def _one_contact(k, c, rec, loads, b, table, ctx, state):
     """Pair contact k (record rec[k]): loads[k] = (force on j (N), the law's moment on j
     (N m)), rec[k, RECORD_FORCE] = the normal force (N); updates the contact's state row;
-    returns 1 if the held radius was refreshed."""
+    returns 1 if the held radius was refreshed. A patch (the patch model's face contact,
+    contact.patch) replaces the record's point and normal by the patch's centre and normal."""
     row = c.pair[k]
     i = c.pairs_i[row]
     j = c.pairs_j[row]
     nx, ny, nz = rec[k, RECORD_NORMAL], rec[k, RECORD_NORMAL + 1], rec[k, RECORD_NORMAL + 2]
     px, py, pz = rec[k, RECORD_POINT], rec[k, RECORD_POINT + 1], rec[k, RECORD_POINT + 2]
     x, v, omega = b.x, b.v, b.omega
+    params = pair_params(table, b.material[i], b.material[j])
+    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = pair_patch(
+        b.x, b.q, b.semi_axes, b.blockiness, i, j, nx, ny, nz, px, py, pz, params.e_star)  # fmt: skip
+    refresh = 0
+    if patched == EMPTY_PATCH:  # faces touching, the patch's energy still zero: no force
+        for col in range(state.shape[1]):
+            state[row, col] = 0.0
+        for col in range(loads.shape[1]):
+            loads[k, col] = 0.0
+        rec[k, RECORD_FORCE] = 0.0
+        return 0
+    if patched == PATCH:
+        nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
+        r_rolling = b.r_volume[i] * b.r_volume[j] / (b.r_volume[i] + b.r_volume[j])
+        _patch_spring(state, row, r_eff, overlap)
+        _put_point(rec, k, nx, ny, nz, px, py, pz)
+    else:
+        overlap, r_eff = rec[k, RECORD_OVERLAP], state[row, STATE_RADIUS]
+        if radius_due(state, row, ctx.step, ctx.keys):
+            ri = row_radius(b.q, i, _shape(b, i), nx, ny, nz, b.r_volume, ctx.radius_mode)
+            rj = row_radius(b.q, j, _shape(b, j), -nx, -ny, -nz, b.r_volume, ctx.radius_mode)
+            r_eff, refresh = held_radius(state, row, ri * rj / (ri + rj))
+        r_rolling = r_eff
     vix, viy, viz = _point_velocity(v, omega, i, px - x[i, 0], py - x[i, 1], pz - x[i, 2])
     vjx, vjy, vjz = _point_velocity(v, omega, j, px - x[j, 0], py - x[j, 1], pz - x[j, 2])
-    r_eff, refresh = state[row, STATE_RADIUS], 0
-    if radius_due(state, row, ctx.step, ctx.keys):
-        ri = row_radius(b.q, i, _shape(b, i), nx, ny, nz, b.r_volume, ctx.radius_mode)
-        rj = row_radius(b.q, j, _shape(b, j), -nx, -ny, -nz, b.r_volume, ctx.radius_mode)
-        r_eff, refresh = held_radius(state, row, ri * rj / (ri + rj))
     mi, mj = b.mass[i], b.mass[j]
-    geometry = Geometry(rec[k, RECORD_OVERLAP], nx, ny, nz, r_eff, mi * mj / (mi + mj))
+    geometry = Geometry(overlap, nx, ny, nz, r_eff, mi * mj / (mi + mj), r_rolling)
     motion = Motion(vjx - vix, vjy - viy, vjz - viz, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
                     omega[i, 2] - omega[j, 2])  # fmt: skip
-    params = pair_params(table, b.material[i], b.material[j])
     fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
+    if patched == PATCH:
+        ti, tj = _tilt_inertia(b, i, nx, ny, nz, px, py, pz), _tilt_inertia(b, j, nx, ny, nz, px, py, pz)
+        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, ti * tj / (ti + tj), geometry, motion, params)
     loads[k, LOAD_FORCE] = fx
     loads[k, LOAD_FORCE + 1] = fy
     loads[k, LOAD_FORCE + 2] = fz
@@ -118,6 +144,54 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
     loads[k, LOAD_MOMENT + 2] = mz
     rec[k, RECORD_FORCE] = fn
     return refresh
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _patch_moment(mx, my, mz, fn, mex, mey, mez, i_tilt, geometry, motion, params):
+    """The law's moment (N m, on j) plus a patch's, while the contact pushes: the elastic
+    pressure's moment about the centre, and the damping of its rocking
+    (contact.patch.rocking_damping; i_tilt the pair's tilting inertia, kg m^2)."""
+    if not fn > 0.0:
+        return mx, my, mz
+    a_eq = math.sqrt(geometry.r_eff * geometry.overlap)
+    dx, dy, dz = rocking_damping(hertz.damping_factor(params.beta), a_eq, params.e_star, i_tilt, geometry.nx,
+                                 geometry.ny, geometry.nz, motion.wx, motion.wy, motion.wz)  # fmt: skip
+    return mx + mex + dx, my + mey + dy, mz + mez + dz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _tilt_inertia(b, i, nx, ny, nz, px, py, pz):
+    """Row i's tilting inertia (kg m^2) about the patch centre p (contact.patch.tilt_inertia)."""
+    return tilt_inertia((b.q[i, 0], b.q[i, 1], b.q[i, 2], b.q[i, 3]),
+                        _shape(b, i), (b.inertia[i, 0], b.inertia[i, 1], b.inertia[i, 2]), b.mass[i], nx, ny, nz,
+                        px - b.x[i, 0], py - b.x[i, 1], pz - b.x[i, 2])  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _patch_spring(state, row, r_eff, overlap):
+    """A patch's tangential spring is incremental (Mindlin and Deresiewicz): its stiffness
+    8 G* a follows the patch's radius a, and a change of a leaves the spring's force as it
+    was (the spring is rescaled by a_before / a), so that a patch breathing with a rocking
+    block does not pump energy through a loaded spring. a is kept in the held radius's
+    column, negated: a point contact taking the contact over takes a fresh radius."""
+    a = math.sqrt(r_eff * overlap)
+    before = -state[row, STATE_RADIUS]
+    if before > 0.0:
+        ratio = before / a
+        state[row, STATE_SPRING] *= ratio
+        state[row, STATE_SPRING + 1] *= ratio
+        state[row, STATE_SPRING + 2] *= ratio
+    state[row, STATE_RADIUS] = -a
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _put_point(rec, k, nx, ny, nz, px, py, pz):
+    rec[k, RECORD_NORMAL] = nx
+    rec[k, RECORD_NORMAL + 1] = ny
+    rec[k, RECORD_NORMAL + 2] = nz
+    rec[k, RECORD_POINT] = px
+    rec[k, RECORD_POINT + 1] = py
+    rec[k, RECORD_POINT + 2] = pz
 
 
 def _pair_forces(contacts, records, loads, bodies, table, ctx, state, refreshed):
@@ -135,6 +209,14 @@ def one_contact(k, c, rec, loads, b, table, ctx, state):  # placeholder, bound b
     raise NotImplementedError
 
 
+def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):  # placeholder, bound by the model
+    raise NotImplementedError
+
+
+def plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):  # placeholder, as pair_patch
+    raise NotImplementedError
+
+
 @cache
 def pair_forces(law) -> Kernel:
     """The pair loop of ``law`` (a laws.ContactLaw); call ``pair_forces(law)(n, contacts,
@@ -146,7 +228,14 @@ def pair_forces(law) -> Kernel:
 def _one_contact_of(law):
     """_one_contact with ``law.evaluate`` bound in (one compiled copy per law, shared by the
     pair loop and the sphere loop)."""
-    return specialise(_one_contact, _kernel_tag(law), inline="always", evaluate=law.evaluate)
+    return specialise(_one_contact, _kernel_tag(law), inline="always", evaluate=law.evaluate, **_model(law))
+
+
+def _model(law) -> dict:
+    """The contact model's functions a loop is specialised on (contact.patch)."""
+    if law.model == "patch":
+        return {"pair_patch": patch.pair_patch, "plane_patch": patch.plane_patch}
+    return {"pair_patch": patch.no_pair_patch, "plane_patch": patch.no_plane_patch}
 
 
 _COUNT_CONTACTS, _COUNT_REJECTED = COUNT_NAMES.index("contacts"), COUNT_NAMES.index("rejected_bounding_sphere")
@@ -263,12 +352,34 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
         i = contacts.particle[k]
         w = contacts.wall[k]
         nx, ny, nz = contacts.normal[k, 0], contacts.normal[k, 1], contacts.normal[k, 2]
-        r_eff, refreshed = state[k, STATE_RADIUS], 0
-        if radius_due(state, k, ctx.step, ctx.keys):
-            r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
-            r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
-        refreshes += refreshed
         px, py, pz = contacts.point[k, 0], contacts.point[k, 1], contacts.point[k, 2]
+        params = pair_params(table, bodies.material[i], contacts.material[w])
+        patched, overlap = NO_PATCH, 0.0
+        fex = fey = fez = mex = mey = mez = 0.0
+        if motion_rows[w, MOTION_PLANE] > 0.0:
+            patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = plane_patch(
+                bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz,
+                contacts.overlap[k], params.e_star)  # fmt: skip
+        if patched == EMPTY_PATCH:  # faces touching, the patch's energy still zero: no force
+            for col in range(state.shape[1]):
+                state[k, col] = 0.0
+            force_out[k] = 0.0
+            continue
+        if patched == PATCH:
+            nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
+            r_rolling = bodies.r_volume[i]
+            _patch_spring(state, k, r_eff, overlap)
+            for d, value in enumerate((nx, ny, nz)):
+                contacts.normal[k, d] = value
+            for d, value in enumerate((px, py, pz)):
+                contacts.point[k, d] = value
+        else:
+            overlap, r_eff, refreshed = contacts.overlap[k], state[k, STATE_RADIUS], 0
+            if radius_due(state, k, ctx.step, ctx.keys):
+                r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
+                r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
+            refreshes += refreshed
+            r_rolling = r_eff
         aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
         u, a, c = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY, MOTION_CENTRE
@@ -277,11 +388,13 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
         uwx = wm[u] + wm[a + 1] * cz - wm[a + 2] * cy
         uwy = wm[u + 1] + wm[a + 2] * cx - wm[a] * cz
         uwz = wm[u + 2] + wm[a] * cy - wm[a + 1] * cx
-        geometry = Geometry(contacts.overlap[k], nx, ny, nz, r_eff, bodies.mass[i])
+        geometry = Geometry(overlap, nx, ny, nz, r_eff, bodies.mass[i], r_rolling)
         motion = Motion(uwx - vix, uwy - viy, uwz - viz, omega[i, 0] - wm[a], omega[i, 1] - wm[a + 1],
                         omega[i, 2] - wm[a + 2])  # fmt: skip
-        params = pair_params(table, bodies.material[i], contacts.material[w])
         fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
+        if patched == PATCH:
+            i_tilt = _tilt_inertia(bodies, i, nx, ny, nz, px, py, pz)
+            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, i_tilt, geometry, motion, params)
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         torque[i, 0] -= mx
@@ -302,10 +415,10 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
 def wall_forces(law):
     """The wall loop of ``law``; call ``wall_forces(law)(contacts, bodies, table, ctx, state,
     f, torque, force_out, loads)``."""
-    return specialise(_wall_forces, _kernel_tag(law), evaluate=law.evaluate)
+    return specialise(_wall_forces, _kernel_tag(law), evaluate=law.evaluate, **_model(law))
 
 
 def _kernel_tag(law) -> str:
     """The law's tag and a digest of this module's and its radius helpers' sources (see
     laws.ContactLaw.tag: these are compiled into the specialised loops too)."""
-    return f"{law.tag}_{source_digest(sys.modules[__name__], radius)}"
+    return f"{law.tag}_{source_digest(sys.modules[__name__], radius, patch)}"

@@ -65,6 +65,8 @@ SCHEMA: dict[str, Key] = {
         "normal_model": Key("str", "normal force law", "hertz", choices=("hertz", "hooke")),
         "hooke_velocity": Key("float", "Hooke: characteristic impact speed setting the stiffness", 1.0, "m/s",
                               lo=0.0, lo_open=True),
+        "contact_model": Key("str", "contact geometry: the deepest point, or blocky faces as a pressure over a patch"
+                             " (hertz only)", "point", choices=("point", "patch")),
         "contact_radius": Key("str", "effective radius of a contact", "curvature",
                               choices=("curvature", "volume_equivalent")),
         "damping": Key("str", "normal damping from restitution", "calibrated", choices=("calibrated", "liggghts")),
@@ -427,7 +429,8 @@ def build(case: Case, insert: bool = True):
     sim = Simulation(box=d["domain"]["box"], periodic=d["domain"]["periodic"], dt=s["dt"], gravity=s["gravity"],
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
-                     hooke_velocity=s["hooke_velocity"], processor_grid=d["parallel"]["grid"],
+                     hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],
+                     processor_grid=d["parallel"]["grid"],
                      rebalance_threshold=d["parallel"]["rebalance_threshold"])  # fmt: skip
     materials = {name: Material(**m) for name, m in d["materials"].items()}
     for p in d["pairs"]:

@@ -12,6 +12,7 @@ from ..contact.loops import (
     MOTION_ANGULAR_VELOCITY,
     MOTION_CENTRE,
     MOTION_CURVATURE,
+    MOTION_PLANE,
     MOTION_TORQUE_POINT,
     MOTION_VELOCITY,
     MOTION_WIDTH,
@@ -162,6 +163,7 @@ class WallSet:
             if isinstance(wl, PlaneWall):
                 row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
                 row[c : c + 3], row[t : t + 3] = wl.origin + wl.velocity * time, placed[w][0]
+                row[MOTION_PLANE] = 1.0
             elif isinstance(wl, MeshWall):
                 row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
                 row[c : c + 3] = row[t : t + 3] = wl.centre(time)

@@ -11,6 +11,7 @@ from pathlib import Path
 from numba import njit
 
 from ..._jit import specialise
+from .. import patch
 from . import cohesion, hertz, hooke, mindlin, off, rolling
 from .records import PairParams
 
@@ -61,23 +62,31 @@ def _evaluate(geometry, motion, params, state, row, dt):
     repulsion, scale, damping_factor = _normal_force(geometry, -vn, params)
     fn = repulsion - _cohesion_force(geometry, params)
     ftx, fty, ftz = _tangential_force(geometry, motion, vn, repulsion, scale, damping_factor, params, state, row, dt)
-    mx, my, mz = _rolling_torque(motion, repulsion, geometry.r_eff, params)
+    mx, my, mz = _rolling_torque(motion, repulsion, geometry.r_rolling, params)
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, fn
 
 
 @dataclass(frozen=True)
 class ContactLaw:
-    """A contact law: the names of its four parts (see sqdem.contact.laws)."""
+    """A contact law: the names of its four parts (see sqdem.contact.laws) and the contact
+    model, the geometry its normal law sees: "point" (the deepest point) or "patch" (faces
+    in contact as a pressure over a patch: sqdem.contact.patch; Hertz's normal law only)."""
 
     normal: str = "hertz"
     tangential: str = "mindlin"
     rolling: str = "off"
     cohesion: str = "off"
+    model: str = "point"
 
     def __post_init__(self) -> None:
         for part, registry in self._registries().items():
             if getattr(self, part) not in registry:
                 raise ValueError(f"{part} law = {getattr(self, part)!r} is not one of {sorted(registry)}")
+        if self.model not in patch.CONTACT_MODELS:
+            raise ValueError(f"contact_model = {self.model!r} is not one of {list(patch.CONTACT_MODELS)}")
+        if self.model == "patch" and self.normal != "hertz":
+            raise ValueError(f"contact_model = 'patch' needs normal_model = 'hertz' (its equivalent point contact is"
+                             f" Hertz's), not {self.normal!r}")  # fmt: skip
 
     @staticmethod
     def _registries() -> dict:
@@ -86,8 +95,9 @@ class ContactLaw:
 
     @property
     def name(self) -> str:
-        """e.g. "hertz_mindlin_off_off"."""
-        return "_".join((self.normal, self.tangential, self.rolling, self.cohesion))
+        """e.g. "hertz_mindlin_off_off" (and "_patch" for the patch model)."""
+        name = "_".join((self.normal, self.tangential, self.rolling, self.cohesion))
+        return name if self.model == "point" else f"{name}_{self.model}"
 
     @property
     def tag(self) -> str:
@@ -117,7 +127,7 @@ class ContactLaw:
 
 @cache
 def _source_digest(parts: tuple) -> str:
-    return source_digest(*parts, sys.modules[__name__], sys.modules[PairParams.__module__])
+    return source_digest(*parts, sys.modules[__name__], sys.modules[PairParams.__module__], patch)
 
 
 def source_digest(*modules) -> str:

@@ -51,8 +51,16 @@ def normal_force_magnitude(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
     while approaching), r_eff (m), e_eff = E* (Pa), m_eff (kg), beta (<= 0)."""
     root = math.sqrt(r_eff * overlap)
     elastic = 4.0 / 3.0 * e_eff * root * overlap
-    gamma = 2.0 * SQRT_5_6 * (-beta) * math.sqrt(2.0 * e_eff * root * m_eff)
+    gamma = damping_factor(beta) * math.sqrt(2.0 * e_eff * root * m_eff)
     return max(elastic + gamma * overlap_rate, 0.0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def damping_factor(beta):
+    """The damping rule's factor: a mode of stiffness k and inertia m is damped by
+    gamma = damping_factor sqrt(k m) (the normal one here, the patch's rocking in
+    contact.patch)."""
+    return 2.0 * SQRT_5_6 * (-beta)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -9,7 +9,9 @@ STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement o
 STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
 STATE_WIDTH = 4
 
-Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff"])
+#: r_rolling: the radius of the rolling resistance's lever (m): R* for a point contact; for a
+#: patch (contact.patch), whose R_eq follows the patch, the volume-equivalent radii's R*
+Geometry = namedtuple("Geometry", ["overlap", "nx", "ny", "nz", "r_eff", "m_eff", "r_rolling"])
 Motion = namedtuple("Motion", ["vx", "vy", "vz", "wx", "wy", "wz"])
 #: the fields of a material pair's parameters, in the order of the material table's columns
 PairParams = namedtuple("PairParams", ["e_star", "g_star", "beta", "friction", "rolling_friction", "hooke_velocity",

@@ -1,0 +1,348 @@
+"""The patch contact model: flat faces in contact as a pressure over a patch
+(``contact_model = "patch"``; the derivation is in docs/algorithms.md, "Patch contact").
+
+The point model reduces a contact to its deepest point. Where two faces come parallel that
+point jumps across the face, and the lever arm with it: a block on a floor rocks forever.
+The patch model takes, for a contact of two *faces* (a body's face: its surface around a
+body axis k, the contact normal in body coordinates within FACE_ANGLE of +-e_k, the face
+flat: its profile's exponents, e1 for the z face and e1 and e2 for the x and y faces, at
+least PATCH_MIN_BLOCKINESS), the elastic energy of the overlap's thickness field d,
+
+    U = K_PATCH E* I2.5^2 / I2^(3/2),   I_m = integral of d^m dA over the patch,
+
+a form exact for Hertz's paraboloids and the flat punch alike up to a constant: K_PATCH
+puts its force within 5.4% of Sneddon's (1965) exact solution for every axisymmetric
+power-law face z = A r^n with n >= 4 (the flat punch, n -> inf, included: -5.2%; 20:
+0.0%; 8: +3.1%) and 6.7% of Hertz's (n = 2). The integral is a quadrature over a grid fixed
+in the sampled body's frame (PATCH_GRID x PATCH_GRID points over its face, each weighted by
+its cell's area), so U is a function of the two bodies' poses alone, and the wrench is its
+exact gradient: each sample s inside the other body carries the force p_s g_s,
+p_s = dU/dd_s = K_PATCH E* w_s (I2.5 / I2^(3/2)) (5 d_s^1.5 - 3 (I2.5 / I2) d_s), along
+g_s = -grad d_s. Elastic contacts conserve energy, and the force and torque move
+continuously with the poses: a sample entering the patch adds a force that grows from zero
+as d_s (an energy of lower moments, d_s^1.5 at entry, measured a 20x larger energy error).
+The depth of a sample in the other body is:
+
+* a plane: its distance below the plane (exact);
+* a superquadric O: d = L (1 - G_O(s)), G_O = F_O^(1/e1) (F_O the inside-outside function
+  of eq. 1, G_O homogeneous of degree 1) and L the semi-axis of O's facing face: exact
+  distance below a flat face, and a smooth, exactly differentiable depth everywhere.
+
+The sampled body is the one whose facing face is the smaller (j on a tie; the particle for
+a wall): the patch cannot outgrow the sampled face. Once both faces face each other the
+patch owns the contact: while no sample is inside yet, the contact has no force.
+
+The result is a wrench, passed to the contact law as an equivalent point contact: the
+elastic force F (its magnitude and direction the patch's normal force and normal) at the
+patch's centre c (the centroid of d), the moment of the pressure about c, and the
+equivalent overlap delta_eq = 1.5 (I2.5 / I2)^2 and radius a_eq = 3 |F| / (4 E* delta_eq),
+so that Hertz's law with R = a_eq^2 / delta_eq returns |F|, and its damping and Mindlin's
+tangential stiffness 8 G* a_eq see the patch's size (a flat punch: a_eq = a). Two more
+terms make a block settle: the patch's rocking (tilting about c, where the rate of
+approach is zero) is damped at the normal restitution's damping ratio (rocking_damping),
+and the tangential spring is incremental (its force kept when a_eq changes, so that a
+breathing patch does not pump energy through a loaded spring: contact.loops).
+
+Every other contact (curved surfaces, edges, corners, spheres and ellipsoids) is the point
+model's, so the curved limits are Hertz's unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from ..rotation import rotate_inverse_scalar, rotate_scalar
+
+#: the model's names (Simulation(contact_model=...), case files)
+CONTACT_MODELS = ("point", "patch")
+#: what pair_patch and plane_patch find: no faces in contact (the point model's contact), faces
+#: in contact but no sample of the grid inside yet (no force: the patch owns the contact, so
+#: that its energy alone acts from first touch to parting), a patch
+NO_PATCH = 0
+EMPTY_PATCH = 1
+PATCH = 2
+#: U = K E* I2.5^2 / I2^(3/2) is the flat punch's energy E* a delta^2 for K = 1/sqrt(pi), and
+#: then 1.111 (n = 4), 1.087 (8), 1.054 (20) times Sneddon's for a power-law face z = A r^n
+#: (1.125 Hertz's, n = 2). K_PATCH centres the faces' range, 1/1.0544 of that: 1.054 (n = 4),
+#: 1.031 (8), 1.000 (20), 0.948 (flat punch), 1.067 (Hertz) (docs/algorithms.md derives them)
+K_PATCH = 1.0 / (1.0544 * math.sqrt(math.pi))
+#: a body's face is in contact when the contact normal, in body coordinates, lies within this
+#: angle (rad) of a body axis: a block tilted by more rests on an edge, whose rounded
+#: surface the point model's curvature describes and the face grid would not resolve
+FACE_ANGLE = math.radians(3.0)
+FACE_COSINE = math.cos(FACE_ANGLE)
+#: the least blockiness (e1 and e2) of a body with faces: below it a face is curved enough
+#: that the point model's Hertz contact is the right one
+PATCH_MIN_BLOCKINESS = 4.0
+#: the face grid: PATCH_GRID x PATCH_GRID cells over the face's bounding rectangle (a cube of
+#: side 10 mm: 0.42 mm cells; a face-down block's patch, the whole face, has ~550 samples)
+PATCH_GRID = 24
+#: the equivalent overlap is this x (I2.5 / I2)^2: for a flat punch ((I2.5 / I2)^2 = delta) the
+#: equivalent radius 3 F / (4 E* delta_eq) is then the punch's own radius a (F = 2 E* a delta)
+DELTA_EQ_FACTOR = 1.5
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def facing_axis(q, s, nx, ny, nz):
+    """The body axis k (0, 1, 2) and side sign (+-1) of the face of body (orientation q,
+    shape s) whose outward normal is the world unit n, or (-1, 0.0) where the body has no
+    face there (not blocky enough, or n off every axis by more than FACE_ANGLE)."""
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
+    k, c = 0, bx
+    if abs(by) > abs(c):
+        k, c = 1, by
+    if abs(bz) > abs(c):
+        k, c = 2, bz
+    if abs(c) < FACE_COSINE:
+        return -1, 0.0
+    # the z face's profile goes as r^e1 (r the e2-norm of (x/a, y/b)), the x and y faces' as
+    # e1 along z and e2 across: a tablet (e1 >= 4, e2 = 2) has faces at its ends only
+    if s[3] < PATCH_MIN_BLOCKINESS or (k != 2 and s[4] < PATCH_MIN_BLOCKINESS):
+        return -1, 0.0
+    return k, (1.0 if c > 0.0 else -1.0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def face_area(s, k):
+    """The face grid's rectangle area (m^2) of face axis k of shape s (its comparison
+    between the two bodies picks the sampled one)."""
+    if k == 0:
+        return s[1] * s[2]
+    if k == 1:
+        return s[0] * s[2]
+    return s[0] * s[1]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def face_point(s, k, side, u, v):
+    """The body-frame surface point over (u, v) in [-1, 1]^2 of face k (side +-1) of shape
+    s = (a, b, c, e1, e2), and whether there is one (u, v inside the face's outline). The
+    face's tangential axes: (y, z) for x, (x, z) for y, (x, y) for z, scaled by the
+    semi-axes; the surface is eq. 1 solved for the normal coordinate."""
+    a, b, c, e1, e2 = s
+    if k == 2:
+        w = (abs(u) ** e2 + abs(v) ** e2) ** (e1 / e2)
+        if w >= 1.0:
+            return False, 0.0, 0.0, 0.0
+        return True, a * u, b * v, side * c * (1.0 - w) ** (1.0 / e1)
+    r = 1.0 - abs(v) ** e1
+    if r <= 0.0:
+        return False, 0.0, 0.0, 0.0
+    t = r ** (e2 / e1) - abs(u) ** e2
+    if t <= 0.0:
+        return False, 0.0, 0.0, 0.0
+    h = t ** (1.0 / e2)
+    if k == 0:
+        return True, side * a * h, b * u, c * v
+    return True, a * u, side * b * h, c * v
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def degree_one_gauge(s, x, y, z):
+    """G = F^(1/e1) (F: eq. 1's inside-outside function) at the body point (x, y, z) (m) and
+    its body-frame gradient (1/m); G < 1 inside, homogeneous of degree 1 (G = z / c on the
+    z axis). Returns (G, gx, gy, gz), or G >= 1 with a zero gradient outside."""
+    a, b, c, e1, e2 = s
+    ux, uy, uz = abs(x) / a, abs(y) / b, abs(z) / c
+    px = ux**e2
+    py = uy**e2
+    w = px + py
+    pz = uz**e1
+    wp = w ** (e1 / e2) if w > 0.0 else 0.0
+    f = wp + pz
+    if f >= 1.0:
+        return 2.0, 0.0, 0.0, 0.0
+    if f <= 0.0:  # the centre: G = 0, no gradient (never reached by a face's sample)
+        return 0.0, 0.0, 0.0, 0.0
+    g = f ** (1.0 / e1)
+    scale = g / f  # dG/dF = G / (e1 F); times dF/dx = e1 (...): the e1 cancels
+    wq = wp / w if w > 0.0 else 0.0  # w^(e1/e2 - 1)
+    gx = scale * wq * (px / ux if ux > 0.0 else 0.0) / a
+    gy = scale * wq * (py / uy if uy > 0.0 else 0.0) / b
+    gz = scale * (pz / uz if uz > 0.0 else 0.0) / c
+    return g, math.copysign(gx, x), math.copysign(gy, y), math.copysign(gz, z)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _semi_axis(s, k):
+    return s[0] if k == 0 else (s[1] if k == 1 else s[2])
+
+
+@njit(cache=True, error_model="numpy")
+def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal, rx, ry, rz, e_star):
+    """The patch's elastic wrench on the *other* body O of the sampled body S's face (ks,
+    side_s) against O: a superquadric (centre xo, orientation qo, shape so, facing axis ko)
+    or, with ko = -1, the plane through wall_point with unit normal wall_normal (pointing to
+    S's side). (rx, ry, rz): a reference point near the contact (m; round-off). E* (Pa).
+
+    Returns (samples in contact, F on O (N, 3), centre c (m, 3: the centroid of d), moment
+    about c on O (N m, 3), delta_eq (m)); no sample in contact: (0, zeros, r, zeros, 0)."""
+    a_s = ss[0] if ks != 0 else ss[1]  # the face's tangential semi-axes, as face_point maps (u, v)
+    b_s = ss[2] if ks != 2 else ss[1]
+    cell = (2.0 * a_s / PATCH_GRID) * (2.0 * b_s / PATCH_GRID)
+    length = _semi_axis(so, ko) if ko >= 0 else 1.0
+    i2 = i25 = 0.0
+    a1x = a1y = a1z = ahx = ahy = ahz = 0.0  # sum w d g, sum w d^1.5 g
+    b1x = b1y = b1z = bhx = bhy = bhz = 0.0  # sum w d (S x g), sum w d^1.5 (S x g)
+    i1 = cx = cy = cz = 0.0  # sum w d, sum w d S
+    count = 0
+    for iu in range(PATCH_GRID):
+        u = -1.0 + (2.0 * iu + 1.0) / PATCH_GRID
+        for iv in range(PATCH_GRID):
+            v = -1.0 + (2.0 * iv + 1.0) / PATCH_GRID
+            ok, bx, by, bz = face_point(ss, ks, side_s, u, v)
+            if not ok:
+                continue
+            wx, wy, wz = rotate_scalar(qs[0], qs[1], qs[2], qs[3], bx, by, bz)
+            px, py, pz = xs[0] + wx - rx, xs[1] + wy - ry, xs[2] + wz - rz  # the sample, from the reference
+            if ko < 0:
+                nx, ny, nz = wall_normal[0], wall_normal[1], wall_normal[2]
+                d = (wall_point[0] - rx - px) * nx + (wall_point[1] - ry - py) * ny + (wall_point[2] - rz - pz) * nz
+                gx, gy, gz = -nx, -ny, -nz  # the force on S is along +n, on O (the wall) along -n
+            else:
+                ox, oy, oz = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], px + rx - xo[0], py + ry - xo[1],
+                                                   pz + rz - xo[2])  # fmt: skip
+                g, hx, hy, hz = degree_one_gauge(so, ox, oy, oz)
+                d = length * (1.0 - g)
+                # -grad_s d = L grad G pushes S out of O; on O the opposite
+                tx, ty, tz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], hx, hy, hz)
+                gx, gy, gz = -length * tx, -length * ty, -length * tz
+            if not d > 0.0:
+                continue
+            count += 1
+            wd = cell * d
+            wh = wd * math.sqrt(d)
+            i2 += wd * d
+            i25 += wh * d
+            mx, my, mz = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
+            a1x += wd * gx
+            a1y += wd * gy
+            a1z += wd * gz
+            ahx += wh * gx
+            ahy += wh * gy
+            ahz += wh * gz
+            b1x += wd * mx
+            b1y += wd * my
+            b1z += wd * mz
+            bhx += wh * mx
+            bhy += wh * my
+            bhz += wh * mz
+            i1 += wd
+            cx += wd * px
+            cy += wd * py
+            cz += wd * pz
+    if count == 0:
+        return 0, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    # U = K E* I2.5^2 / I2^(3/2): p_s = dU/dd_s = w_s (alpha d_s^1.5 + beta d_s)
+    ratio = i25 / i2
+    scale = K_PATCH * e_star * ratio / math.sqrt(i2)  # K E* I2.5 / I2^(3/2)
+    alpha = 5.0 * scale
+    beta = -3.0 * scale * ratio
+    fx, fy, fz = alpha * ahx + beta * a1x, alpha * ahy + beta * a1y, alpha * ahz + beta * a1z
+    cx, cy, cz = cx / i1, cy / i1, cz / i1
+    # the moment about the reference, then about c: M_c = M_r - (c - r) x F
+    mx = alpha * bhx + beta * b1x - (cy * fz - cz * fy)
+    my = alpha * bhy + beta * b1y - (cz * fx - cx * fz)
+    mz = alpha * bhz + beta * b1z - (cx * fy - cy * fx)
+    return count, fx, fy, fz, cx + rx, cy + ry, cz + rz, mx, my, mz, DELTA_EQ_FACTOR * ratio * ratio
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def equivalent_contact(fx, fy, fz, delta_eq, e_star):
+    """The point contact Hertz's law sees for a patch's elastic force F (N, on O): (unit
+    normal, |F| (N), delta_eq (m), R_eq (m)) with 4/3 E* sqrt(R_eq delta_eq) delta_eq = |F|
+    and sqrt(R_eq delta_eq) = a_eq = 3 |F| / (4 E* delta_eq)."""
+    f = math.sqrt(fx * fx + fy * fy + fz * fz)
+    a_eq = 0.75 * f / (e_star * delta_eq)
+    return fx / f, fy / f, fz / f, f, a_eq * a_eq / delta_eq
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def tilt_inertia(q, s, inertia, mass, nx, ny, nz, rx, ry, rz):
+    """A body's moment of inertia (kg m^2) for tilting about the patch centre: about an axis
+    through r (m from its centre) in the patch's plane (unit normal n), averaged over the
+    plane's directions; q its orientation, inertia its principal moments (body frame)."""
+    bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
+    about_normal = inertia[0] * bx * bx + inertia[1] * by * by + inertia[2] * bz * bz
+    rn = rx * nx + ry * ny + rz * nz
+    r2 = rx * rx + ry * ry + rz * rz
+    return 0.5 * (inertia[0] + inertia[1] + inertia[2] - about_normal) + mass * (r2 - 0.5 * (r2 - rn * rn))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rocking_damping(gamma_factor, a_eq, e_star, tilt_inertia_eff, nx, ny, nz, wx, wy, wz):
+    """The moment on j (N m) damping the patch's rocking: -gamma_r w_t on i, gamma_r the
+    normal law's damping rule applied to the rocking mode (its stiffness the flat punch's
+    4/3 E* a^3, Johnson 1985, 5.2; its inertia tilt_inertia_eff (kg m^2) the pair's about the
+    patch), so that rocking is damped at the normal restitution's ratio:
+    gamma_r = gamma_factor sqrt(k_r I*) (gamma_factor: the normal law's, e.g. Hertz's 2
+    sqrt(5/6) |beta|). w = omega_i - omega_j (rad/s), w_t its part in the patch's plane
+    (unit normal n). Without it a block rocking about its patch's centre, where the rate of
+    approach is zero, would see almost no damping."""
+    gamma_r = gamma_factor * math.sqrt(4.0 / 3.0 * e_star * a_eq**3 * tilt_inertia_eff)
+    wn = wx * nx + wy * ny + wz * nz
+    return gamma_r * (wx - wn * nx), gamma_r * (wy - wn * ny), gamma_r * (wz - wn * nz)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _body(x, q, semi_axes, blockiness, i):
+    return ((x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]),
+            (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1]))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):
+    """The patch of pair (i, j) (rows of the per-row arrays) with contact normal n (i -> j)
+    and point r (m): (PATCH, force on j (N, 3), centre (m, 3), moment on j about it (N m, 3),
+    delta_eq (m)) where both bodies touch with a face, else (NO_PATCH or EMPTY_PATCH, ...)."""
+    xi, qi, si = _body(x, q, semi_axes, blockiness, i)
+    xj, qj, sj = _body(x, q, semi_axes, blockiness, j)
+    ki, side_i = facing_axis(qi, si, nx, ny, nz)
+    kj, side_j = facing_axis(qj, sj, -nx, -ny, -nz) if ki >= 0 else (-1, 0.0)
+    if kj < 0:
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    sample_i = face_area(si, ki) < face_area(sj, kj)  # the smaller face is sampled (j on a tie)
+    if sample_i:
+        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xj, qj, sj, kj, xi,
+                                                                             xi, rx, ry, rz, e_star)  # fmt: skip
+    else:  # the wrench on O = i: on j its opposite
+        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xj, qj, sj, kj, side_j, xi, qi, si, ki, xi,
+                                                                             xi, rx, ry, rz, e_star)  # fmt: skip
+        fx, fy, fz, mx, my, mz = -fx, -fy, -fz, -mx, -my, -mz
+    if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
+        return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):
+    """The patch of row i on a plane, from the point model's contact (normal n particle ->
+    wall, point r (m) midway between the deepest point and the plane, overlap (m)): as
+    pair_patch, the force and moment those on the wall."""
+    xi, qi, si = _body(x, q, semi_axes, blockiness, i)
+    ki, side_i = facing_axis(qi, si, nx, ny, nz)
+    if ki < 0:
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    # the plane: through r - overlap/2 n (r is midway from the deepest point to it), its normal
+    # -n (to the particle's side)
+    plane_point = (rx - 0.5 * overlap * nx, ry - 0.5 * overlap * ny, rz - 0.5 * overlap * nz)
+    n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xi, qi, si, -1,
+                                                                         plane_point, (-nx, -ny, -nz), rx, ry, rz,
+                                                                         e_star)  # fmt: skip
+    if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
+        return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def no_pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):
+    """The point model's stand-in for pair_patch: never a patch (compiled away)."""
+    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def no_plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):
+    """The point model's stand-in for plane_patch."""
+    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
