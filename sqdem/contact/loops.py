@@ -29,7 +29,7 @@ from .laws import STATE_RADIUS, STATE_SPRING, Geometry, Motion, hertz, pair_para
 from .laws.compose import source_digest
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
-from .patch import EMPTY_PATCH, NO_PATCH, PATCH, equivalent_contact, rocking_damping, tilt_inertia
+from .patch import EMPTY_PATCH, NO_PATCH, PATCH, equivalent_contact, patch_damping, patch_inertia
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
@@ -134,8 +134,9 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
                     omega[i, 2] - omega[j, 2])  # fmt: skip
     fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
     if patched == PATCH:
-        ti, tj = _tilt_inertia(b, i, nx, ny, nz, px, py, pz), _tilt_inertia(b, j, nx, ny, nz, px, py, pz)
-        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, ti * tj / (ti + tj), geometry, motion, params)
+        ti, tj = _patch_inertia(b, i, nx, ny, nz, px, py, pz), _patch_inertia(b, j, nx, ny, nz, px, py, pz)
+        inertia = (_reduced(ti[0], tj[0]), _reduced(ti[1], tj[1]))
+        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params)
     loads[k, LOAD_FORCE] = fx
     loads[k, LOAD_FORCE + 1] = fy
     loads[k, LOAD_FORCE + 2] = fz
@@ -147,24 +148,31 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _patch_moment(mx, my, mz, fn, mex, mey, mez, i_tilt, geometry, motion, params):
+def _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params):
     """The law's moment (N m, on j) plus a patch's, while the contact pushes: the elastic
-    pressure's moment about the centre, and the damping of its rocking
-    (contact.patch.rocking_damping; i_tilt the pair's tilting inertia, kg m^2)."""
+    pressure's moment about the centre, and the damping of its rocking and twisting
+    (contact.patch.patch_damping; inertia: the pair's tilting and twisting inertia about
+    the patch, kg m^2)."""
     if not fn > 0.0:
         return mx, my, mz
     a_eq = math.sqrt(geometry.r_eff * geometry.overlap)
-    dx, dy, dz = rocking_damping(hertz.damping_factor(params.beta), a_eq, params.e_star, i_tilt, geometry.nx,
-                                 geometry.ny, geometry.nz, motion.wx, motion.wy, motion.wz)  # fmt: skip
+    dx, dy, dz = patch_damping(hertz.damping_factor(params.beta), a_eq, params.e_star, params.g_star, params.friction,
+                               fn, inertia[0], inertia[1], geometry.nx, geometry.ny, geometry.nz, motion.wx, motion.wy,
+                               motion.wz)  # fmt: skip
     return mx + mex + dx, my + mey + dy, mz + mez + dz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _tilt_inertia(b, i, nx, ny, nz, px, py, pz):
-    """Row i's tilting inertia (kg m^2) about the patch centre p (contact.patch.tilt_inertia)."""
-    return tilt_inertia((b.q[i, 0], b.q[i, 1], b.q[i, 2], b.q[i, 3]),
-                        _shape(b, i), (b.inertia[i, 0], b.inertia[i, 1], b.inertia[i, 2]), b.mass[i], nx, ny, nz,
-                        px - b.x[i, 0], py - b.x[i, 1], pz - b.x[i, 2])  # fmt: skip
+def _patch_inertia(b, i, nx, ny, nz, px, py, pz):
+    """Row i's tilting and twisting inertia (kg m^2) about the patch centre p (contact.patch.patch_inertia)."""
+    return patch_inertia((b.q[i, 0], b.q[i, 1], b.q[i, 2], b.q[i, 3]),
+                         (b.inertia[i, 0], b.inertia[i, 1], b.inertia[i, 2]), b.mass[i], nx, ny, nz,
+                         px - b.x[i, 0], py - b.x[i, 1], pz - b.x[i, 2])  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _reduced(a, b):
+    return a * b / (a + b)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -393,8 +401,8 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
                         omega[i, 2] - wm[a + 2])  # fmt: skip
         fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
         if patched == PATCH:
-            i_tilt = _tilt_inertia(bodies, i, nx, ny, nz, px, py, pz)
-            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, i_tilt, geometry, motion, params)
+            inertia = _patch_inertia(bodies, i, nx, ny, nz, px, py, pz)
+            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params)
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         torque[i, 0] -= mx

@@ -15,6 +15,7 @@ PARALLEL_AXES_SINE = 1e-9
 #: boxes count as separated along an axis only beyond this fraction of the pair's size (round-off)
 SEPARATION_TOL = 1e-12
 
+
 @njit(cache=True, error_model="numpy")
 def obb_axes_overlap(qi, si, qj, sj, dx, dy, dz, axes_out):
     """Separating-axis test of the two oriented bounding boxes (half extents a, b, c).

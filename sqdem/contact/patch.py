@@ -39,7 +39,8 @@ equivalent overlap delta_eq = 1.5 (I2.5 / I2)^2 and radius a_eq = 3 |F| / (4 E* 
 so that Hertz's law with R = a_eq^2 / delta_eq returns |F|, and its damping and Mindlin's
 tangential stiffness 8 G* a_eq see the patch's size (a flat punch: a_eq = a). Two more
 terms make a block settle: the patch's rocking (tilting about c, where the rate of
-approach is zero) is damped at the normal restitution's damping ratio (rocking_damping),
+approach is zero) and its twisting are damped at the normal restitution's damping ratio
+(patch_damping; the twist capped at torsional friction),
 and the tangential spring is incremental (its force kept when a_eq changes, so that a
 breathing patch does not pump energy through a loaded spring: contact.loops).
 
@@ -260,30 +261,46 @@ def equivalent_contact(fx, fy, fz, delta_eq, e_star):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def tilt_inertia(q, s, inertia, mass, nx, ny, nz, rx, ry, rz):
-    """A body's moment of inertia (kg m^2) for tilting about the patch centre: about an axis
-    through r (m from its centre) in the patch's plane (unit normal n), averaged over the
-    plane's directions; q its orientation, inertia its principal moments (body frame)."""
+def patch_inertia(q, inertia, mass, nx, ny, nz, rx, ry, rz):
+    """A body's moments of inertia (kg m^2) about its patch's centre, r (m) from its centre:
+    for tilting (about an axis in the patch's plane, of unit normal n, averaged over the
+    plane's directions) and for twisting (about n); q its orientation, inertia its
+    principal moments (body frame)."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
     about_normal = inertia[0] * bx * bx + inertia[1] * by * by + inertia[2] * bz * bz
     rn = rx * nx + ry * ny + rz * nz
     r2 = rx * rx + ry * ry + rz * rz
-    return 0.5 * (inertia[0] + inertia[1] + inertia[2] - about_normal) + mass * (r2 - 0.5 * (r2 - rn * rn))
+    tilt = 0.5 * (inertia[0] + inertia[1] + inertia[2] - about_normal) + mass * (r2 - 0.5 * (r2 - rn * rn))
+    return tilt, about_normal + mass * (r2 - rn * rn)
+
+
+#: the patch's torsional stiffness, in G* a^3: a flat punch's is 16/3 G a^3 (Johnson 1985, 7.4),
+#: and the shear modulus G of a pair is about 1.7 G* (Mindlin's G*: 1/G* = (2 - nu)/G + ...)
+TWIST_STIFFNESS = 16.0 / 3.0 * 1.7
+#: the torsional friction's limit, in mu F a: uniform pressure over a disc of radius a
+TWIST_FRICTION = 2.0 / 3.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def rocking_damping(gamma_factor, a_eq, e_star, tilt_inertia_eff, nx, ny, nz, wx, wy, wz):
-    """The moment on j (N m) damping the patch's rocking: -gamma_r w_t on i, gamma_r the
-    normal law's damping rule applied to the rocking mode (its stiffness the flat punch's
-    4/3 E* a^3, Johnson 1985, 5.2; its inertia tilt_inertia_eff (kg m^2) the pair's about the
-    patch), so that rocking is damped at the normal restitution's ratio:
-    gamma_r = gamma_factor sqrt(k_r I*) (gamma_factor: the normal law's, e.g. Hertz's 2
-    sqrt(5/6) |beta|). w = omega_i - omega_j (rad/s), w_t its part in the patch's plane
-    (unit normal n). Without it a block rocking about its patch's centre, where the rate of
-    approach is zero, would see almost no damping."""
-    gamma_r = gamma_factor * math.sqrt(4.0 / 3.0 * e_star * a_eq**3 * tilt_inertia_eff)
+def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, tilt_inertia, twist_inertia, nx, ny,
+                  nz, wx, wy, wz):  # fmt: skip
+    """The moment on j (N m) damping the patch's rocking and twisting, w = omega_i - omega_j
+    (rad/s) being its part in the patch's plane (unit normal n) and along n. Each mode is
+    damped by the normal law's rule, gamma = gamma_factor sqrt(k I) (Hertz's gamma_factor:
+    2 sqrt(5/6) |beta|), so at the normal restitution's damping ratio: rocking with the
+    flat punch's tilting stiffness 4/3 E* a^3 (Johnson 1985, 5.2), twisting with
+    TWIST_STIFFNESS G* a^3 and capped at the torsional friction TWIST_FRICTION mu F a; I the
+    pair's moments of inertia about the patch (kg m^2). Without them a block rocking about
+    its patch's centre, where the rate of approach is zero, would see almost no damping, and
+    one spinning on its face none at all."""
+    gamma_r = gamma_factor * math.sqrt(4.0 / 3.0 * e_star * a_eq**3 * tilt_inertia)
+    gamma_t = gamma_factor * math.sqrt(TWIST_STIFFNESS * g_star * a_eq**3 * twist_inertia)
     wn = wx * nx + wy * ny + wz * nz
-    return gamma_r * (wx - wn * nx), gamma_r * (wy - wn * ny), gamma_r * (wz - wn * nz)
+    twist = gamma_t * wn
+    limit = TWIST_FRICTION * friction * normal_force * a_eq
+    twist = max(min(twist, limit), -limit)
+    return (gamma_r * (wx - wn * nx) + twist * nx, gamma_r * (wy - wn * ny) + twist * ny,
+            gamma_r * (wz - wn * nz) + twist * nz)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -130,8 +130,23 @@ class ContactPipeline:
         counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
         refreshes = np.zeros(DETECT_CHUNKS, dtype=np.int64)
         loop, state = sphere_pairs(spheres.law), h.data[:, PairHistory.STATE :]
-        slots.fill_by(n, lambda table: loop(n, neighbor.pairs_i, neighbor.pairs_j, bodies, spheres.table, ctx, state,
-                                            h.valid, counts, refreshes, *table.arrays(), table.loads))
+        slots.fill_by(
+            n,
+            lambda table: loop(
+                n,
+                neighbor.pairs_i,
+                neighbor.pairs_j,
+                bodies,
+                spheres.table,
+                ctx,
+                state,
+                h.valid,
+                counts,
+                refreshes,
+                *table.arrays(),
+                table.loads,
+            ),
+        )
         stats["radius_refreshes"] += int(refreshes.sum())
         return counts.sum(axis=0)
 

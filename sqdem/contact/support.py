@@ -25,6 +25,7 @@ BASIS_AXIS_COSINE = 0.57
 #: (only an underflow guard: true Hessians are >= (1e-6 m)^2 for any particle size in use)
 MIN_DETERMINANT = 1e-300
 
+
 @njit(cache=True, error_model="numpy", inline="always")
 def support_world(q, s, mx, my, mz):
     """The support point of body (orientation q, shape s) along the world direction m, as

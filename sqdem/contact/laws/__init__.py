@@ -33,17 +33,30 @@ register it in the dictionary of its part below (and in the case-file schema).
 from __future__ import annotations
 
 from .compose import (
-           COHESION_LAWS,
-           NORMAL_LAWS,
-           ROLLING_LAWS,
-           TANGENTIAL_LAWS,
-           ContactLaw,
-           LawSettings,
-           damping_beta,
-           pair_params,
+    COHESION_LAWS,
+    NORMAL_LAWS,
+    ROLLING_LAWS,
+    TANGENTIAL_LAWS,
+    ContactLaw,
+    LawSettings,
+    damping_beta,
+    pair_params,
 )
 from .records import STATE_RADIUS, STATE_SPRING, STATE_WIDTH, Geometry, Motion, PairParams
 
-__all__ = ["ContactLaw", "LawSettings", "damping_beta", "Geometry", "Motion", "PairParams", "pair_params",
-           "NORMAL_LAWS", "TANGENTIAL_LAWS", "ROLLING_LAWS", "COHESION_LAWS", "STATE_SPRING", "STATE_RADIUS",
-           "STATE_WIDTH"]
+__all__ = [
+    "ContactLaw",
+    "LawSettings",
+    "damping_beta",
+    "Geometry",
+    "Motion",
+    "PairParams",
+    "pair_params",
+    "NORMAL_LAWS",
+    "TANGENTIAL_LAWS",
+    "ROLLING_LAWS",
+    "COHESION_LAWS",
+    "STATE_SPRING",
+    "STATE_RADIUS",
+    "STATE_WIDTH",
+]

@@ -1,0 +1,265 @@
+"""The patch contact model (sqdem.contact.patch), each against an independent reference:
+Sneddon's exact punch solutions, conservation of energy and momentum, rigid-body statics
+(a block at rest, its floor's load and centre of pressure, the friction angle, the
+toppling angle) and Coulomb's sliding acceleration."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.rotation import axis_angle_to_quat, rotation_matrix
+
+A = 5e-3  # the blocks' half-size (m): a 10 mm cube
+E, NU = 1e7, 0.3
+E_STAR = E / (2.0 * (1.0 - NU**2))
+BOX = ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+
+
+def _sim(model="patch", dt=5e-6, gravity=(0.0, 0.0, -9.81), **kw):
+    return sqdem.Simulation(box=BOX, dt=dt, gravity=gravity, contact_model=model, **kw)
+
+
+def _sneddon(n: float, coefficient: float, delta: float) -> float:
+    """Sneddon (1965): the force (N) of an axisymmetric punch z = coefficient r^n pressed by
+    delta (m) into an elastic half-space of modulus E*: delta = coefficient a^n S_n,
+    F = 2 E* a delta n / (n + 1), S_n = (sqrt(pi)/2) n Gamma(n/2) / Gamma((n+1)/2)."""
+    s_n = 0.5 * math.sqrt(math.pi) * n * math.exp(math.lgamma(n / 2) - math.lgamma((n + 1) / 2))
+    radius = (delta / (coefficient * s_n)) ** (1.0 / n)
+    return 2.0 * E_STAR * radius * delta * n / (n + 1)
+
+
+@pytest.mark.parametrize("n, tolerance", [(8.0, 0.045), (20.0, 0.02), (100.0, 0.07)])
+def test_a_tablets_face_presses_as_sneddons_power_law_punch(n, tolerance):
+    """A tablet (e1 = n, e2 = 2: round in plan, its end faces z = c (1 - (r/a)^n)^(1/n),
+    i.e. z = c - (c / n a^n) r^n near the axis) pressed face-down into a floor: the floor's
+    load is Sneddon's power-law punch, for n = 8 and 20 (the model's own departure from
+    Sneddon is +3.1% and 0.0% there, the rest is the face grid) and near the flat punch (n =
+    100: -5%). The point model, which sees a flat face as a clamped radius of curvature,
+    is 3-20x too soft there."""
+    material = sqdem.Material(2500.0, E, NU, 0.5, 0.0)
+    tablet = sqdem.Superquadric((A, A, A), (n, 2.0))
+    for delta in (1e-5, 5e-5):
+        loads = {}
+        for model in ("point", "patch"):
+            sim = _sim(model, dt=1e-9, gravity=(0.0, 0.0, 0.0))
+            sim.add_particles(tablet, material, [[0.0, 0.0, A - delta]])
+            sim.add_wall([0, 0, 0], [0, 0, 1], material)
+            sim.run(1)
+            loads[model] = -sim.walls.loads[0, 2]
+        reference = _sneddon(n, A / (n * A**n), delta)
+        assert loads["patch"] == pytest.approx(reference, rel=tolerance)
+        assert loads["point"] < 0.5 * reference
+
+
+def _collision_energy(model, dt, kind):
+    """Relative change of kinetic energy across an elastic, frictionless, gravity-free
+    collision of e = 8 cubes, rotated and spinning: "faces" two cubes meeting 2 degrees off
+    face to face; "plane" one falling 1 degree off face-down on a floor. Also returns the
+    change of linear and angular momentum (about the origin) of the pair."""
+    material = sqdem.Material(2500.0, E, NU, 1.0, 0.0)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    sim = _sim(model, dt=dt, gravity=(0.0, 0.0, 0.0))
+    q1 = axis_angle_to_quat([0.3, 1.0, 0.2], math.radians(2.0 if kind == "faces" else 1.0))
+    if kind == "faces":
+        q2 = axis_angle_to_quat([1.0, -0.4, 0.1], math.radians(1.0))
+        sim.add_particles(cube, material, [[0, 0, 0], [0.3 * A, 0.2 * A, 2.05 * A]], orientations=[q1, q2],
+                          velocities=[[0, 0, 0.2], [0.01, 0, -0.2]],
+                          angular_velocities=[[0.5, -1.0, 0.3], [-0.2, 0.4, 1.0]])  # fmt: skip
+    else:
+        sim.add_particles(cube, material, [[0, 0, 1.1 * A]], orientations=[q1], velocities=[[0.02, 0, -0.2]],
+                          angular_velocities=[[0.5, -1.0, 0.3]])  # fmt: skip
+        sim.add_wall([0, 0, 0], [0, 0, 1], material)
+
+    def momenta():
+        st = sim.state()
+        m = np.array([cube.mass(2500.0)] * len(st["ids"]))
+        p = (m[:, None] * st["velocities"]).sum(axis=0)
+        inertia = cube.inertia(2500.0)
+        spin = sum(rotation_matrix(q) @ (inertia * (rotation_matrix(q).T @ w))
+                   for q, w in zip(st["orientations"], st["angular_velocities"], strict=True))  # fmt: skip
+        return p, np.cross(st["positions"], m[:, None] * st["velocities"]).sum(axis=0) + spin
+
+    e0 = sum(sim.kinetic_energy())
+    p0, l0 = momenta()
+    sim.run(int(round(0.004 / dt)))
+    assert sim.stats["contacts_made" if kind == "faces" else "wall_contacts"] > 0
+    p1, l1 = momenta()
+    return (sum(sim.kinetic_energy()) - e0) / e0, p1 - p0, l1 - l0, np.abs(p0).max(), np.abs(l0).max()
+
+
+@pytest.mark.parametrize("kind", ["faces", "plane"])
+def test_elastic_face_collisions_conserve_energy_and_momentum(kind):
+    """Elastic frictionless collisions of e = 8 cubes nearly face to face (2 degrees apart,
+    spinning) and of one nearly face-down on a floor: the patch's force is the exact
+    gradient of its energy, so the kinetic energy after the collision is the one before to
+    1e-6 at 0.25 us (the point model: 1.3e-3 face to face); the pair's linear and angular
+    momentum to round-off."""
+    change, dp, dl, p, l_scale = _collision_energy("patch", 2.5e-7, kind)
+    assert abs(change) < 1e-6
+    if kind == "faces":
+        assert np.abs(dp).max() < 1e-12 * max(p, 1e-12) + 1e-16
+        assert np.abs(dl).max() < 1e-10 * l_scale
+
+
+def test_spheres_and_ellipsoids_keep_the_point_contact():
+    """Curved bodies have no faces: with contact_model = "patch" a run of spheres and
+    ellipsoids on a floor is bit-identical to the point model's (Hertz's limits are
+    unchanged; their tests hold as they are)."""
+    material = sqdem.Material(2500.0, E, NU, 0.5, 0.4)
+    finals = []
+    for model in ("point", "patch"):
+        sim = _sim(model, dt=2e-6)
+        sim.add_particles(sqdem.Superquadric.sphere(A), material, [[0, 0, A - 1e-6], [3 * A, 0, 1.2 * A]],
+                          velocities=[[0.01, 0, 0], [0, 0, -0.1]])  # fmt: skip
+        sim.add_particles(sqdem.Superquadric((A, 0.6 * A, 0.4 * A), (2.0, 2.0)), material, [[0, 3 * A, 0.5 * A]],
+                          orientations=[axis_angle_to_quat([1, 1, 0], 0.3)])  # fmt: skip
+        sim.add_wall([0, 0, 0], [0, 0, 1], material)
+        sim.run(3000)
+        finals.append(sim.state())
+    for key in ("positions", "velocities", "angular_velocities", "orientations"):
+        np.testing.assert_array_equal(finals[0][key], finals[1][key])
+
+
+def test_the_patch_model_needs_hertz():
+    """contact_model = "patch" with the Hooke law is refused with both settings named; an
+    unknown model is refused with the choices."""
+    with pytest.raises(ValueError, match="contact_model = 'patch' needs normal_model = 'hertz'.*'hooke'"):
+        _sim(normal_model="hooke")
+    with pytest.raises(ValueError, match=r"contact_model = 'area' is not one of \['point', 'patch'\]"):
+        _sim("area")
+
+
+# --- statics and dynamics on floors and inclines (slow: 0.2-1 s of simulated time each) ---
+def _block_on_plane(model, degrees, e=8.0, mu=0.5, tilt=0.0, semi_axes=(A, A, A), restitution=0.3, dt=5e-6):
+    """A block set face-down (tilted by ``tilt`` rad about y) on a plane, gravity tilted by
+    the incline's angle (so that x points downhill)."""
+    theta, g = math.radians(degrees), 9.81
+    material = sqdem.Material(2500.0, E, NU, restitution, mu)
+    block = sqdem.Superquadric(semi_axes, (e, e))
+    sim = _sim(model, dt=dt, gravity=(g * math.sin(theta), 0.0, -g * math.cos(theta)))
+    q = axis_angle_to_quat([0, 1, 0], tilt)
+    sim.add_particles(block, material, [[0, 0, semi_axes[2] * (1 + tilt) - 1e-6]], orientations=[q])
+    sim.add_wall([0, 0, 0], [0, 0, 1], material)
+    return sim, block
+
+
+def _spin(sim):
+    return float(np.linalg.norm(sim.state()["angular_velocities"], axis=1).max())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e", [8.0, 10.0, 20.0])
+def test_a_cube_face_down_on_a_floor_comes_to_rest(e):
+    """A cube (e = 8, 10, 20) set 1 mrad off face-down on a floor comes to rest: |w| < 1e-6
+    rad/s after 0.3 s with no orientation drift to 0.5 s; the floor carries its weight
+    (1e-9) with the centre of pressure under the centre of mass (1e-9 m)."""
+    sim, cube = _block_on_plane("patch", 0.0, e=e, tilt=1e-3)
+    sim.run(60000)
+    assert _spin(sim) < 1e-6
+    q0 = sim.state()["orientations"][0].copy()
+    sim.run(40000)
+    assert _spin(sim) < 1e-6
+    assert np.abs(sim.state()["orientations"][0] - q0).max() < 1e-9
+    loads, x = sim.walls.loads[0], sim.state()["positions"][0]
+    weight = cube.mass(2500.0) * 9.81
+    assert -loads[2] == pytest.approx(weight, rel=1e-9)
+    # torque about the wall's point (the origin) of the force F = (0, 0, loads[2]) at r
+    centre_x, centre_y = -loads[4] / loads[2], loads[3] / loads[2]
+    assert abs(centre_x - x[0]) < 1e-9 and abs(centre_y - x[1]) < 1e-9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("degrees", [15.0, 21.8])
+def test_a_cube_below_the_friction_angle_rests_on_the_incline(degrees):
+    """An e = 8 cube (a = 5 mm, E = 10 MPa, restitution 0.3, mu = 0.5) set face-down on an
+    incline below its friction angle (26.6 deg) comes to rest: |w| < 1e-3 rad/s within 0.2 s,
+    < 1e-9 by 0.4 s, and no creep (1e-12 m) from 0.4 to 0.6 s. The point model rocks on,
+    at 0.3 rad/s (docs/validation.md)."""
+    sim, _ = _block_on_plane("patch", degrees)
+    sim.run(40000)
+    assert _spin(sim) < 1e-3
+    sim.run(40000)
+    assert _spin(sim) < 1e-9
+    x0 = sim.state()["positions"][0].copy()
+    sim.run(40000)
+    assert np.abs(sim.state()["positions"][0] - x0).max() < 1e-12
+
+
+@pytest.mark.slow
+def test_a_cube_above_the_friction_angle_slides_without_rocking():
+    """At 35 deg (mu = 0.5) the cube slides with Coulomb's g (sin t - mu cos t) (0.5%) and
+    |w| < 1e-3 rad/s from 0.15 s on."""
+    theta, mu, g = math.radians(35.0), 0.5, 9.81
+    sim, _ = _block_on_plane("patch", 35.0)
+    sim.run(30000)
+    times, xs, spins = [], [], []
+    for _ in range(20):
+        sim.run(1000)
+        times.append(sim.time)
+        xs.append(sim.state()["positions"][0, 0])
+        spins.append(_spin(sim))
+    accel = 2.0 * np.polyfit(times, xs, 2)[0]
+    assert accel == pytest.approx(g * (math.sin(theta) - mu * math.cos(theta)), rel=5e-3)
+    assert max(spins) < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tilt_deg, falls_over", [(44.5, False), (45.5, True)])
+def test_a_cube_on_its_edge_falls_back_below_45_degrees_and_over_beyond(tilt_deg, falls_over):
+    """An e = 8 cube balanced on an edge, tilted 44.5 deg (its centre of mass inside the
+    edge) falls back onto its face, at 45.5 deg over onto the next one (the static
+    threshold of a cube is 45 deg by symmetry); the patch takes over as the face lands."""
+    theta = math.radians(tilt_deg)
+    material = sqdem.Material(2500.0, E, NU, 0.3, 0.8)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    sim = _sim("patch", dt=5e-6)
+    q = axis_angle_to_quat([0, 1, 0], theta)
+    _, reach_down = cube.support(rotation_matrix(q).T @ np.array([0.0, 0.0, -1.0]))  # to just touch the floor
+    sim.add_particles(cube, material, [[0, 0, reach_down - 1e-6]], orientations=[q])
+    sim.add_wall([0, 0, 0], [0, 0, 1], material)
+    sim.run(80000)  # 0.4 s
+    q_end = sim.state()["orientations"][0]
+    tilt_end = math.degrees(2.0 * math.atan2(q_end[2], q_end[0]))
+    assert tilt_end == pytest.approx(90.0 if falls_over else 0.0, abs=0.5)
+    assert _spin(sim) < 1e-3
+
+
+def _stack(model, n, dt=5e-6, friction=0.5, seed=1):
+    """n e = 8 cubes stacked on a floor, each about 1 mrad (a random axis) and 0.1 mm
+    (sideways) off, 1 um apart."""
+    rng = np.random.default_rng(seed)
+    material = sqdem.Material(2500.0, E, NU, 0.3, friction)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    sim = _sim(model, dt=dt)
+    positions, orientations = [], []
+    for k in range(n):
+        off = rng.normal(size=2)
+        off *= 1e-4 / np.linalg.norm(off)
+        positions.append([off[0], off[1], A + (2 * A + 1e-6) * k - 1e-6])
+        orientations.append(axis_angle_to_quat(rng.normal(size=3), 1e-3))
+    sim.add_particles(cube, material, positions, orientations=orientations)
+    sim.add_wall([0, 0, 0], [0, 0, 1], material)
+    return sim
+
+
+def _tilts(sim):
+    """Each body's tilt (rad): the angle of its z axis from the vertical."""
+    return np.array([math.acos(min(1.0, rotation_matrix(q)[2, 2])) for q in sim.state()["orientations"]])
+
+
+@pytest.mark.slow
+def test_a_cube_on_a_cube_comes_to_rest():
+    """Two e = 8 cubes stacked on a floor, each 1 mrad and 0.1 mm off: face on face and face
+    on floor, they come to rest (|w| < 1e-6 rad/s by 0.4 s) and stay (tilts unchanged to
+    1e-9 rad from 0.4 to 0.5 s)."""
+    sim = _stack("patch", 2)
+    sim.run(80000)
+    assert _spin(sim) < 1e-6
+    before = _tilts(sim)
+    sim.run(20000)
+    assert _spin(sim) < 1e-6
+    np.testing.assert_allclose(_tilts(sim), before, rtol=0, atol=1e-9)
