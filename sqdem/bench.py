@@ -251,21 +251,25 @@ def _set_threads(threads: int | None) -> None:
 
 def run_bed(shape: str = "e4", side: int = 32, layers: int = 10, threads: int | None = None, settle: int = 12_000,
             warmup: int = 100, steps: int = 2000, second_process: bool = True, progress=None,
-            settled: str | None = None, tile: int = 1) -> dict:  # fmt: skip
+            settled: str | None = None, tile: int = 1, contact_model: str = "point") -> dict:  # fmt: skip
     """Build, settle and time the bed; returns the report (see ``sqdem bench bed``).
 
     ``settled``: a checkpoint file of the settled bed, loaded when it exists and holds this
     bed (shape, size, settling steps), else written after settling (settling the e = 4 bed
     of 10240 particles takes many minutes; the timed steps are the same either way).
-    ``tile`` > 1 times tile x tile copies of the settled bed side by side (tile_bed)."""
+    ``tile`` > 1 times tile x tile copies of the settled bed side by side (tile_bed).
+    ``contact_model`` is the one timed (the bed is settled with the point model, so both
+    models are timed on the same bed)."""
     _set_threads(threads)
     parse_shape(shape)  # (a bad name fails before any work)
     sim, first_step = _prepared(lambda: build_bed(shape, side, layers), f"bed {shape} {side} {layers} {settle}",
                                 settle, settled, progress)  # fmt: skip
     if tile > 1:
         sim = tile_bed(sim, shape, side, tile)
+    sim.contact_model = contact_model
     sim.run(warmup)
-    report = _measure(sim, steps, "bed", shape, {"first_step_s": first_step, "settle_steps": settle, "tile": tile})
+    report = _measure(sim, steps, "bed", shape, {"first_step_s": first_step, "settle_steps": settle, "tile": tile,
+                                                 "contact_model": contact_model})  # fmt: skip
     if second_process and not sim.comm.parallel:
         report["second_process_first_step_s"] = _second_process_start(shape)
     return report
@@ -426,7 +430,7 @@ def main_bench(args) -> int:
     if args.bench == "bed":
         rep = run_bed(args.shape, args.side, args.layers, args.threads, settle=args.settle, steps=args.steps,
                       warmup=args.warmup, second_process=not args.no_second_process, progress=progress,
-                      settled=args.settled, tile=args.tile)  # fmt: skip
+                      settled=args.settled, tile=args.tile, contact_model=args.contact_model)  # fmt: skip
     elif args.bench == "drum":
         rep = run_drum(args.shape, args.threads, fill=args.fill, warmup=args.warmup, steps=args.steps,
                        progress=progress, settled=args.settled)  # fmt: skip

@@ -126,6 +126,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="time TILE x TILE copies of the settled bed side by side (scaling runs; default 1)",
     )
     p_bed.add_argument("--no-second-process", action="store_true", help="skip timing a second process's start")
+    p_bed.add_argument(
+        "--contact-model",
+        default="point",
+        choices=("point", "patch"),
+        help="the contact model timed (the bed settles with the point model; default point)",
+    )
     p_drum = bench_sub.add_parser("drum", help="a horizontal drum turning at Froude number 0.1, timed in steady "
                                   "rotation")  # fmt: skip
     common(p_drum, 2000)

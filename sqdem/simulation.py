@@ -120,6 +120,7 @@ TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communicatio
 
 log = logging.getLogger("sqdem")
 
+
 class Simulation:
     """A DEM simulation of superquadric particles (SI units).
 
@@ -238,7 +239,7 @@ class Simulation:
         if normal_model not in laws.NORMAL_LAWS:
             raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(laws.NORMAL_LAWS)}")
         self.normal_model = normal_model
-        laws.ContactLaw(normal_model, model=contact_model)  # validates the model and its normal law
+        self._contact_model = "point"
         self.contact_model = contact_model
         hooke_velocity = float(hooke_velocity)
         if not math.isfinite(hooke_velocity) or hooke_velocity <= 0.0:
@@ -381,6 +382,17 @@ class Simulation:
         materials a and b (indices): an override if set, else the geometric mean of the two
         materials' values."""
         return self.material_table.pair_property(name, a, b)
+
+    @property
+    def contact_model(self) -> str:
+        """ "point" or "patch" (see the class docstring); may be changed between runs."""
+        return self._contact_model
+
+    @contact_model.setter
+    def contact_model(self, model: str) -> None:
+        laws.ContactLaw(self.normal_model, model=model)  # validates the model and its normal law
+        self._contact_model = model
+        self._law_cache = None
 
     @property
     def contact_law(self) -> laws.ContactLaw:

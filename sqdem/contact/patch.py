@@ -304,9 +304,8 @@ def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, ti
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _body(x, q, semi_axes, blockiness, i):
-    return ((x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]),
-            (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1]))  # fmt: skip
+def _shape(semi_axes, blockiness, i):
+    return (semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], blockiness[i, 0], blockiness[i, 1])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -314,8 +313,9 @@ def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star
     """The patch of pair (i, j) (rows of the per-row arrays) with contact normal n (i -> j)
     and point r (m): (PATCH, force on j (N, 3), centre (m, 3), moment on j about it (N m, 3),
     delta_eq (m)) where both bodies touch with a face, else (NO_PATCH or EMPTY_PATCH, ...)."""
-    xi, qi, si = _body(x, q, semi_axes, blockiness, i)
-    xj, qj, sj = _body(x, q, semi_axes, blockiness, j)
+    # (tuples built here, not unpacked from a helper's: the threaded compiler rejects that)
+    xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
+    xj, qj, sj = (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), _shape(semi_axes, blockiness, j)
     ki, side_i = facing_axis(qi, si, nx, ny, nz)
     kj, side_j = facing_axis(qj, sj, -nx, -ny, -nz) if ki >= 0 else (-1, 0.0)
     if kj < 0:
@@ -338,7 +338,7 @@ def plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap,
     """The patch of row i on a plane, from the point model's contact (normal n particle ->
     wall, point r (m) midway between the deepest point and the plane, overlap (m)): as
     pair_patch, the force and moment those on the wall."""
-    xi, qi, si = _body(x, q, semi_axes, blockiness, i)
+    xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
     ki, side_i = facing_axis(qi, si, nx, ny, nz)
     if ki < 0:
         return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
