@@ -75,6 +75,16 @@ BAD_CASES = [
     ),
     ("pour rate", _edit("rate = 20000", "rate = 20000\nmass_rate = 0.1"), r"exactly one of rate .* or mass_rate"),
     ("invalid TOML", _edit("dt = 1e-5", "dt = = 1e-5"), r"invalid TOML"),
+    (
+        "contact model",
+        _edit("seed = 3", 'seed = 3\ncontact_model = "area"'),
+        r"simulation\.contact_model = 'area' is not allowed: it must be one of \"point\", \"patch\"",
+    ),
+    (
+        "patch needs hertz",
+        _edit("seed = 3", 'seed = 3\ncontact_model = "patch"\nnormal_model = "hooke"'),
+        r"contact_model = 'patch' needs normal_model = 'hertz'",
+    ),
     ("over-full region", _edit("count = 30", "count = 3000"), r"insert\[0\]: .*cannot place 3000 particles"),
 ]
 

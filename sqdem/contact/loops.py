@@ -29,7 +29,7 @@ from .laws import STATE_RADIUS, STATE_SPRING, Geometry, Motion, hertz, pair_para
 from .laws.compose import source_digest
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
-from .patch import EMPTY_PATCH, NO_PATCH, PATCH, equivalent_contact, patch_damping, patch_inertia
+from .patch import NO_PATCH, PATCH, equivalent_contact, patch_damping, patch_inertia
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
@@ -107,13 +107,8 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
     patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = pair_patch(
         b.x, b.q, b.semi_axes, b.blockiness, i, j, nx, ny, nz, px, py, pz, params.e_star)  # fmt: skip
     refresh = 0
-    if patched == EMPTY_PATCH:  # faces touching, the patch's energy still zero: no force
-        for col in range(state.shape[1]):
-            state[row, col] = 0.0
-        for col in range(loads.shape[1]):
-            loads[k, col] = 0.0
-        rec[k, RECORD_FORCE] = 0.0
-        return 0
+    # (EMPTY_PATCH, faces touching with no face sample inside yet, a patch smaller than a
+    # cell of the face grid: the point model's contact, as for NO_PATCH)
     if patched == PATCH:
         nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
         r_rolling = b.r_volume[i] * b.r_volume[j] / (b.r_volume[i] + b.r_volume[j])
@@ -368,12 +363,7 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
             patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = plane_patch(
                 bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz,
                 contacts.overlap[k], params.e_star)  # fmt: skip
-        if patched == EMPTY_PATCH:  # faces touching, the patch's energy still zero: no force
-            for col in range(state.shape[1]):
-                state[k, col] = 0.0
-            force_out[k] = 0.0
-            continue
-        if patched == PATCH:
+        if patched == PATCH:  # (EMPTY_PATCH: the point model's contact, as in _one_contact)
             nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
             r_rolling = bodies.r_volume[i]
             _patch_spring(state, k, r_eff, overlap)

@@ -29,8 +29,9 @@ The depth of a sample in the other body is:
   distance below a flat face, and a smooth, exactly differentiable depth everywhere.
 
 The sampled body is the one whose facing face is the smaller (j on a tie; the particle for
-a wall): the patch cannot outgrow the sampled face. Once both faces face each other the
-patch owns the contact: while no sample is inside yet, the contact has no force.
+a wall): the patch cannot outgrow the sampled face. While no sample is inside yet (a
+patch smaller than a cell of the grid, on a face that is not quite flat), the contact is the
+point model's.
 
 The result is a wrench, passed to the contact law as an equivalent point contact: the
 elastic force F (its magnitude and direction the patch's normal force and normal) at the
@@ -55,12 +56,14 @@ import math
 from numba import njit
 
 from ..rotation import rotate_inverse_scalar, rotate_scalar
+from ..shape import _pow_or_identity, _root
+from .narrow import _power
 
 #: the model's names (Simulation(contact_model=...), case files)
 CONTACT_MODELS = ("point", "patch")
-#: what pair_patch and plane_patch find: no faces in contact (the point model's contact), faces
-#: in contact but no sample of the grid inside yet (no force: the patch owns the contact, so
-#: that its energy alone acts from first touch to parting), a patch
+#: what pair_patch and plane_patch find: no faces in contact, faces in contact but no sample of
+#: the grid inside yet (both: the point model's contact, which a patch smaller than a grid cell
+#: is), a patch
 NO_PATCH = 0
 EMPTY_PATCH = 1
 PATCH = 2
@@ -76,10 +79,13 @@ FACE_ANGLE = math.radians(3.0)
 FACE_COSINE = math.cos(FACE_ANGLE)
 #: the least blockiness (e1 and e2) of a body with faces: below it a face is curved enough
 #: that the point model's Hertz contact is the right one
-PATCH_MIN_BLOCKINESS = 4.0
+PATCH_MIN_BLOCKINESS = 6.0
 #: the face grid: PATCH_GRID x PATCH_GRID cells over the face's bounding rectangle (a cube of
-#: side 10 mm: 0.42 mm cells; a face-down block's patch, the whole face, has ~550 samples)
-PATCH_GRID = 24
+#: side 10 mm: 0.83 mm cells; an e = 8 cube's face has all 144 samples, a round one 112). The
+#: cost per face contact goes as its square (docs/performance.md); 24 was within 0.5% of the
+#: converged force down to contact radii of 0.23 a, and 12 keeps the tablets of
+#: tests/test_patch.py within 4% of 24's (docs/algorithms.md, "Resolution")
+PATCH_GRID = 12
 #: the equivalent overlap is this x (I2.5 / I2)^2: for a flat punch ((I2.5 / I2)^2 = delta) the
 #: equivalent radius 3 F / (4 E* delta_eq) is then the punch's own radius a (F = 2 E* a delta)
 DELTA_EQ_FACTOR = 1.5
@@ -99,7 +105,7 @@ def facing_axis(q, s, nx, ny, nz):
     if abs(c) < FACE_COSINE:
         return -1, 0.0
     # the z face's profile goes as r^e1 (r the e2-norm of (x/a, y/b)), the x and y faces' as
-    # e1 along z and e2 across: a tablet (e1 >= 4, e2 = 2) has faces at its ends only
+    # e1 along z and e2 across: a tablet (e1 >= 6, e2 = 2) has faces at its ends only
     if s[3] < PATCH_MIN_BLOCKINESS or (k != 2 and s[4] < PATCH_MIN_BLOCKINESS):
         return -1, 0.0
     return k, (1.0 if c > 0.0 else -1.0)
@@ -124,17 +130,17 @@ def face_point(s, k, side, u, v):
     semi-axes; the surface is eq. 1 solved for the normal coordinate."""
     a, b, c, e1, e2 = s
     if k == 2:
-        w = (abs(u) ** e2 + abs(v) ** e2) ** (e1 / e2)
+        w = _pow_or_identity(_power(abs(u), e2) + _power(abs(v), e2), e1 / e2)
         if w >= 1.0:
             return False, 0.0, 0.0, 0.0
-        return True, a * u, b * v, side * c * (1.0 - w) ** (1.0 / e1)
-    r = 1.0 - abs(v) ** e1
+        return True, a * u, b * v, side * c * _root(1.0 - w, e1)
+    r = 1.0 - _power(abs(v), e1)
     if r <= 0.0:
         return False, 0.0, 0.0, 0.0
-    t = r ** (e2 / e1) - abs(u) ** e2
+    t = _pow_or_identity(r, e2 / e1) - _power(abs(u), e2)
     if t <= 0.0:
         return False, 0.0, 0.0, 0.0
-    h = t ** (1.0 / e2)
+    h = _root(t, e2)
     if k == 0:
         return True, side * a * h, b * u, c * v
     return True, a * u, side * b * h, c * v
@@ -147,17 +153,17 @@ def degree_one_gauge(s, x, y, z):
     z axis). Returns (G, gx, gy, gz), or G >= 1 with a zero gradient outside."""
     a, b, c, e1, e2 = s
     ux, uy, uz = abs(x) / a, abs(y) / b, abs(z) / c
-    px = ux**e2
-    py = uy**e2
+    px = _power(ux, e2)
+    py = _power(uy, e2)
     w = px + py
-    pz = uz**e1
-    wp = w ** (e1 / e2) if w > 0.0 else 0.0
+    pz = _power(uz, e1)
+    wp = _pow_or_identity(w, e1 / e2) if w > 0.0 else 0.0
     f = wp + pz
     if f >= 1.0:
         return 2.0, 0.0, 0.0, 0.0
     if f <= 0.0:  # the centre: G = 0, no gradient (never reached by a face's sample)
         return 0.0, 0.0, 0.0, 0.0
-    g = f ** (1.0 / e1)
+    g = _root(f, e1)
     scale = g / f  # dG/dF = G / (e1 F); times dF/dx = e1 (...): the e1 cancels
     wq = wp / w if w > 0.0 else 0.0  # w^(e1/e2 - 1)
     gx = scale * wq * (px / ux if ux > 0.0 else 0.0) / a
@@ -179,15 +185,41 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     S's side). (rx, ry, rz): a reference point near the contact (m; round-off). E* (Pa).
 
     Returns (samples in contact, F on O (N, 3), centre c (m, 3: the centroid of d), moment
-    about c on O (N m, 3), delta_eq (m)); no sample in contact: (0, zeros, r, zeros, 0)."""
+    about c on O (N m, 3), delta_eq (m)); no sample in contact: (0, zeros, r, zeros, 0).
+
+    The sums run in O's frame (the world's for a plane), the samples taken there from S's
+    body frame by one affine map, and are turned back once: per sample, one 3 x 3 product,
+    O's gauge (or the plane's distance) and the sums."""
     a_s = ss[0] if ks != 0 else ss[1]  # the face's tangential semi-axes, as face_point maps (u, v)
     b_s = ss[2] if ks != 2 else ss[1]
     cell = (2.0 * a_s / PATCH_GRID) * (2.0 * b_s / PATCH_GRID)
-    length = _semi_axis(so, ko) if ko >= 0 else 1.0
+    plane = ko < 0
+    # the frame of the sums: O's body frame, or the world's; p = M b + t is a sample's place
+    # (from the reference) in it, b the sample in S's body frame
+    if plane:
+        c0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
+        c1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
+        c2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
+        tx, ty, tz = xs[0] - rx, xs[1] - ry, xs[2] - rz
+        ox0 = oy0 = oz0 = 0.0  # (unused for a plane)
+        nx, ny, nz = wall_normal[0], wall_normal[1], wall_normal[2]
+        d0 = (wall_point[0] - rx) * nx + (wall_point[1] - ry) * ny + (wall_point[2] - rz) * nz
+        length = 1.0
+    else:
+        s0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
+        s1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
+        s2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
+        c0 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s0[0], s0[1], s0[2])
+        c1 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s1[0], s1[1], s1[2])
+        c2 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s2[0], s2[1], s2[2])
+        tx, ty, tz = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], xs[0] - rx, xs[1] - ry, xs[2] - rz)
+        ox0, oy0, oz0 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], rx - xo[0], ry - xo[1], rz - xo[2])
+        nx = ny = nz = d0 = 0.0  # (unused for a superquadric)
+        length = _semi_axis(so, ko)
     i2 = i25 = 0.0
     a1x = a1y = a1z = ahx = ahy = ahz = 0.0  # sum w d g, sum w d^1.5 g
-    b1x = b1y = b1z = bhx = bhy = bhz = 0.0  # sum w d (S x g), sum w d^1.5 (S x g)
-    i1 = cx = cy = cz = 0.0  # sum w d, sum w d S
+    b1x = b1y = b1z = bhx = bhy = bhz = 0.0  # sum w d (p x g), sum w d^1.5 (p x g)
+    i1 = cx = cy = cz = 0.0  # sum w d, sum w d p
     count = 0
     for iu in range(PATCH_GRID):
         u = -1.0 + (2.0 * iu + 1.0) / PATCH_GRID
@@ -196,20 +228,20 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
             ok, bx, by, bz = face_point(ss, ks, side_s, u, v)
             if not ok:
                 continue
-            wx, wy, wz = rotate_scalar(qs[0], qs[1], qs[2], qs[3], bx, by, bz)
-            px, py, pz = xs[0] + wx - rx, xs[1] + wy - ry, xs[2] + wz - rz  # the sample, from the reference
-            if ko < 0:
-                nx, ny, nz = wall_normal[0], wall_normal[1], wall_normal[2]
-                d = (wall_point[0] - rx - px) * nx + (wall_point[1] - ry - py) * ny + (wall_point[2] - rz - pz) * nz
+            px = c0[0] * bx + c1[0] * by + c2[0] * bz + tx
+            py = c0[1] * bx + c1[1] * by + c2[1] * bz + ty
+            pz = c0[2] * bx + c1[2] * by + c2[2] * bz + tz
+            if plane:
+                d = d0 - (px * nx + py * ny + pz * nz)
                 gx, gy, gz = -nx, -ny, -nz  # the force on S is along +n, on O (the wall) along -n
             else:
-                ox, oy, oz = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], px + rx - xo[0], py + ry - xo[1],
-                                                   pz + rz - xo[2])  # fmt: skip
+                ox, oy, oz = px + ox0, py + oy0, pz + oz0
+                if abs(ox) >= so[0] or abs(oy) >= so[1] or abs(oz) >= so[2]:
+                    continue  # outside O's bounding box: G >= max(|x|/a, |y|/b, |z|/c) >= 1, d <= 0
                 g, hx, hy, hz = degree_one_gauge(so, ox, oy, oz)
                 d = length * (1.0 - g)
                 # -grad_s d = L grad G pushes S out of O; on O the opposite
-                tx, ty, tz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], hx, hy, hz)
-                gx, gy, gz = -length * tx, -length * ty, -length * tz
+                gx, gy, gz = -length * hx, -length * hy, -length * hz
             if not d > 0.0:
                 continue
             count += 1
@@ -247,6 +279,10 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     mx = alpha * bhx + beta * b1x - (cy * fz - cz * fy)
     my = alpha * bhy + beta * b1y - (cz * fx - cx * fz)
     mz = alpha * bhz + beta * b1z - (cx * fy - cy * fx)
+    if not plane:  # back from O's frame to the world's
+        fx, fy, fz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], fx, fy, fz)
+        cx, cy, cz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], cx, cy, cz)
+        mx, my, mz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], mx, my, mz)
     return count, fx, fy, fz, cx + rx, cy + ry, cz + rz, mx, my, mz, DELTA_EQ_FACTOR * ratio * ratio
 
 

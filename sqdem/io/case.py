@@ -237,6 +237,8 @@ def load_case(path: str | Path) -> Case:
     sim = data["simulation"]
     if (sim["duration"] is None) == (sim["steps"] is None):
         chk.fail("simulation", "needs exactly one of duration (s) or steps")
+    if sim["contact_model"] == "patch" and sim["normal_model"] != "hertz":
+        chk.fail("simulation.contact_model", f"= 'patch' needs normal_model = 'hertz' (it is {sim['normal_model']!r})")
     steps = sim["steps"] if sim["steps"] is not None else max(1, round(sim["duration"] / sim["dt"]))
     return Case(path, data, int(steps))
 
