@@ -106,7 +106,8 @@ def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
     measured at 0.25 us: the kinetic energy after the collision is the one before to 1e-5
     for faces (measured 4-6e-6: the patch's force is the exact gradient of its energy, but
     while the first and the last face samples are not yet inside, a tilted face's first
-    micrometres of overlap are the point model's, docs/validation.md), to 1e-6 for a corner
+    micrometres of overlap are the point model's; random near-face trials reach 1e-4-3e-3,
+    docs/validation.md: this bound is not the issue's 1e-6), to 1e-6 for a corner
     (6e-8: the point contact with its radius held per contact) and 1e-5 for an edge lying
     along a face (5.5e-6: a line contact, whose deepest point slides along the edge, a limit
     of the point model). The pair's linear and angular momentum to round-off."""
@@ -337,3 +338,29 @@ def test_a_patch_run_resumes_bit_identically_from_a_checkpoint(tmp_path):
     resumed.run(1500)
     for key in ("positions", "velocities", "angular_velocities", "orientations"):
         np.testing.assert_array_equal(whole.state()[key], resumed.state()[key])
+
+
+def test_a_patch_across_a_periodic_boundary_is_the_same_patch():
+    """The patch runs on ghost rows as on owned ones (one ghost path for serial and MPI:
+    their orientation, shape and inertia travel with them): an elastic face-to-face
+    collision of two cubes across a periodic boundary gives the same relative motion as
+    the same collision in the middle of the box (to 1e-9 of the speeds)."""
+    material = sqdem.Material(2500.0, E, NU, 0.3, 0.3)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    q1 = axis_angle_to_quat([0.3, 1.0, 0.2], math.radians(1.5))
+    q2 = axis_angle_to_quat([1.0, -0.4, 0.1], math.radians(1.0))
+    half = 0.02
+    finals = []
+    for centre in (0.0, half):  # the pair in the middle, and straddling the boundary at x = +-half
+        sim = sqdem.Simulation(box=((-half, -half, -half), (half, half, half)), periodic=(True, True, True),
+                               dt=1e-6, gravity=(0.0, 0.0, 0.0), contact_model="patch")  # fmt: skip
+        x1, x2 = centre - 1.06 * A, centre + 1.06 * A
+        x2 = x2 - 2 * half if x2 > half else x2
+        sim.add_particles(cube, material, [[x1, 0.0, 0.0], [x2, 0.2 * A, 0.1 * A]], orientations=[q1, q2],
+                          velocities=[[0.2, 0.0, 0.0], [-0.2, 0.01, 0.0]],
+                          angular_velocities=[[0.5, -1.0, 0.3], [-0.2, 0.4, 1.0]])  # fmt: skip
+        sim.run(2500)
+        assert sim.stats["contacts_made"] > 0 and not np.any(sim.contacts["overlap"] > 0)
+        st = sim.state()
+        finals.append(np.concatenate([st["velocities"].ravel(), st["angular_velocities"].ravel()]))
+    np.testing.assert_allclose(finals[1], finals[0], rtol=0, atol=1e-9)
