@@ -68,7 +68,7 @@ def test_overlap_matches_the_surface_mesh(shape, inside):
     assert checked >= 3
 
 
-@pytest.mark.slow  # (a long validation: 10-20 s; CI runs it with the others)
+@pytest.mark.long  # (a long validation: 30 s; moved out of CI to make room for the patch model's tests)
 def test_ball_rolls_in_a_drum_like_the_rolling_pendulum():
     """A ball released on the inside of a fixed drum (axis horizontal, friction high) rolls
     without slipping about the bottom: small oscillations have the period

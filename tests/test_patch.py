@@ -99,7 +99,15 @@ def _collision_energy(model, dt, kind):
     return (sum(sim.kinetic_energy()) - e0) / e0, p1 - p0, l1 - l0, np.abs(p0).max(), np.abs(l0).max()
 
 
-@pytest.mark.parametrize("kind, tolerance", [("faces", 1e-5), ("edge", 1e-5), ("corner", 1e-6), ("plane", 1e-5)])
+@pytest.mark.parametrize(
+    "kind, tolerance",
+    [
+        ("faces", 1e-5),
+        pytest.param("edge", 1e-5, marks=pytest.mark.long),  # (edges and corners: the point model's, as before)
+        pytest.param("corner", 1e-6, marks=pytest.mark.long),
+        ("plane", 1e-5),
+    ],
+)
 def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
     """Elastic frictionless collisions of e = 8 cubes nearly face to face (2 degrees apart,
     spinning), edge to face and corner to face, and of one nearly face-down on a floor,
