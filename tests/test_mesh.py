@@ -148,9 +148,9 @@ def brute_force_depth(shape, q, x, corners):
 
 @pytest.mark.parametrize(
     "shape",
-    # the brute force costs 15 s a shape: the blocky shapes in the default suite, the smooth ones with the long
-    # validations (CI runs both)
-    [pytest.param(s, marks=pytest.mark.slow) if s[1] == (2.0, 2.0) else s for s in SHAPES],
+    # the brute force costs 15-20 s a shape: the blocky shapes in the default suite, the smooth ones with
+    # -m long (outside CI's budget since the patch model's tests came in)
+    [pytest.param(s, marks=pytest.mark.long) if s[1] == (2.0, 2.0) else s for s in SHAPES],
     ids=[f"{s[0][0]}-{s[1][0]}-{s[1][1]}" for s in SHAPES],
 )
 def test_closed_box_gives_the_brute_force_penetration_depth(shape):

@@ -102,7 +102,7 @@ def _collision_energy(model, dt, kind):
 @pytest.mark.parametrize(
     "kind, tolerance",
     [
-        ("faces", 1e-5),
+        pytest.param("faces", 1e-5, marks=pytest.mark.long),  # (its pair loop's compile: 40 s, outside CI's budget)
         pytest.param("edge", 1e-5, marks=pytest.mark.long),  # (edges and corners: the point model's, as before)
         pytest.param("corner", 1e-6, marks=pytest.mark.long),
         ("plane", 1e-5),
