@@ -195,20 +195,18 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     cell = (2.0 * a_s / PATCH_GRID) * (2.0 * b_s / PATCH_GRID)
     plane = ko < 0
     # the frame of the sums: O's body frame, or the world's; p = M b + t is a sample's place
-    # (from the reference) in it, b the sample in S's body frame
+    # (from the reference) in it, b the sample in S's body frame (M's columns: S's axes)
+    s0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
+    s1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
+    s2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
     if plane:
-        c0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
-        c1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
-        c2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
+        c0, c1, c2 = s0, s1, s2
         tx, ty, tz = xs[0] - rx, xs[1] - ry, xs[2] - rz
         ox0 = oy0 = oz0 = 0.0  # (unused for a plane)
         nx, ny, nz = wall_normal[0], wall_normal[1], wall_normal[2]
         d0 = (wall_point[0] - rx) * nx + (wall_point[1] - ry) * ny + (wall_point[2] - rz) * nz
         length = 1.0
     else:
-        s0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
-        s1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
-        s2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
         c0 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s0[0], s0[1], s0[2])
         c1 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s1[0], s1[1], s1[2])
         c2 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s2[0], s2[1], s2[2])
