@@ -63,8 +63,9 @@ def _collision_energy(model, dt, kind):
     material = sqdem.Material(2500.0, E, NU, 1.0, 0.0)
     cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
     sim = _sim(model, dt=dt, gravity=(0.0, 0.0, 0.0))
-    q1 = axis_angle_to_quat([0.3, 1.0, 0.2], math.radians(1.0 if kind == "plane" else 2.0))
-    if kind != "plane":
+    wall = kind in ("plane", "post", "drum")
+    q1 = axis_angle_to_quat([0.3, 1.0, 0.2], math.radians(1.0 if wall else 2.0))
+    if not wall:
         # the upper cube: 1 deg off its face, an edge (45 deg about x) or a corner (54 deg
         # about a horizontal diagonal) down
         axis, degrees = {"faces": ([1.0, -0.4, 0.1], 1.0), "edge": ([1.0, 0.1, 0.05], 45.0),
@@ -76,10 +77,14 @@ def _collision_energy(model, dt, kind):
                           orientations=[q1, q2],
                           velocities=[[0, 0, 0.2], [0.01, 0, -0.2]],
                           angular_velocities=[[0.5, -1.0, 0.3], [-0.2, 0.4, 1.0]])  # fmt: skip
-    else:
+    else:  # a floor, or a cylinder about the y axis (R = 50 mm) with its top (a post) or bottom (a drum) at z = 0
         sim.add_particles(cube, material, [[0, 0, 1.1 * A]], orientations=[q1], velocities=[[0.02, 0, -0.2]],
                           angular_velocities=[[0.5, -1.0, 0.3]])  # fmt: skip
-        sim.add_wall([0, 0, 0], [0, 0, 1], material)
+        if kind == "plane":
+            sim.add_wall([0, 0, 0], [0, 0, 1], material)
+        else:
+            sim.add_cylinder([0, 0, -0.05 if kind == "post" else 0.05], [0, 1, 0], 0.05, material,
+                             inside=kind == "drum")  # fmt: skip
 
     def momenta():
         st = sim.state()
@@ -93,7 +98,7 @@ def _collision_energy(model, dt, kind):
     e0 = sum(sim.kinetic_energy())
     p0, l0 = momenta()
     sim.run(int(round(0.004 / dt)))
-    assert sim.stats["wall_contacts" if kind == "plane" else "contacts_made"] > 0
+    assert sim.stats["wall_contacts" if wall else "contacts_made"] > 0
     assert not np.any(sim.contacts["overlap"] > 0)  # (apart again)
     p1, l1 = momenta()
     return (sum(sim.kinetic_energy()) - e0) / e0, p1 - p0, l1 - l0, np.abs(p0).max(), np.abs(l0).max()
@@ -106,6 +111,8 @@ def _collision_energy(model, dt, kind):
         pytest.param("edge", 1e-5, marks=pytest.mark.long),  # (edges and corners: the point model's, as before)
         pytest.param("corner", 1e-6, marks=pytest.mark.long),
         ("plane", 1e-5),
+        ("post", 1e-5),
+        ("drum", 1e-3),
     ],
 )
 def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
@@ -118,12 +125,68 @@ def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
     docs/validation.md: this bound is not the issue's 1e-6), to 1e-6 for a corner
     (6e-8: the point contact with its radius held per contact) and 1e-5 for an edge lying
     along a face (5.5e-6: a line contact, whose deepest point slides along the edge, a limit
-    of the point model). The pair's linear and angular momentum to round-off."""
+    of the point model). On a cylinder (R = 50 mm): a post (convex: a line contact, the
+    point model's) to 1e-5 (2.3e-6), a drum (concave, the face touching near both rims) to
+    1e-3 (measured 4.5e-4; the point model 3.1e-3: not the issue's 1e-6 either). The
+    pair's linear and angular momentum to round-off."""
     change, dp, dl, p, l_scale = _collision_energy("patch", 2.5e-7, kind)
     assert abs(change) < tolerance
-    if kind != "plane":
+    if kind not in ("plane", "post", "drum"):
         assert np.abs(dp).max() < 1e-12 * max(p, 1e-12) + 1e-16
         assert np.abs(dl).max() < 1e-10 * l_scale
+
+
+def _cube_in_drum(model, radius, wall="drum", tilt=1e-3, restitution=0.3, mu=0.5, drop=1e-6, speed=0.0):
+    """An e = 8 cube set face-down (tilted by ``tilt`` rad about x) at the bottom of a drum
+    (a cylinder of ``radius`` about the y axis, the cube inside; its bottom at z = -0.9 m),
+    or on the floor plane tangent to it there, ``drop`` above it, falling at ``speed``."""
+    material = sqdem.Material(2500.0, E, NU, restitution, mu)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    sim = _sim(model)
+    sim.add_particles(cube, material, [[0, 0, -0.9 + A + drop]], orientations=[axis_angle_to_quat([1, 0, 0], tilt)],
+                      velocities=[[0, 0, -speed]])  # fmt: skip
+    if wall == "drum":
+        sim.add_cylinder([0, 0, -0.9 + radius], [0, 1, 0], radius, material, inside=True)
+    else:
+        sim.add_wall([0, 0, -0.9], [0, 0, 1], material)
+    return sim, cube
+
+
+def test_a_cube_in_a_drum_rests_on_its_two_rims():
+    """A face of a cube in a drum (R = 50 mm) touches it along two strips near its rims (the
+    chord's sagitta, 0.25 mm, is far more than the overlap). The point model keeps one
+    contact per particle and wall, the deepest point, which jumps from rim to rim: the cube
+    rocks (measured 0.25 rad/s at 0.2 s). The patch takes the face's whole depth field in the
+    cylinder: at rest, |w| < 1e-6 rad/s by 0.2 s (measured 2e-11), the drum carrying the
+    weight (1e-9) with the centre of pressure under the centre of mass (1e-9 m)."""
+    sim, cube = _cube_in_drum("patch", 0.05)
+    sim.run(40000)
+    assert _spin(sim) < 1e-6
+    loads, x = sim.walls.loads[0], sim.state()["positions"][0]
+    weight = cube.mass(2500.0) * 9.81
+    assert -loads[2] == pytest.approx(weight, rel=1e-9)
+    assert abs(loads[0]) < 1e-9 * weight and abs(loads[1]) < 1e-9 * weight
+    # the torque about the drum's axis point (0, 0, -0.85) of the vertical load at the centre of pressure
+    assert abs(-loads[4] / loads[2] - x[0]) < 1e-9
+
+
+def test_a_face_in_a_huge_drum_is_a_face_on_a_plane():
+    """The cylinder's depth is exact: a cube dropped 1 degree off face-down at 0.05 m/s into
+    a drum of radius 1000 m bounces and settles as on the plane tangent to it: the heights
+    over 0.04 s agree to 20 nm (measured 13 nm; the drum lies a^2 / 2R = 12.5 nm above the
+    plane at the face's rims, where the tilted face touches), the spins to 1%."""
+    runs = []
+    for wall in ("drum", "plane"):
+        sim, _ = _cube_in_drum("patch", 1000.0, wall, tilt=math.radians(1.0), drop=2e-7, speed=0.05)
+        heights, spins = [], []
+        for _ in range(8):
+            sim.run(1000)
+            heights.append(sim.state()["positions"][0, 2])
+            spins.append(_spin(sim))
+        runs.append((np.array(heights), np.array(spins)))
+    (h_drum, w_drum), (h_plane, w_plane) = runs
+    np.testing.assert_allclose(h_drum, h_plane, rtol=0, atol=2e-8)
+    np.testing.assert_allclose(w_drum[:4], w_plane[:4], rtol=1e-2)
 
 
 def test_spheres_and_ellipsoids_keep_the_point_contact():
@@ -316,17 +379,43 @@ def _tilts(sim):
 @pytest.mark.long
 def test_a_cube_on_a_cube_comes_to_rest():
     """Two e = 8 cubes stacked on a floor, each 1 mrad and 0.1 mm off: face on face and face
-    on floor, they come to rest but for a twist creep of the top cube about the vertical
-    (|w| < 1e-5 rad/s by 0.4 s; measured 2e-6 with the 12 x 12 grid, 6e-8 with 24 x 24: the
-    patch has no torsional stick, docs/validation.md), and their tilts stay unchanged (1e-9
-    rad from 0.4 to 0.5 s)."""
+    on floor, they come to rest, |w| < 1e-6 rad/s by 0.4 s (measured 1.4e-10; the twist
+    about the vertical too, which the patch's torsional spring holds: without it the top
+    cube crept at 2e-6 rad/s), and their orientations stay unchanged (1e-9 from 0.4 to 0.5 s)."""
     sim = _stack("patch", 2)
     sim.run(80000)
-    assert _spin(sim) < 1e-5
-    before = _tilts(sim)
+    assert _spin(sim) < 1e-6
+    before = sim.state()["orientations"].copy()
     sim.run(20000)
-    assert _spin(sim) < 1e-5
-    np.testing.assert_allclose(_tilts(sim), before, rtol=0, atol=1e-9)
+    assert _spin(sim) < 1e-6
+    np.testing.assert_allclose(sim.state()["orientations"], before, rtol=0, atol=1e-9)
+
+
+@pytest.mark.long
+def test_a_tower_pushed_at_its_foot_slides_as_one():
+    """A tower of ten e = 8 cubes (each 1 mrad and 0.1 mm off), friction 0.1, settled for
+    0.1 s, pushed at its bottom cube by a plane moving at 1 mm/s: the tower slides on the
+    floor with the pusher, the bottom cube 0.4 mm in 0.5 s (to 5 um of the pusher's travel
+    once in contact), and no cube slips off the one below: their positions relative to the
+    bottom cube's change by less than 0.3 mm (measured 38-200 um, all of it the tower's slow
+    sway, docs/validation.md; a slipping stack at mu = 0.1 spreads by millimetres) and their
+    tilts stay below 3e-3 rad."""
+    sim = _stack("patch", 10, friction=0.1)
+    sim.run(20000)
+    start = sim.state()["positions"].copy()
+    speed, gap = 1e-3, 20e-6
+    material = sqdem.Material(2500.0, E, NU, 0.3, 0.1)
+    face = start[0, 0] - A - gap - speed * sim.time  # (the wall's point is given at t = 0)
+    sim.add_wall([face, 0, 0], [1, 0, 0], material, velocity=(speed, 0, 0),
+                 bounds=((-np.inf, -np.inf, 0.0), (np.inf, np.inf, 2 * A)))  # fmt: skip
+    for _ in range(5):
+        sim.run(20000)
+        x = sim.state()["positions"]
+        relative = (x - x[0]) - (start - start[0])
+        assert np.abs(relative[:, :2]).max() < 3e-4
+        assert _tilts(sim).max() < 3e-3
+    pushed = speed * 0.5 - gap
+    assert x[0, 0] - start[0, 0] == pytest.approx(pushed, abs=5e-6)
 
 
 def test_a_patch_run_resumes_bit_identically_from_a_checkpoint(tmp_path):
@@ -346,6 +435,36 @@ def test_a_patch_run_resumes_bit_identically_from_a_checkpoint(tmp_path):
     resumed.run(1500)
     for key in ("positions", "velocities", "angular_velocities", "orientations"):
         np.testing.assert_array_equal(whole.state()[key], resumed.state()[key])
+
+
+def test_a_checkpoint_from_before_the_twist_spring_resumes(tmp_path):
+    """A checkpoint written before the contact state had its twist column (four columns per
+    contact, the pair history seven) resumes: the contacts read as having no twist stored,
+    and the run goes on as one whose twist springs were reset at that step. A history wider
+    than today's is refused with a message naming it."""
+    from sqdem.io.checkpoint import load_simulation, write_checkpoint
+
+    first = _stack("patch", 2)
+    first.run(1500)
+    write_checkpoint(tmp_path / "now.npz", first)
+    with np.load(tmp_path / "now.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-1],
+                          "sim/walls.state": arrays["sim/walls.state"][:, :-1]})  # fmt: skip
+    np.savez(tmp_path / "old.npz", **old)
+    reset = _stack("patch", 2)
+    reset.run(1500)
+    reset.history.data[:, -1] = 0.0
+    reset.walls._state[:, -1] = 0.0
+    resumed = load_simulation(tmp_path / "old.npz")
+    np.testing.assert_array_equal(resumed.history.data, reset.history.data)
+    resumed.run(500)
+    reset.run(500)
+    np.testing.assert_array_equal(resumed.state()["angular_velocities"], reset.state()["angular_velocities"])
+    wide = dict(arrays, **{"sim/history.data": np.zeros((1, 12))})
+    np.savez(tmp_path / "wide.npz", **wide)
+    with pytest.raises(ValueError, match=r"pair history has shape \(1, 12\)"):
+        load_simulation(tmp_path / "wide.npz")
 
 
 def test_a_patch_across_a_periodic_boundary_is_the_same_patch():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .laws.records import STATE_RADIUS, STATE_WIDTH
+from .laws.records import STATE_RADIUS, STATE_TWIST, STATE_WIDTH
 
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
@@ -62,6 +62,16 @@ def match_wall_contacts(old_keys: np.ndarray, old_normals: np.ndarray, new_keys:
     return source
 
 
+def widened(rows: np.ndarray, width: int, what: str = "contact state") -> np.ndarray:
+    """A copy of checkpointed per-contact rows, widened with zero columns to ``width``: the
+    rows of a checkpoint written before a state column was added (the patch model's twist)
+    read as contacts without that state."""
+    rows = np.asarray(rows, dtype=float)
+    if rows.ndim != 2 or rows.shape[1] > width:
+        raise ValueError(f"checkpoint {what} has shape {rows.shape}; expected (n, {width}) or fewer columns")
+    return np.pad(rows, ((0, 0), (0, width - rows.shape[1])))
+
+
 class PairHistory:
     """Rows of ``width`` doubles per listed pair, carried over when the list is rebuilt.
 
@@ -79,8 +89,9 @@ class PairHistory:
     @classmethod
     def for_pairs(cls) -> PairHistory:
         """The history of the pair list: the warm-start direction and the contact law's
-        state; the held radius is a scalar (not flipped with the listing order)."""
-        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS,))
+        state; the held radius and the twist's moment (about the normal i -> j, of
+        omega_i - omega_j: both flip with the listing) are scalars, not flipped."""
+        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS, cls.STATE + STATE_TWIST))
 
     def __init__(self, width: int, scalar_columns: tuple[int, ...] = ()) -> None:
         self.width = width
@@ -118,7 +129,5 @@ class PairHistory:
         return {name: getattr(self, name).copy() for name in ("keys", "data", "valid", "sign")}
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        if snap["data"].shape[1:] != (self.width,):
-            raise ValueError(f"checkpoint pair history has width {snap['data'].shape[1:]}; expected {self.width}")
-        self.keys, self.data = snap["keys"].astype(np.int64), snap["data"].copy()
+        self.keys, self.data = snap["keys"].astype(np.int64), widened(snap["data"], self.width, "pair history")
         self.valid, self.sign = snap["valid"].astype(np.int8), snap["sign"].astype(np.int8)

@@ -25,11 +25,11 @@ from numba import njit, prange
 
 from .._jit import Kernel, kernel, specialise
 from . import patch, radius
-from .laws import STATE_RADIUS, STATE_SPRING, Geometry, Motion, hertz, pair_params
+from .laws import STATE_RADIUS, STATE_SPRING, STATE_TWIST, Geometry, Motion, hertz, pair_params
 from .laws.compose import source_digest
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
-from .patch import NO_PATCH, PATCH, equivalent_contact, patch_damping, patch_inertia
+from .patch import PATCH, equivalent_contact, patch_damping, patch_inertia
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
@@ -45,15 +45,17 @@ from .slots import (
 
 #: columns of a wall's motion record (written by walls.WallSet, read by the wall loop): the
 #: velocity u (m/s), the angular velocity w (rad/s), the point c it turns about (m), its curvature
-#: (1/m: 0 flat, +1/R convex, -1/R concave), the reference point of its torque (m) and 1.0 for
-#: a plane wall (the patch model's faces meet it as a plane), else 0.0
+#: (1/m: 0 flat, +1/R convex, -1/R concave), the reference point of its torque (m), the surface
+#: the patch model's faces meet (contact.patch: PLANE_WALL, CYLINDER_WALL, or NO_SURFACE: a
+#: mesh's contacts are the point model's) and a cylinder's unit axis (its axis point: c)
 MOTION_VELOCITY = 0
 MOTION_ANGULAR_VELOCITY = 3
 MOTION_CENTRE = 6
 MOTION_CURVATURE = 9
 MOTION_TORQUE_POINT = 10
-MOTION_PLANE = 13
-MOTION_WIDTH = 14
+MOTION_SURFACE = 13
+MOTION_AXIS = 14
+MOTION_WIDTH = 17
 
 
 #: per-row particle arrays (locals then ghosts): centres (m), velocities (m/s), angular
@@ -131,7 +133,9 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
     if patched == PATCH:
         ti, tj = _patch_inertia(b, i, nx, ny, nz, px, py, pz), _patch_inertia(b, j, nx, ny, nz, px, py, pz)
         inertia = (_reduced(ti[0], tj[0]), _reduced(ti[1], tj[1]))
-        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params)
+        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, row, ctx.dt)
+    else:
+        state[row, STATE_TWIST] = 0.0  # (the point model's contact has no twist spring)
     loads[k, LOAD_FORCE] = fx
     loads[k, LOAD_FORCE + 1] = fy
     loads[k, LOAD_FORCE + 2] = fz
@@ -143,17 +147,21 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params):
+def _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, row, dt):
     """The law's moment (N m, on j) plus a patch's, while the contact pushes: the elastic
-    pressure's moment about the centre, and the damping of its rocking and twisting
-    (contact.patch.patch_damping; inertia: the pair's tilting and twisting inertia about
-    the patch, kg m^2)."""
+    pressure's moment about the centre, the damping of its rocking and its twist's spring
+    and damping (contact.patch.patch_damping; inertia: the pair's tilting and twisting
+    inertia about the patch, kg m^2; the twist spring's moment in the state's STATE_TWIST,
+    advanced by dt (s))."""
     if not fn > 0.0:
+        state[row, STATE_TWIST] = 0.0
         return mx, my, mz
     a_eq = math.sqrt(geometry.r_eff * geometry.overlap)
-    dx, dy, dz = patch_damping(hertz.damping_factor(params.beta), a_eq, params.e_star, params.g_star, params.friction,
-                               fn, inertia[0], inertia[1], geometry.nx, geometry.ny, geometry.nz, motion.wx, motion.wy,
-                               motion.wz)  # fmt: skip
+    dx, dy, dz, twist = patch_damping(
+        hertz.damping_factor(params.beta), a_eq, params.e_star, params.g_star, params.friction, fn, inertia[0],
+        inertia[1], state[row, STATE_TWIST], dt, geometry.nx, geometry.ny, geometry.nz, motion.wx, motion.wy,
+        motion.wz)  # fmt: skip
+    state[row, STATE_TWIST] = twist
     return mx + mex + dx, my + mey + dy, mz + mez + dz
 
 
@@ -216,7 +224,8 @@ def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star
     raise NotImplementedError
 
 
-def plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):  # placeholder, as pair_patch
+def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
+               curvature):  # placeholder, as pair_patch  # fmt: skip
     raise NotImplementedError
 
 
@@ -237,8 +246,8 @@ def _one_contact_of(law):
 def _model(law) -> dict:
     """The contact model's functions a loop is specialised on (contact.patch)."""
     if law.model == "patch":
-        return {"pair_patch": patch.pair_patch, "plane_patch": patch.plane_patch}
-    return {"pair_patch": patch.no_pair_patch, "plane_patch": patch.no_plane_patch}
+        return {"pair_patch": patch.pair_patch, "wall_patch": patch.wall_patch}
+    return {"pair_patch": patch.no_pair_patch, "wall_patch": patch.no_wall_patch}
 
 
 _COUNT_CONTACTS, _COUNT_REJECTED = COUNT_NAMES.index("contacts"), COUNT_NAMES.index("rejected_bounding_sphere")
@@ -357,12 +366,12 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
         nx, ny, nz = contacts.normal[k, 0], contacts.normal[k, 1], contacts.normal[k, 2]
         px, py, pz = contacts.point[k, 0], contacts.point[k, 1], contacts.point[k, 2]
         params = pair_params(table, bodies.material[i], contacts.material[w])
-        patched, overlap = NO_PATCH, 0.0
-        fex = fey = fez = mex = mey = mez = 0.0
-        if motion_rows[w, MOTION_PLANE] > 0.0:
-            patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = plane_patch(
-                bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz,
-                contacts.overlap[k], params.e_star)  # fmt: skip
+        wm = motion_rows[w]
+        c, axis = MOTION_CENTRE, MOTION_AXIS
+        patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = wall_patch(
+            bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz, contacts.overlap[k],
+            params.e_star, int(wm[MOTION_SURFACE]), (wm[c], wm[c + 1], wm[c + 2]),
+            (wm[axis], wm[axis + 1], wm[axis + 2]), wm[MOTION_CURVATURE])  # fmt: skip
         if patched == PATCH:  # (EMPTY_PATCH: the point model's contact, as in _one_contact)
             nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
             r_rolling = bodies.r_volume[i]
@@ -380,8 +389,7 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
             r_rolling = r_eff
         aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
         vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
-        u, a, c = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY, MOTION_CENTRE
-        wm = motion_rows[w]
+        u, a = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY
         cx, cy, cz = px - wm[c], py - wm[c + 1], pz - wm[c + 2]  # the wall's surface velocity there: u + w x (P - c)
         uwx = wm[u] + wm[a + 1] * cz - wm[a + 2] * cy
         uwy = wm[u + 1] + wm[a + 2] * cx - wm[a] * cz
@@ -392,7 +400,10 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
         fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
         if patched == PATCH:
             inertia = _patch_inertia(bodies, i, nx, ny, nz, px, py, pz)
-            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params)
+            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, k,
+                                       ctx.dt)  # fmt: skip
+        else:
+            state[k, STATE_TWIST] = 0.0
         force_out[k] = fn
         _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
         torque[i, 0] -= mx

@@ -200,8 +200,9 @@ def detect(pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, travel, histor
     slots [0, slots.m) hold the contacts in pair order); the arguments as detect_pairs'.
     Returns the statistics (N_COUNTS,) int64 (COUNT_NAMES)."""
     n = len(pairs_i)
-    if history.shape != (n, BUDGET + 1) or len(travel) < len(x):
-        raise ValueError(f"history must be ({n}, {BUDGET + 1}) (warm start and contact state) and travel one per row of"
+    width = PairHistory.STATE + STATE_WIDTH
+    if history.shape != (n, width) or len(travel) < len(x):
+        raise ValueError(f"history must be ({n}, {width}) (warm start and contact state) and travel one per row of"
                          f" x; got {history.shape} and {len(travel)} for {len(x)} rows")  # fmt: skip
     counts = np.zeros((DETECT_CHUNKS, N_COUNTS), dtype=np.int64)
     slots.fill_by(n, lambda table: detect_pairs(n, pairs_i, pairs_j, x, q, semi_axes, blockiness, radius, travel,

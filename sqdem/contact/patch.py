@@ -24,12 +24,16 @@ as d_s (an energy of lower moments, d_s^1.5 at entry, measured a 20x larger ener
 The depth of a sample in the other body is:
 
 * a plane: its distance below the plane (exact);
+* a drum (a cylinder wall with the particle inside; a post's face contact is a line, the
+  point model's): its distance beyond the cylinder's surface (exact);
 * a superquadric O: d = L (1 - G_O(s)), G_O = F_O^(1/e1) (F_O the inside-outside function
   of eq. 1, G_O homogeneous of degree 1) and L the semi-axis of O's facing face: exact
   distance below a flat face, and a smooth, exactly differentiable depth everywhere.
 
 The sampled body is the one whose facing face is the smaller (j on a tie; the particle for
-a wall): the patch cannot outgrow the sampled face. While no sample is inside yet (a
+a wall): the patch cannot outgrow the sampled face. A particle's face faces a drum where
+the drum's normal at the particle's centre is within FACE_ANGLE of the face's (at the
+deepest point it is not: a face in a drum touches near its two rims). While no sample is inside yet (a
 patch smaller than a cell of the grid, on a face that is not quite flat), the contact is the
 point model's.
 
@@ -41,7 +45,7 @@ so that Hertz's law with R = a_eq^2 / delta_eq returns |F|, and its damping and 
 tangential stiffness 8 G* a_eq see the patch's size (a flat punch: a_eq = a). Two more
 terms make a block settle: the patch's rocking (tilting about c, where the rate of
 approach is zero) and its twisting are damped at the normal restitution's damping ratio
-(patch_damping; the twist capped at torsional friction),
+(patch_damping; the twist also has a spring, both capped at torsional friction),
 and the tangential spring is incremental (its force kept when a_eq changes, so that a
 breathing patch does not pump energy through a loaded spring: contact.loops).
 
@@ -67,6 +71,12 @@ CONTACT_MODELS = ("point", "patch")
 NO_PATCH = 0
 EMPTY_PATCH = 1
 PATCH = 2
+#: the walls a face meets as a patch (patch_wrench's ko for the other body; wall_patch's
+#: surface): a plane and a cylinder with the particle inside (a drum), whose depths below
+#: them are exact; a mesh wall's contacts are the point model's (NO_SURFACE)
+NO_SURFACE = 0
+PLANE_WALL = -1
+CYLINDER_WALL = -2
 #: U = K E* I2.5^2 / I2^(3/2) is the flat punch's energy E* a delta^2 for K = 1/sqrt(pi), and
 #: then 1.111 (n = 4), 1.087 (8), 1.054 (20) times Sneddon's for a power-law face z = A r^n
 #: (1.125 Hertz's, n = 2). K_PATCH centres the faces' range, 1/1.0544 of that: 1.054 (n = 4),
@@ -178,34 +188,39 @@ def _semi_axis(s, k):
 
 
 @njit(cache=True, error_model="numpy")
-def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal, rx, ry, rz, e_star):
+def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal, wall_curvature, rx, ry, rz,
+                 e_star):  # fmt: skip
     """The patch's elastic wrench on the *other* body O of the sampled body S's face (ks,
-    side_s) against O: a superquadric (centre xo, orientation qo, shape so, facing axis ko)
-    or, with ko = -1, the plane through wall_point with unit normal wall_normal (pointing to
-    S's side). (rx, ry, rz): a reference point near the contact (m; round-off). E* (Pa).
+    side_s) against O: a superquadric (centre xo, orientation qo, shape so, facing axis ko);
+    with ko = PLANE_WALL, the plane through wall_point with unit normal wall_normal
+    (pointing to S's side); with ko = CYLINDER_WALL, the cylinder about the axis through
+    wall_point along the unit wall_normal, of curvature wall_curvature (1/m: -1/R with S
+    inside it, +1/R outside). (rx, ry, rz): a reference point near the contact (m;
+    round-off). E* (Pa).
 
     Returns (samples in contact, F on O (N, 3), centre c (m, 3: the centroid of d), moment
     about c on O (N m, 3), delta_eq (m)); no sample in contact: (0, zeros, r, zeros, 0).
 
-    The sums run in O's frame (the world's for a plane), the samples taken there from S's
+    The sums run in O's frame (the world's for a wall), the samples taken there from S's
     body frame by one affine map, and are turned back once: per sample, one 3 x 3 product,
-    O's gauge (or the plane's distance) and the sums."""
+    O's gauge (or the wall's distance: exact for a plane and a cylinder) and the sums."""
     a_s = ss[0] if ks != 0 else ss[1]  # the face's tangential semi-axes, as face_point maps (u, v)
     b_s = ss[2] if ks != 2 else ss[1]
     cell = (2.0 * a_s / PATCH_GRID) * (2.0 * b_s / PATCH_GRID)
-    plane = ko < 0
+    wall = ko < 0
     # the frame of the sums: O's body frame, or the world's; p = M b + t is a sample's place
     # (from the reference) in it, b the sample in S's body frame (M's columns: S's axes)
     s0 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 1.0, 0.0, 0.0)
     s1 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 1.0, 0.0)
     s2 = rotate_scalar(qs[0], qs[1], qs[2], qs[3], 0.0, 0.0, 1.0)
-    if plane:
+    if wall:
         c0, c1, c2 = s0, s1, s2
         tx, ty, tz = xs[0] - rx, xs[1] - ry, xs[2] - rz
-        ox0 = oy0 = oz0 = 0.0  # (unused for a plane)
+        # a cylinder: a sample's place from its axis point is p + o
+        ox0, oy0, oz0 = rx - wall_point[0], ry - wall_point[1], rz - wall_point[2]
         nx, ny, nz = wall_normal[0], wall_normal[1], wall_normal[2]
         d0 = (wall_point[0] - rx) * nx + (wall_point[1] - ry) * ny + (wall_point[2] - rz) * nz
-        length = 1.0
+        length = 1.0 / wall_curvature if ko == CYLINDER_WALL else 1.0  # -R inside, +R outside
     else:
         c0 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s0[0], s0[1], s0[2])
         c1 = rotate_inverse_scalar(qo[0], qo[1], qo[2], qo[3], s1[0], s1[1], s1[2])
@@ -229,9 +244,19 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
             px = c0[0] * bx + c1[0] * by + c2[0] * bz + tx
             py = c0[1] * bx + c1[1] * by + c2[1] * bz + ty
             pz = c0[2] * bx + c1[2] * by + c2[2] * bz + tz
-            if plane:
+            if ko == PLANE_WALL:
                 d = d0 - (px * nx + py * ny + pz * nz)
                 gx, gy, gz = -nx, -ny, -nz  # the force on S is along +n, on O (the wall) along -n
+            elif wall:  # the cylinder: d = rho - R inside, R - rho outside (rho: the distance from the axis)
+                ox, oy, oz = px + ox0, py + oy0, pz + oz0
+                along = ox * nx + oy * ny + oz * nz
+                ox, oy, oz = ox - along * nx, oy - along * ny, oz - along * nz
+                rho = math.sqrt(ox * ox + oy * oy + oz * oz)
+                if not rho > 0.0:
+                    continue
+                d = abs(length) - rho if length > 0.0 else rho + length
+                sign = -1.0 / rho if length > 0.0 else 1.0 / rho  # grad d: -radial outside, +radial inside
+                gx, gy, gz = sign * ox, sign * oy, sign * oz
             else:
                 ox, oy, oz = px + ox0, py + oy0, pz + oz0
                 if abs(ox) >= so[0] or abs(oy) >= so[1] or abs(oz) >= so[2]:
@@ -277,7 +302,7 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     mx = alpha * bhx + beta * b1x - (cy * fz - cz * fy)
     my = alpha * bhy + beta * b1y - (cz * fx - cx * fz)
     mz = alpha * bhz + beta * b1z - (cx * fy - cy * fx)
-    if not plane:  # back from O's frame to the world's
+    if not wall:  # back from O's frame to the world's
         fx, fy, fz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], fx, fy, fz)
         cx, cy, cz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], cx, cy, cz)
         mx, my, mz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], mx, my, mz)
@@ -309,32 +334,40 @@ def patch_inertia(q, inertia, mass, nx, ny, nz, rx, ry, rz):
 
 
 #: the patch's torsional stiffness, in G* a^3: a flat punch's is 16/3 G a^3 (Johnson 1985, 7.4),
-#: and the shear modulus G of a pair is about 1.7 G* (Mindlin's G*: 1/G* = (2 - nu)/G + ...)
+#: and the shear modulus G of a pair (1/G = 1/G_1 + 1/G_2) is about 1.7 G* (Mindlin's G*:
+#: 1/G* = (2 - nu_1)/G_1 + (2 - nu_2)/G_2; 2 (2 - nu) = 3.4 for two bodies of nu = 0.3)
 TWIST_STIFFNESS = 16.0 / 3.0 * 1.7
 #: the torsional friction's limit, in mu F a: uniform pressure over a disc of radius a
 TWIST_FRICTION = 2.0 / 3.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, tilt_inertia, twist_inertia, nx, ny,
-                  nz, wx, wy, wz):  # fmt: skip
-    """The moment on j (N m) damping the patch's rocking and twisting, w = omega_i - omega_j
-    (rad/s) being its part in the patch's plane (unit normal n) and along n. Each mode is
-    damped by the normal law's rule, gamma = gamma_factor sqrt(k I) (Hertz's gamma_factor:
-    2 sqrt(5/6) |beta|), so at the normal restitution's damping ratio: rocking with the
-    flat punch's tilting stiffness 4/3 E* a^3 (Johnson 1985, 5.2), twisting with
-    TWIST_STIFFNESS G* a^3 and capped at the torsional friction TWIST_FRICTION mu F a; I the
-    pair's moments of inertia about the patch (kg m^2). Without them a block rocking about
-    its patch's centre, where the rate of approach is zero, would see almost no damping, and
-    one spinning on its face none at all."""
+def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, tilt_inertia, twist_inertia,
+                  twist_spring, dt, nx, ny, nz, wx, wy, wz):  # fmt: skip
+    """The moment on j (N m) resisting the patch's rocking and twisting, w = omega_i -
+    omega_j (rad/s) being its part in the patch's plane (unit normal n) and along n, and the
+    twist spring's new moment (N m, about n, on j; twist_spring: its moment before this
+    step of dt (s)).
+
+    Rocking is damped by the normal law's rule, gamma = gamma_factor sqrt(k I) (Hertz's
+    gamma_factor: 2 sqrt(5/6) |beta|), so at the normal restitution's damping ratio, with the
+    flat punch's tilting stiffness 4/3 E* a^3 (Johnson 1985, 5.2) (its elastic moment is the
+    pressure's, from patch_wrench). Twisting has a spring, incremental as the tangential
+    one (its moment grows by k_t (w . n) dt, k_t = TWIST_STIFFNESS G* a^3, and is kept when a
+    changes), damped by the same rule, the sum capped at the torsional friction
+    TWIST_FRICTION mu F a (a spring past the cap slips: it is held at the cap). I: the pair's
+    moments of inertia about the patch (kg m^2). Without the damping a block rocking about
+    its patch's centre, where the rate of approach is zero, would see almost none; without
+    the spring one resting on its face would turn under the smallest twisting moment."""
     gamma_r = gamma_factor * math.sqrt(4.0 / 3.0 * e_star * a_eq**3 * tilt_inertia)
-    gamma_t = gamma_factor * math.sqrt(TWIST_STIFFNESS * g_star * a_eq**3 * twist_inertia)
+    k_twist = TWIST_STIFFNESS * g_star * a_eq**3
+    gamma_t = gamma_factor * math.sqrt(k_twist * twist_inertia)
     wn = wx * nx + wy * ny + wz * nz
-    twist = gamma_t * wn
     limit = TWIST_FRICTION * friction * normal_force * a_eq
-    twist = max(min(twist, limit), -limit)
+    spring = max(min(twist_spring + k_twist * wn * dt, limit), -limit)
+    twist = max(min(spring + gamma_t * wn, limit), -limit)
     return (gamma_r * (wx - wn * nx) + twist * nx, gamma_r * (wy - wn * ny) + twist * ny,
-            gamma_r * (wz - wn * nz) + twist * nz)  # fmt: skip
+            gamma_r * (wz - wn * nz) + twist * nz, spring)  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -357,10 +390,10 @@ def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star
     sample_i = face_area(si, ki) < face_area(sj, kj)  # the smaller face is sampled (j on a tie)
     if sample_i:
         n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xj, qj, sj, kj, xi,
-                                                                             xi, rx, ry, rz, e_star)  # fmt: skip
+                                                                             xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
     else:  # the wrench on O = i: on j its opposite
         n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xj, qj, sj, kj, side_j, xi, qi, si, ki, xi,
-                                                                             xi, rx, ry, rz, e_star)  # fmt: skip
+                                                                             xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
         fx, fy, fz, mx, my, mz = -fx, -fy, -fz, -mx, -my, -mz
     if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
         return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
@@ -368,19 +401,43 @@ def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):
-    """The patch of row i on a plane, from the point model's contact (normal n particle ->
-    wall, point r (m) midway between the deepest point and the plane, overlap (m)): as
-    pair_patch, the force and moment those on the wall."""
+def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
+               curvature):  # fmt: skip
+    """The patch of row i on a wall, from the point model's contact (normal n particle ->
+    wall, point r (m) midway between the deepest point and the wall, overlap (m)): as
+    pair_patch, the force and moment those on the wall. surface: PLANE_WALL, or
+    CYLINDER_WALL (the cylinder about the axis through centre (m) along the unit axis, of
+    curvature (1/m) -1/R with the particle inside, a drum: a patch; +1/R outside, a post: no
+    patch), or NO_SURFACE (no patch)."""
+    if not (surface == PLANE_WALL or (surface == CYLINDER_WALL and curvature < 0.0)):
+        # (a face on a post, a convex cylinder, is a line contact, narrower than a cell of the
+        # face grid: the point model's curvature describes it)
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
     xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
-    ki, side_i = facing_axis(qi, si, nx, ny, nz)
+    fx, fy, fz = nx, ny, nz  # the direction the face must face: the wall's normal
+    if surface == CYLINDER_WALL:
+        # ... at the particle's centre, not at the deepest point: a face in a drum rests on
+        # its two rims, where the normal is off the face's by asin(a / R)
+        ox, oy, oz = xi[0] - centre[0], xi[1] - centre[1], xi[2] - centre[2]
+        along = ox * axis[0] + oy * axis[1] + oz * axis[2]
+        ox, oy, oz = ox - along * axis[0], oy - along * axis[1], oz - along * axis[2]
+        rho = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if not rho > 0.0:
+            return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+        outward = 1.0 / rho if curvature < 0.0 else -1.0 / rho  # particle -> wall
+        fx, fy, fz = outward * ox, outward * oy, outward * oz
+    ki, side_i = facing_axis(qi, si, fx, fy, fz)
     if ki < 0:
         return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
-    # the plane: through r - overlap/2 n (r is midway from the deepest point to it), its normal
-    # -n (to the particle's side)
-    plane_point = (rx - 0.5 * overlap * nx, ry - 0.5 * overlap * ny, rz - 0.5 * overlap * nz)
-    n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xi, qi, si, -1,
-                                                                         plane_point, (-nx, -ny, -nz), rx, ry, rz,
+    if surface == PLANE_WALL:
+        # the plane: through r - overlap/2 n (r is midway from the deepest point to it), its
+        # normal -n (to the particle's side)
+        point = (rx - 0.5 * overlap * nx, ry - 0.5 * overlap * ny, rz - 0.5 * overlap * nz)
+        normal = (-nx, -ny, -nz)
+    else:
+        point, normal = centre, axis
+    n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xi, qi, si, surface,
+                                                                         point, normal, curvature, rx, ry, rz,
                                                                          e_star)  # fmt: skip
     if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
         return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
@@ -394,6 +451,7 @@ def no_pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_s
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def no_plane_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star):
-    """The point model's stand-in for plane_patch."""
+def no_wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
+                  curvature):  # fmt: skip
+    """The point model's stand-in for wall_patch."""
     return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0

@@ -7,12 +7,14 @@ import math
 
 import numpy as np
 
-from ..contact.history import match_keys, match_wall_contacts
+from ..contact.history import match_keys, match_wall_contacts, widened
+from ..contact.laws.records import STATE_WIDTH
 from ..contact.loops import (
     MOTION_ANGULAR_VELOCITY,
+    MOTION_AXIS,
     MOTION_CENTRE,
     MOTION_CURVATURE,
-    MOTION_PLANE,
+    MOTION_SURFACE,
     MOTION_TORQUE_POINT,
     MOTION_VELOCITY,
     MOTION_WIDTH,
@@ -20,6 +22,7 @@ from ..contact.loops import (
     WallContacts,
     wall_forces,
 )
+from ..contact.patch import CYLINDER_WALL, PLANE_WALL
 from .cylinder import CylinderWall, detect_cylinders
 from .mesh import MeshWall
 from .plane import PlaneWall, detect_planes
@@ -43,7 +46,7 @@ class WallSet:
     def __init__(self) -> None:
         self.walls: list[PlaneWall | CylinderWall | MeshWall] = []
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
-        self._state = np.empty((0, 4))  # per contact: tangential spring (m), held radius (m)
+        self._state = np.empty((0, STATE_WIDTH))  # per contact: the law's state (contact.laws.STATE_*)
         self._normals = np.empty((0, 3))  # per contact: its normal (to tell a mesh's contacts of one particle apart)
         self.contacts: dict[str, np.ndarray] = _NO_WALL_CONTACTS
         #: this step's loads on each wall: force (N, on the wall) and torque about its
@@ -112,7 +115,7 @@ class WallSet:
         if np.array_equal(keys, self._keys) and (len(keys) < 2 or (keys[1:] != keys[:-1]).all()):
             state = self._state  # the same contacts as last step (a resting bed), one per key: no matching
         else:
-            state = np.zeros((len(particle), 4))
+            state = np.zeros((len(particle), STATE_WIDTH))
             src = match_wall_contacts(self._keys, self._normals, keys, normal, self._min_cos())
             hit = src >= 0
             state[hit] = self._state[src[hit]]
@@ -163,13 +166,14 @@ class WallSet:
             if isinstance(wl, PlaneWall):
                 row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
                 row[c : c + 3], row[t : t + 3] = wl.origin + wl.velocity * time, placed[w][0]
-                row[MOTION_PLANE] = 1.0
+                row[MOTION_SURFACE] = PLANE_WALL
             elif isinstance(wl, MeshWall):
                 row[u : u + 3], row[w_ : w_ + 3] = wl.velocity, wl.angular_velocity
                 row[c : c + 3] = row[t : t + 3] = wl.centre(time)
             else:
                 row[w_ : w_ + 3], row[c : c + 3], row[t : t + 3] = wl.angular_velocity * wl.axis, wl.point, wl.point
                 row[k] = -1.0 / wl.radius if wl.inside else 1.0 / wl.radius
+                row[MOTION_SURFACE], row[MOTION_AXIS : MOTION_AXIS + 3] = CYLINDER_WALL, wl.axis
         return motion
 
     def definitions(self) -> np.ndarray:
@@ -223,18 +227,20 @@ class WallSet:
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
         """(keys, rows: state and normal) of last step's contacts, for migration with their particles."""
-        return self._keys, np.column_stack([self._state, self._normals]).reshape(-1, 7)
+        return self._keys, np.column_stack([self._state, self._normals]).reshape(-1, STATE_WIDTH + 3)
 
     def set_table(self, keys: np.ndarray, rows: np.ndarray) -> None:
-        rows = np.asarray(rows).reshape(-1, 7)
+        rows = np.asarray(rows).reshape(-1, STATE_WIDTH + 3)
         self._keys = keys.astype(np.int64)
-        self._state, self._normals = np.ascontiguousarray(rows[:, :4]), np.ascontiguousarray(rows[:, 4:])
+        self._state = np.ascontiguousarray(rows[:, :STATE_WIDTH])
+        self._normals = np.ascontiguousarray(rows[:, STATE_WIDTH:])
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The per-contact state carried between steps (for checkpoints)."""
         return {"keys": self._keys.copy(), "state": self._state.copy(), "normals": self._normals.copy()}
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        self._keys, self._state = snap["keys"].astype(np.int64), snap["state"].copy()
+        self._keys = snap["keys"].astype(np.int64)
+        self._state = widened(snap["state"], STATE_WIDTH, "wall contact state")
         # (checkpoints before meshes kept no normals: NaN matches any)
         self._normals = snap["normals"].copy() if "normals" in snap else np.full((len(self._keys), 3), np.nan)

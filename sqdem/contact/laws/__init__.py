@@ -22,8 +22,9 @@ once). The records a law sees are named:
   angular velocity omega_i - omega_j (rad/s; a wall's for j);
 * :class:`PairParams`: the mixed parameters of the two materials, one row of the material
   table (sqdem.materials.MaterialTable), a column per field;
-* the per-contact state: a row of ``state`` with the columns STATE_SPRING (3, m) and
-  STATE_RADIUS (the held effective radius, m), zeroed when the contact ends.
+* the per-contact state: a row of ``state`` with the columns STATE_SPRING (3, m),
+  STATE_RADIUS (the held effective radius, m) and STATE_TWIST (the patch model's twist
+  spring, N m: contact.loops writes it, no law reads it), zeroed when the contact ends.
 
 Adding a law: write its module (its ``pair_parameters`` and its jitted function), add its
 parameters to PairParams and to sqdem.Material if they are material properties, and
@@ -42,7 +43,7 @@ from .compose import (
     damping_beta,
     pair_params,
 )
-from .records import STATE_RADIUS, STATE_SPRING, STATE_WIDTH, Geometry, Motion, PairParams
+from .records import STATE_RADIUS, STATE_SPRING, STATE_TWIST, STATE_WIDTH, Geometry, Motion, PairParams
 
 __all__ = [
     "ContactLaw",
@@ -58,5 +59,6 @@ __all__ = [
     "COHESION_LAWS",
     "STATE_SPRING",
     "STATE_RADIUS",
+    "STATE_TWIST",
     "STATE_WIDTH",
 ]

@@ -7,7 +7,8 @@ from collections import namedtuple
 #: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
 STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
 STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
-STATE_WIDTH = 4
+STATE_TWIST = 4  # the patch model's torsional spring: its moment on j about the normal (N m; contact.patch)
+STATE_WIDTH = 5
 
 #: r_rolling: the radius of the rolling resistance's lever (m): R* for a point contact; for a
 #: patch (contact.patch), whose R_eq follows the patch, the volume-equivalent radii's R*
