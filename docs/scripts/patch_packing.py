@@ -102,7 +102,7 @@ def _picture(sim, path: Path, title: str) -> None:
     plotter = pv.Plotter(off_screen=True, window_size=(600, 600))
     plotter.add_mesh(pv.PolyData(points, faces), color="tan", smooth_shading=True)
     plotter.add_text(title, font_size=12)
-    plotter.camera_position = [(0.18, -0.12, 0.12), (SIDE / 2, SIDE / 2, 0.03), (0, 0, 1)]
+    plotter.camera_position = [(0.34, -0.27, 0.25), (SIDE / 2, SIDE / 2, 0.055), (0, 0, 1)]
     plotter.screenshot(str(path))
     plotter.close()
 
@@ -111,9 +111,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=300)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "img")
+    parser.add_argument("--friction", type=float, nargs="*", default=[0.0, 0.5])
     args = parser.parse_args()
     results = []
-    for friction in (0.0, 0.5):
+    for friction in args.friction:
         for model in ("point", "patch"):
             result = run(model, friction, args.particles, args.out)
             print(json.dumps(result), flush=True)

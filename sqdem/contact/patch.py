@@ -94,7 +94,8 @@ PATCH_MIN_BLOCKINESS = 6.0
 #: side 10 mm: 0.83 mm cells; an e = 8 cube's face has all 144 samples, a round one 112). The
 #: cost per face contact goes as its square (docs/performance.md); 24 was within 0.5% of the
 #: converged force down to contact radii of 0.23 a, and 12 keeps the tablets of
-#: tests/test_patch.py within 4% of 24's (docs/algorithms.md, "Resolution")
+#: tests/test_patch.py within 4% of 24's (docs/algorithms.md, "Resolution"). Even: patch_wrench
+#: takes the surface points of one quadrant and mirrors them
 PATCH_GRID = 12
 #: the equivalent overlap is this x (I2.5 / I2)^2: for a flat punch ((I2.5 / I2)^2 = delta) the
 #: equivalent radius 3 F / (4 E* delta_eq) is then the punch's own radius a (F = 2 E* a delta)
@@ -234,61 +235,77 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     b1x = b1y = b1z = bhx = bhy = bhz = 0.0  # sum w d (p x g), sum w d^1.5 (p x g)
     i1 = cx = cy = cz = 0.0  # sum w d, sum w d p
     count = 0
-    for iu in range(PATCH_GRID):
-        u = -1.0 + (2.0 * iu + 1.0) / PATCH_GRID
-        for iv in range(PATCH_GRID):
-            v = -1.0 + (2.0 * iv + 1.0) / PATCH_GRID
-            ok, bx, by, bz = face_point(ss, ks, side_s, u, v)
+    # the grid is symmetric about the face's tangential axes, and so is the face: each
+    # surface point of the quadrant u, v > 0 serves its four mirror images, p = +-A +-B + W
+    # (A, B: its tangential coordinates times M's columns, W its normal one's plus t)
+    if ks == 2:  # (face_point's tangential axes: (x, y), (y, z) or (x, z))
+        col_a, col_b, col_n = c0, c1, c2
+    elif ks == 0:
+        col_a, col_b, col_n = c1, c2, c0
+    else:
+        col_a, col_b, col_n = c0, c2, c1
+    for iu in range(PATCH_GRID // 2):
+        u = (2.0 * iu + 1.0) / PATCH_GRID
+        for iv in range(PATCH_GRID // 2):
+            v = (2.0 * iv + 1.0) / PATCH_GRID
+            ok, qx, qy, qz = face_point(ss, ks, side_s, u, v)
             if not ok:
                 continue
-            px = c0[0] * bx + c1[0] * by + c2[0] * bz + tx
-            py = c0[1] * bx + c1[1] * by + c2[1] * bz + ty
-            pz = c0[2] * bx + c1[2] * by + c2[2] * bz + tz
-            if ko == PLANE_WALL:
-                d = d0 - (px * nx + py * ny + pz * nz)
-                gx, gy, gz = -nx, -ny, -nz  # the force on S is along +n, on O (the wall) along -n
-            elif wall:  # the cylinder: d = rho - R inside, R - rho outside (rho: the distance from the axis)
-                ox, oy, oz = px + ox0, py + oy0, pz + oz0
-                along = ox * nx + oy * ny + oz * nz
-                ox, oy, oz = ox - along * nx, oy - along * ny, oz - along * nz
-                rho = math.sqrt(ox * ox + oy * oy + oz * oz)
-                if not rho > 0.0:
+            qa, qb, qn = (qx, qy, qz) if ks == 2 else ((qy, qz, qx) if ks == 0 else (qx, qz, qy))
+            ax, ay, az = col_a[0] * qa, col_a[1] * qa, col_a[2] * qa
+            bx, by, bz = col_b[0] * qb, col_b[1] * qb, col_b[2] * qb
+            wx, wy, wz = col_n[0] * qn + tx, col_n[1] * qn + ty, col_n[2] * qn + tz
+            for mirror in range(4):
+                su = 1.0 if mirror & 1 == 0 else -1.0
+                sv = 1.0 if mirror & 2 == 0 else -1.0
+                px = su * ax + sv * bx + wx
+                py = su * ay + sv * by + wy
+                pz = su * az + sv * bz + wz
+                if ko == PLANE_WALL:
+                    d = d0 - (px * nx + py * ny + pz * nz)
+                    gx, gy, gz = -nx, -ny, -nz  # the force on S is along +n, on O (the wall) along -n
+                elif wall:  # the cylinder: d = rho - R inside, R - rho outside (rho: the distance from the axis)
+                    ox, oy, oz = px + ox0, py + oy0, pz + oz0
+                    along = ox * nx + oy * ny + oz * nz
+                    ox, oy, oz = ox - along * nx, oy - along * ny, oz - along * nz
+                    rho = math.sqrt(ox * ox + oy * oy + oz * oz)
+                    if not rho > 0.0:
+                        continue
+                    d = abs(length) - rho if length > 0.0 else rho + length
+                    sign = -1.0 / rho if length > 0.0 else 1.0 / rho  # grad d: -radial outside, +radial inside
+                    gx, gy, gz = sign * ox, sign * oy, sign * oz
+                else:
+                    ox, oy, oz = px + ox0, py + oy0, pz + oz0
+                    if abs(ox) >= so[0] or abs(oy) >= so[1] or abs(oz) >= so[2]:
+                        continue  # outside O's bounding box: G >= max(|x|/a, |y|/b, |z|/c) >= 1, d <= 0
+                    g, hx, hy, hz = degree_one_gauge(so, ox, oy, oz)
+                    d = length * (1.0 - g)
+                    # -grad_s d = L grad G pushes S out of O; on O the opposite
+                    gx, gy, gz = -length * hx, -length * hy, -length * hz
+                if not d > 0.0:
                     continue
-                d = abs(length) - rho if length > 0.0 else rho + length
-                sign = -1.0 / rho if length > 0.0 else 1.0 / rho  # grad d: -radial outside, +radial inside
-                gx, gy, gz = sign * ox, sign * oy, sign * oz
-            else:
-                ox, oy, oz = px + ox0, py + oy0, pz + oz0
-                if abs(ox) >= so[0] or abs(oy) >= so[1] or abs(oz) >= so[2]:
-                    continue  # outside O's bounding box: G >= max(|x|/a, |y|/b, |z|/c) >= 1, d <= 0
-                g, hx, hy, hz = degree_one_gauge(so, ox, oy, oz)
-                d = length * (1.0 - g)
-                # -grad_s d = L grad G pushes S out of O; on O the opposite
-                gx, gy, gz = -length * hx, -length * hy, -length * hz
-            if not d > 0.0:
-                continue
-            count += 1
-            wd = cell * d
-            wh = wd * math.sqrt(d)
-            i2 += wd * d
-            i25 += wh * d
-            mx, my, mz = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
-            a1x += wd * gx
-            a1y += wd * gy
-            a1z += wd * gz
-            ahx += wh * gx
-            ahy += wh * gy
-            ahz += wh * gz
-            b1x += wd * mx
-            b1y += wd * my
-            b1z += wd * mz
-            bhx += wh * mx
-            bhy += wh * my
-            bhz += wh * mz
-            i1 += wd
-            cx += wd * px
-            cy += wd * py
-            cz += wd * pz
+                count += 1
+                wd = cell * d
+                wh = wd * math.sqrt(d)
+                i2 += wd * d
+                i25 += wh * d
+                mx, my, mz = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
+                a1x += wd * gx
+                a1y += wd * gy
+                a1z += wd * gz
+                ahx += wh * gx
+                ahy += wh * gy
+                ahz += wh * gz
+                b1x += wd * mx
+                b1y += wd * my
+                b1z += wd * mz
+                bhx += wh * mx
+                bhy += wh * my
+                bhz += wh * mz
+                i1 += wd
+                cx += wd * px
+                cy += wd * py
+                cz += wd * pz
     if count == 0:
         return 0, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
     # U = K E* I2.5^2 / I2^(3/2): p_s = dU/dd_s = w_s (alpha d_s^1.5 + beta d_s)
