@@ -121,6 +121,20 @@ TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communicatio
 log = logging.getLogger("sqdem")
 
 
+def _fmt_point(x) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in x) + "]"
+
+
+def _describe(wall) -> str:
+    """A wall in a few words, for messages."""
+    if isinstance(wall, PlaneWall):
+        return f"a plane through {_fmt_point(wall.point)} m with normal {_fmt_point(wall.normal)}"
+    if isinstance(wall, CylinderWall):
+        return (f"a cylinder of radius {wall.radius:g} m about {_fmt_point(wall.axis)} through "
+                f"{_fmt_point(wall.point)} m, particles {'inside' if wall.inside else 'outside'}")  # fmt: skip
+    return "a mesh"
+
+
 class Simulation:
     """A DEM simulation of superquadric particles (SI units).
 
@@ -175,6 +189,7 @@ class Simulation:
         normal_model: str = "hertz",
         hooke_velocity: float = 1.0,
         contact_model: str = "point",
+        allow_large_dt: bool = False,
         processor_grid: Sequence[int] | None = None,
         rebalance_threshold: float = 1.2,
         comm=None,
@@ -187,6 +202,8 @@ class Simulation:
         if not math.isfinite(dt) or dt <= 0.0:
             raise ValueError(f"dt = {dt!r} is out of range: it must be finite and > 0 (s)")
         self.dt = dt
+        #: run with dt above the Rayleigh time (RAYLEIGH_LIMIT) anyway, warned, not refused
+        self.allow_large_dt = bool(allow_large_dt)
         g = np.asarray(gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity = {gravity!r} must be a finite 3-vector (m/s^2)")
@@ -287,6 +304,7 @@ class Simulation:
         """
         if not isinstance(shape, Superquadric):
             raise ValueError(f"shape = {shape!r} must be a sqdem.Superquadric")
+        self._check_placement(positions)
         mat = self._material_index(material)
         if shape not in self.shapes:
             self.shapes.append(shape)
@@ -345,9 +363,38 @@ class Simulation:
                                             angular_velocity, origin, merge_angle))  # fmt: skip
 
     def _add_wall(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
-        """Add a validated wall; returns its index."""
+        """Add a validated wall; returns its index. A particle already on its solid side
+        (WallSet.wrong_side) is an error naming it."""
+        index = self.walls.add(wall)
+        rows = self.store.array("x")
+        k, _ = self.walls.wrong_side(rows, self.time, [index])
+        if self.comm.max(np.array([k >= 0], dtype=np.int64))[0]:  # (any rank's)
+            self.walls.walls.pop()
+            found = self.comm.allgather({"ids": self.store.array("id")[[k]] if k >= 0 else np.empty(0, np.int64),
+                                         "x": rows[[k]] if k >= 0 else np.empty((0, 3))})  # fmt: skip
+            raise ValueError(f"wall {index} ({_describe(wall)}) has particle id {int(found['ids'][0])} at "
+                             f"{_fmt_point(found['x'][0])} m on its solid side: the particles must be on its free "
+                             "side")  # fmt: skip
         self._forces_current = False
-        return self.walls.add(wall)
+        return index
+
+    def _check_placement(self, positions) -> None:
+        """ValueError naming the first of ``positions`` (m) that the box or a wall would
+        remove or expel at once: outside the box along a non-periodic axis, or on a wall's
+        solid side (WallSet.wrong_side). (Malformed positions are the store's to report.)"""
+        x = np.asarray(positions, dtype=float) if np.ndim(positions) == 2 else None
+        if x is None or x.shape[1:] != (3,) or not np.all(np.isfinite(x)):
+            return
+        dom = self.domain
+        out = ((x < dom.lo) | (x > dom.hi)) & ~np.asarray(dom.periodic)
+        if out.any():
+            k, d = np.argwhere(out)[0]
+            raise ValueError(f"positions[{k}] = {_fmt_point(x[k])} m is outside the box along {'xyz'[d]}: it must be "
+                             f"within [{dom.lo[d]:g}, {dom.hi[d]:g}] m (a non-periodic axis)")  # fmt: skip
+        k, w = self.walls.wrong_side(x, self.time)
+        if k >= 0:
+            raise ValueError(f"positions[{k}] = {_fmt_point(x[k])} m is on the solid side of wall {w} "
+                             f"({_describe(self.walls.walls[w])}): it must be on its free side")  # fmt: skip
 
     def _largest_reach(self) -> float:
         """The largest bounding-box corner radius (m) of the particle kinds (the same on
@@ -414,6 +461,10 @@ class Simulation:
 
     #: dt above this fraction of the Rayleigh time draws a warning
     RAYLEIGH_FRACTION = 0.2
+    #: dt above this fraction of the Rayleigh time is refused (unless allow_large_dt): a
+    #: contact then lasts a few steps, and a bed blows apart (examples/settling.toml at 19 x
+    #: its Rayleigh time threw all 240 particles through the walls)
+    RAYLEIGH_LIMIT = 1.0
 
     def time_step_guidance(self, impact_speed: float = 1.0) -> dict[str, float]:
         """Time scales of the particles present (s): the smallest Rayleigh time (with each
@@ -428,12 +479,21 @@ class Simulation:
         pairs = [(self.shapes[int(t)], self.materials[int(m)]) for t, m in kinds]
         return time_step_guidance(pairs, self.dt, impact_speed, lambda *a: laws.NORMAL_LAWS["hertz"].reference(*a)[1])
 
-    def _check_time_step(self) -> None:
+    def check_time_step(self) -> None:
+        """Refuse dt above RAYLEIGH_LIMIT of the particles' Rayleigh time (ValueError, unless
+        allow_large_dt), warn above RAYLEIGH_FRACTION; once per set of shapes and materials,
+        and only where something can touch (collective under MPI). Every run calls it."""
         kinds = (len(self.shapes), len(self.materials))  # (the same on every rank)
         if self._dt_checked == kinds or (self.n_particles < 2 and not self.walls):
             return  # checked for these particles already, or nothing can touch
         self._dt_checked = kinds
         g = self.time_step_guidance()
+        if g and g["dt_over_rayleigh"] > self.RAYLEIGH_LIMIT and not self.allow_large_dt:
+            self._dt_checked = None  # (checked again at the next run)
+            raise ValueError(f"dt = {self.dt:g} s is out of range: it is {100 * g['dt_over_rayleigh']:.0f}% of the "
+                             f"Rayleigh time {g['rayleigh_time']:.3g} s and must be at most "
+                             f"{100 * self.RAYLEIGH_LIMIT:.0f}% of it (below {100 * self.RAYLEIGH_FRACTION:.0f}% "
+                             "advised; allow_large_dt = true runs it anyway)")  # fmt: skip
         if g and g["dt_over_rayleigh"] > self.RAYLEIGH_FRACTION:
             log.warning("dt = %g s is %.0f%% of the Rayleigh time %.3g s (keep it below %.0f%%); the Hertz contact "
                         "at 1 m/s lasts %.3g s = %.0f steps", self.dt, 100 * g["dt_over_rayleigh"],
@@ -460,7 +520,7 @@ class Simulation:
         """The step loop proper."""
         if not self._ready:
             self._reneighbor()
-            self._check_time_step()
+            self.check_time_step()
             self._forces_current = False
         if not self._forces_current:
             self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched
@@ -666,6 +726,7 @@ class Simulation:
             "normal_model": self.normal_model,
             "hooke_velocity": self.hooke_velocity,
             "contact_model": self.contact_model,
+            "allow_large_dt": self.allow_large_dt,
         }
 
     # -- observables -----------------------------------------------------------------------------

@@ -85,6 +85,11 @@ BAD_CASES = [
         _edit("seed = 3", 'seed = 3\ncontact_model = "patch"\nnormal_model = "hooke"'),
         r"contact_model = 'patch' needs normal_model = 'hertz'",
     ),
+    (
+        "dt above the Rayleigh time",
+        _edit("dt = 1e-5", "dt = 2e-3"),
+        r"simulation\.dt = 0\.002 s is out of range: it is \d+% of the Rayleigh time .* at most 100%",
+    ),
     ("over-full region", _edit("count = 30", "count = 3000"), r"insert\[0\]: .*cannot place 3000 particles"),
 ]
 

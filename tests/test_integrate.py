@@ -27,7 +27,7 @@ def _single(shape, q0, omega_world, dt, scheme=None, gravity=(0, 0, 0)):
 # --- translation --------------------------------------------------------------------------
 def test_free_fall_is_exact(rng):
     g = np.array([1.0, -2.0, -9.81])
-    sim = sqdem.Simulation(box=BIG, dt=1e-3, gravity=g)
+    sim = sqdem.Simulation(box=BIG, dt=1e-3, gravity=g, allow_large_dt=True)  # (they never touch)
     x0 = rng.uniform(-1, 1, (20, 3))
     v0 = rng.uniform(-3, 3, (20, 3))
     sim.add_particles(sqdem.Superquadric((0.01, 0.02, 0.01), (4, 4)), MAT, x0, velocities=v0)
@@ -235,7 +235,9 @@ def test_parallel_and_serial_kernels_agree(rng):
 
 # --- box, lost particles, set-up -------------------------------------------------------------------
 def test_lost_particles_are_counted_and_periodic_axes_wrap(caplog):
-    sim = sqdem.Simulation(box=((0, 0, 0), (1, 1, 1)), periodic=(True, False, False), dt=1e-3, gravity=(0, 0, 0))
+    # (dt = 1e-3 s is 183% of these particles' Rayleigh time; they never touch)
+    sim = sqdem.Simulation(box=((0, 0, 0), (1, 1, 1)), periodic=(True, False, False), dt=1e-3, gravity=(0, 0, 0),
+                           allow_large_dt=True)  # fmt: skip
     shape = sqdem.Superquadric((0.01, 0.01, 0.01))
     pos = [[0.5, 0.5, 0.5], [0.95, 0.5, 0.5], [0.5, 0.5, 0.95], [0.5, 0.05, 0.5]]
     vel = [[0, 0, 0], [1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]
@@ -247,9 +249,35 @@ def test_lost_particles_are_counted_and_periodic_axes_wrap(caplog):
     st = sim.state()
     np.testing.assert_array_equal(st["ids"], [0, 1])
     np.testing.assert_allclose(st["positions"][1], [0.05, 0.5, 0.5], atol=1e-12)  # wrapped through x
-    # particles placed outside at insertion are lost, not silently kept
-    sim.add_particles(shape, MAT, [[0.5, 0.5, 1.5]])
-    assert sim.lost_particles == 3 and sim.n_particles == 2
+    # a particle placed outside along a non-periodic axis is an error naming it, not a loss
+    with pytest.raises(ValueError, match=r"positions\[1\] = \[0.5, 0.5, 1.5\] m is outside the box along z: it "
+                                         r"must be within \[0, 1\] m"):  # fmt: skip
+        sim.add_particles(shape, MAT, [[0.5, 0.5, 0.5], [0.5, 0.5, 1.5]])
+    assert sim.lost_particles == 2 and sim.n_particles == 2
+    sim.add_particles(shape, MAT, [[1.5, 0.5, 0.5]])  # (along the periodic x it is wrapped in)
+    assert sim.n_particles == 3 and sim.lost_particles == 2
+
+
+def test_a_particle_on_a_walls_solid_side_is_an_error_naming_it():
+    """Behind an unbounded plane, outside a drum, inside a post: refused at add_particles
+    (naming the position and the wall) and at add_wall (naming the particle); a bounded
+    plane's other side is allowed (particles may pass beside a bounded floor)."""
+    shape = sqdem.Superquadric((0.01, 0.01, 0.01))
+    sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=1e-4, gravity=(0, 0, 0))
+    sim.add_wall([0, 0, 0], [0, 0, 1], MAT)
+    with pytest.raises(ValueError, match=r"positions\[0\] = \[0, 0, -0.5\] m is on the solid side of wall 0 \(a "
+                                         r"plane through \[0, 0, 0\] m with normal \[0, 0, 1\]\)"):  # fmt: skip
+        sim.add_particles(shape, MAT, [[0, 0, -0.5]])
+    sim.add_cylinder([0, 0, 0], [0, 0, 1], 0.5, MAT, inside=True)
+    with pytest.raises(ValueError, match=r"solid side of wall 1 \(a cylinder of radius 0.5 m .* inside\)"):
+        sim.add_particles(shape, MAT, [[0.6, 0, 0.5]])
+    sim.add_particles(shape, MAT, [[0.1, 0, 0.5]])
+    with pytest.raises(ValueError, match=r"wall 2 \(a cylinder of radius 0.2 m .* outside\) has particle id 0 at "
+                                         r"\[0.1, 0, 0.5\] m on its solid side"):  # fmt: skip
+        sim.add_cylinder([0, 0, 0], [0, 0, 1], 0.2, MAT, inside=False)
+    assert len(sim.walls) == 2  # (the refused wall is not kept)
+    sim.add_wall([0, 0, 0.8], [0, 0, 1], MAT, bounds=((-0.1, -0.1, 0.7), (0.1, 0.1, 0.9)))
+    assert len(sim.walls) == 3
 
 
 def test_mixtures_ids_and_default_orientation():

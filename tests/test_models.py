@@ -457,6 +457,31 @@ def test_time_step_guidance(caplog):
     assert "Rayleigh time" not in caplog.text
 
 
+def test_a_time_step_above_the_rayleigh_time_is_refused_unless_allowed(caplog):
+    """dt above 100% of the Rayleigh time (a 1 mm ball, E = 5 MPa: t_R = 0.12 ms; dt = 0.2 ms) is
+    a ValueError at the first step that has something to touch, naming dt, its share of the
+    Rayleigh time, the limit and the way out; with allow_large_dt it runs, warned."""
+    import logging
+
+    mat = sqdem.Material(2500.0, 5e6, 0.3, 0.5, 0.5)
+    ball = sqdem.Superquadric.sphere(1e-3)
+    for allow in (False, True):
+        sim = sqdem.Simulation(box=BOX, dt=2e-4, gravity=(0, 0, 0), allow_large_dt=allow)
+        sim.add_particles(ball, mat, [[0, 0, 0.01]])
+        sim.add_wall([0, 0, 0], [0, 0, 1], mat)
+        share = 100 * 2e-4 / rayleigh_time(1e-3, 2500.0, 5e6, 0.3)
+        if not allow:
+            with pytest.raises(ValueError, match=rf"dt = 0.0002 s is out of range: it is {share:.0f}% of the Rayleigh "
+                                                 r"time .* at most 100% .*allow_large_dt = true"):  # fmt: skip
+                sim.run(1)
+            assert sim.step == 0
+            continue
+        with caplog.at_level(logging.WARNING, logger="sqdem"):
+            sim.run(1)
+        assert sim.step == 1 and "Rayleigh time" in caplog.text
+        assert sim.config()["allow_large_dt"] is True
+
+
 def test_bounded_walls_act_only_inside_their_bounds():
     """Three balls fall on a floor patch |x| <= 2 mm: the one above it rebounds, the one
     beside it falls past; a patch moving at 2 m/s along x is beside the third ball at the

@@ -448,7 +448,7 @@ def test_a_checkpoint_from_before_the_twist_spring_resumes(tmp_path):
     first.run(1500)
     write_checkpoint(tmp_path / "now.npz", first)
     with np.load(tmp_path / "now.npz") as data:
-        arrays = {k: data[k] for k in data.files}
+        arrays = {k: data[k] for k in data.files if k != "checksum"}  # (files of then had none)
     old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-1],
                           "sim/walls.state": arrays["sim/walls.state"][:, :-1]})  # fmt: skip
     np.savez(tmp_path / "old.npz", **old)

@@ -115,9 +115,40 @@ def test_sigkill_during_a_checkpoint_resumes_from_the_last_good_one(uninterrupte
     _same_state(sqdem.load_state(tmp_path), sqdem.load_state(uninterrupted))
 
 
+def test_resume_survives_a_damaged_latest_checkpoint(uninterrupted, tmp_path):
+    """The newest checkpoint damaged (bytes overwritten mid-file): --resume warns naming it,
+    takes the one before, and ends bit-identical to the uninterrupted run."""
+    _run(CASE, "--out", tmp_path, "--steps", 250)
+    newest = tmp_path / "checkpoints" / "checkpoint_000000250.npz"
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
+    newest.write_bytes(bytes(data))
+    proc = _run(CASE, "--out", tmp_path, "--resume")
+    assert "checkpoint_000000250.npz" in proc.stderr and "resuming from an earlier checkpoint" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    _same_state(sqdem.load_state(tmp_path), sqdem.load_state(uninterrupted))
+
+
+def test_a_checkpoint_whose_arrays_do_not_match_its_checksum_is_refused(tmp_path):
+    """A file that unzips cleanly but whose arrays were changed (one position moved) is
+    refused with a message naming it, not read."""
+    from sqdem.io.checkpoint import write_checkpoint
+
+    sim = sqdem.Simulation.from_case(CASE)
+    sim.run(10)
+    path = write_checkpoint(tmp_path / "c.npz", sim)
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["sim/store.field.x"] = arrays["sim/store.field.x"].copy()
+    arrays["sim/store.field.x"][0, 0] += 1e-3
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(ValueError, match=r"edited.npz is damaged: its arrays do not match its checksum"):
+        sqdem.load_state(tmp_path / "edited.npz")
+
+
 def test_resume_needs_a_checkpoint_and_the_same_case(tmp_path):
     proc = _run(CASE, "--out", tmp_path, "--resume", check=False)
-    assert proc.returncode == 2 and "no checkpoint" in proc.stderr
+    assert proc.returncode == 2 and "no readable checkpoint" in proc.stderr
     _run(CASE, "--out", tmp_path, "--steps", 100)
     other = tmp_path / "other.toml"
     other.write_text(CASE.read_text().replace("dt = 1e-5", "dt = 2e-5"))

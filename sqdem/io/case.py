@@ -67,6 +67,8 @@ SCHEMA: dict[str, Key] = {
                               lo=0.0, lo_open=True),
         "contact_model": Key("str", "contact geometry: the deepest point, or blocky faces as a pressure over a patch"
                              " (hertz only)", "point", choices=("point", "patch")),
+        "allow_large_dt": Key("bool", "run with dt above the Rayleigh time (else an error; above 20% a warning)",
+                              False),
         "contact_radius": Key("str", "effective radius of a contact", "curvature",
                               choices=("curvature", "volume_equivalent")),
         "damping": Key("str", "normal damping from restitution", "calibrated", choices=("calibrated", "liggghts")),
@@ -432,7 +434,7 @@ def build(case: Case, insert: bool = True):
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
                      hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],
-                     processor_grid=d["parallel"]["grid"],
+                     allow_large_dt=s["allow_large_dt"], processor_grid=d["parallel"]["grid"],
                      rebalance_threshold=d["parallel"]["rebalance_threshold"])  # fmt: skip
     materials = {name: Material(**m) for name, m in d["materials"].items()}
     for p in d["pairs"]:
@@ -497,7 +499,14 @@ def build(case: Case, insert: bool = True):
         for t in np.unique(template):
             rows = template == t
             velocity = np.tile(spec["velocity"], (int(rows.sum()), 1))
-            sim.add_particles(shapes[t], mats[t], positions[rows], orientations[rows], velocity)
+            try:
+                sim.add_particles(shapes[t], mats[t], positions[rows], orientations[rows], velocity)
+            except ValueError as exc:  # (a particle outside the box or on a wall's solid side)
+                raise CaseError(f"{where}: {exc}") from None
+    try:  # the time step against the inserted particles now (a pour's are checked when they arrive)
+        sim.check_time_step()
+    except ValueError as exc:
+        raise CaseError(f"{case.path}: simulation.{exc}") from None
     return sim
 
 

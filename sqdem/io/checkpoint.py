@@ -22,7 +22,10 @@ keeps what it owns.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import json
+import logging
 import re
 from pathlib import Path
 
@@ -33,8 +36,17 @@ from .atomic import atomic_file
 from .snapshot import owned_part, snapshot
 from .snapshot import restore as restore_snapshot
 
+log = logging.getLogger("sqdem")
+
 FORMAT = "sqdem-checkpoint"
 VERSION = 1
+#: the array holding a digest of all the others (BLAKE2b of their names, dtypes, shapes and
+#: bytes), written in every main and part file, checked when a whole file is read: a damaged
+#: file is refused, not half-read (files written before it existed are read unchecked)
+CHECKSUM = "checksum"
+#: config keys added since VERSION 1's first files: read from older checkpoints as the
+#: constructor's defaults
+_CONFIG_ADDED = ("contact_model", "allow_large_dt")
 _NAME = re.compile(r"checkpoint_(\d+)\.npz$")
 #: snapshot keys held per particle (or per contact): the parts of an MPI checkpoint
 _PER_PARTICLE = ("store.field.", "history.", "walls.")
@@ -43,6 +55,7 @@ __all__ = [
     "write_checkpoint",
     "read_checkpoint",
     "latest_checkpoint",
+    "latest_readable_checkpoint",
     "remove_leftovers",
     "load_state",
     "load_simulation",
@@ -63,6 +76,24 @@ def part_path(path: str | Path, part: int) -> Path:
     return path.with_name(f"{path.stem}.part{int(part):05d}.npz")
 
 
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    """The CHECKSUM of ``arrays`` (every one but CHECKSUM itself)."""
+    digest = hashlib.blake2b(digest_size=16)
+    for name in sorted(k for k in arrays if k != CHECKSUM):
+        a = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        digest.update(a.data if a.size else b"")
+    return digest.hexdigest()
+
+
+def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``arrays`` and their CHECKSUM to ``path``, atomically and durably."""
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    arrays[CHECKSUM] = np.array(_digest(arrays))
+    with atomic_file(path, "wb", durable=True) as fh:
+        np.savez(fh, **arrays)
+
+
 def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``sim`` (and ``extra`` arrays, stored under ``extra.NAME``) to ``path``
     atomically; collective under MPI (one part file per rank, then ``path``)."""
@@ -70,9 +101,7 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     snap = snapshot(sim)
     comm = sim.comm
     if comm.parallel:
-        part = {f"sim/{k}": v for k, v in snap.items() if k.startswith(_PER_PARTICLE)}
-        with atomic_file(part_path(path, comm.rank), "wb", durable=True) as fh:
-            np.savez(fh, **part)
+        _save(part_path(path, comm.rank), {f"sim/{k}": v for k, v in snap.items() if k.startswith(_PER_PARTICLE)})
         snap = {k: v for k, v in snap.items() if not k.startswith(_PER_PARTICLE)}
         comm.any(False)  # every part is on disk before the main file makes the checkpoint exist
         if comm.rank != 0:
@@ -85,21 +114,23 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     arrays["format"] = np.array(FORMAT)
     arrays["version"] = np.array(VERSION)
     arrays["config"] = np.array(json.dumps(sim.config()))
-    with atomic_file(path, "wb", durable=True) as fh:
-        np.savez(fh, **arrays)
+    _save(path, arrays)
     return path
 
 
 def _load(path: Path, main: bool, names=None) -> dict[str, np.ndarray]:
     """The arrays of a checkpoint file (only ``names`` when given), its format checked
-    when it is a ``main`` file."""
+    when it is a ``main`` file, its CHECKSUM when it is read whole."""
     try:
         with np.load(path, allow_pickle=False) as data:
             if main and ("format" not in data.files or str(data["format"]) != FORMAT):
                 raise ValueError(f"{path} is not a sqdem checkpoint")
             if main and int(data["version"]) != VERSION:
                 raise ValueError(f"{path} has checkpoint version {int(data['version'])}; this sqdem reads {VERSION}")
-            return {k: data[k] for k in (data.files if names is None else names)}
+            arrays = {k: data[k] for k in (data.files if names is None else names)}
+        if names is None and CHECKSUM in arrays and str(arrays.pop(CHECKSUM)) != _digest(arrays):
+            raise ValueError(f"checkpoint {path} is damaged: its arrays do not match its checksum")
+        return arrays
     except FileNotFoundError:
         raise ValueError(f"checkpoint {path} does not exist") from None
     except ValueError:
@@ -114,8 +145,11 @@ def is_main_file(path: str | Path) -> bool:
 
 
 def read_config(path: str | Path) -> dict:
-    """The simulation config a checkpoint was written with (read alone, not the particles)."""
-    return json.loads(str(_load(Path(path), main=True, names=("config",))["config"]))
+    """The simulation config a checkpoint was written with (read alone, not the particles);
+    keys older files lack (_CONFIG_ADDED) take the constructor's defaults."""
+    config = json.loads(str(_load(Path(path), main=True, names=("config",))["config"]))
+    defaults = inspect.signature(Simulation.__init__).parameters
+    return {**{k: defaults[k].default for k in _CONFIG_ADDED if k not in config}, **config}
 
 
 def read_checkpoint(
@@ -157,6 +191,26 @@ def latest_checkpoint(folder: str | Path) -> Path | None:
         return None
     found = sorted((int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.search(p.name)))
     return found[-1][1] if found else None
+
+
+def latest_readable_checkpoint(folder: str | Path) -> Path | None:
+    """The newest checkpoint in ``folder`` (as :func:`latest_checkpoint`) that reads whole:
+    its main file and every part, their checksums matching. Each newer one that does not is
+    named in a warning and left in place (the run overwrites it when it reaches that step
+    again). None if none reads."""
+    found = latest_checkpoint(folder)
+    if found is None:
+        return None
+    candidates = sorted((int(m.group(1)), p) for p in found.parent.iterdir() if (m := _NAME.search(p.name)))
+    for _, path in reversed(candidates):
+        try:
+            main = _load(path, main=True)
+            for k in range(int(main["sim/parts"])) if "sim/parts" in main else ():
+                _load(part_path(path, k), main=False)
+            return path
+        except ValueError as exc:
+            log.warning("%s; resuming from an earlier checkpoint", exc)
+    return None
 
 
 def remove_leftovers(folder: str | Path) -> None:

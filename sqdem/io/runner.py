@@ -64,9 +64,9 @@ class Runner:
         self._wall_mark = (time.perf_counter(), 0)
         self.rank = 0
         if resume:
-            found = checkpoint.latest_checkpoint(self.out_dir)
+            found = checkpoint.latest_readable_checkpoint(self.out_dir)
             if found is None:
-                raise ValueError(f"--resume: no checkpoint in {self.out_dir / 'checkpoints'}")
+                raise ValueError(f"--resume: no readable checkpoint in {self.out_dir / 'checkpoints'}")
             self.sim = build(case, insert=False)
             config = checkpoint.read_config(found)
             if config != self.sim.config():

@@ -58,6 +58,31 @@ class WallSet:
     def __len__(self) -> int:
         return len(self.walls)
 
+    def wrong_side(self, points: np.ndarray, time: float, walls=None) -> tuple[int, int]:
+        """The first of ``points`` (m, (n, 3)) whose centre is on a wall's solid side at
+        ``time`` (s), and that wall's index, or (-1, -1): behind an unbounded plane, outside a
+        drum or inside a post (within its axial range). Of ``walls`` (indices; default all).
+        Meshes and bounded planes are not checked (a ball may pass beside a bounded floor)."""
+        for w in range(len(self.walls)) if walls is None else walls:
+            wall = self.walls[w]
+            if isinstance(wall, PlaneWall):
+                if wall.limited:
+                    continue
+                point, normal, _ = wall.at(time)
+                bad = (points - point) @ normal < 0.0
+            elif isinstance(wall, CylinderWall):
+                rel = points - wall.point
+                along = rel @ wall.axis
+                rho = np.linalg.norm(rel - along[:, None] * wall.axis, axis=1)
+                bad = rho > wall.radius if wall.inside else rho < wall.radius
+                if wall.axial is not None:
+                    bad &= (along >= wall.axial[0]) & (along <= wall.axial[1])
+            else:
+                continue
+            if bad.any():
+                return int(np.argmax(bad)), w
+        return -1, -1
+
     def add(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
         self.walls.append(wall)
         return len(self.walls) - 1
