@@ -6,14 +6,16 @@ of the bed's core and its mean coordination number, and a picture of each bed.
 
 The solid fraction is measured by Monte Carlo over the core slab (2 a above the floor to
 2 a below the bed's top) with the exact inside-outside function (its standard error is
-printed); the coordination number is 2 (pair contacts) / N over the particles whose centres
-lie in the slab (the floor's contacts not counted). The same packing, seed and time steps
-go to both models. Takes about 20 minutes on 2 cores."""
+printed); the coordination number is 2 (pair contacts) / N over the particles whose
+centres lie in the slab (the floor's contacts not counted). The same packing, seed and
+time steps go to both models; the pictures of their beds go side by side into
+docs/img/patch_packing_muMU.png. Takes about 20 minutes on 2 cores."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 import time
 from pathlib import Path
 
@@ -107,18 +109,42 @@ def _picture(sim, path: Path, title: str) -> None:
     plotter.close()
 
 
+def _side_by_side(pictures: list[Path], titles: list[str], path: Path) -> None:
+    """The beds' pictures next to each other, each cropped to the bed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(pictures), figsize=(3.5 * len(pictures), 5.2))
+    for ax, picture, title in zip(np.atleast_1d(axes), pictures, titles, strict=True):
+        image = mpimg.imread(picture)[:, :, :3]
+        body = np.argwhere(image.mean(axis=2) < 0.95)
+        body = body[body[:, 0] > 40]  # (below the plotter's title)
+        (r0, c0), (r1, c1) = body.min(axis=0), body.max(axis=0)
+        ax.imshow(image[max(r0 - 10, 0) : r1 + 10, max(c0 - 10, 0) : c1 + 10])
+        ax.set_title(title)
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=300)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "img")
     parser.add_argument("--friction", type=float, nargs="*", default=[0.0, 0.5])
     args = parser.parse_args()
-    results = []
-    for friction in args.friction:
-        for model in ("point", "patch"):
-            result = run(model, friction, args.particles, args.out)
-            print(json.dumps(result), flush=True)
-            results.append(result)
+    with tempfile.TemporaryDirectory() as scratch:
+        for friction in args.friction:
+            for model in ("point", "patch"):
+                print(json.dumps(run(model, friction, args.particles, Path(scratch))), flush=True)
+            pictures = [Path(scratch) / f"patch_packing_{m}_mu{friction:g}.png" for m in ("point", "patch")]
+            if all(p.exists() for p in pictures):
+                _side_by_side(pictures, [f"{m} model, mu = {friction:g}" for m in ("point", "patch")],
+                              args.out / f"patch_packing_mu{friction:g}.png")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -1,0 +1,75 @@
+"""docs/img/patch_tower.png: a tower of ten e = 8 cubes (a = 5 mm, E = 10 MPa, restitution
+0.3, mu = 0.5; each about 1 mrad and 0.1 mm off, as tests/test_patch.py's _stack) on a floor,
+the largest |omega| of its cubes against time with the point and the patch contact models
+(docs/validation.md, "Flat faces: the patch model").
+
+    python docs/scripts/patch_tower.py [--duration 1.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import sqdem  # noqa: E402
+from sqdem.rotation import axis_angle_to_quat  # noqa: E402
+
+A = 5e-3
+
+
+def tower(model: str, n: int = 10, dt: float = 5e-6, seed: int = 1) -> sqdem.Simulation:
+    rng = np.random.default_rng(seed)
+    material = sqdem.Material(2500.0, 1e7, 0.3, 0.3, 0.5)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+    sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=dt, gravity=(0.0, 0.0, -9.81), contact_model=model)
+    positions, orientations = [], []
+    for k in range(n):
+        off = rng.normal(size=2)
+        off *= 1e-4 / np.linalg.norm(off)
+        positions.append([off[0], off[1], A + (2 * A + 1e-6) * k - 1e-6])
+        orientations.append(axis_angle_to_quat(rng.normal(size=3), 1e-3))
+    sim.add_particles(cube, material, positions, orientations=orientations)
+    sim.add_wall([0, 0, 0], [0, 0, 1], material)
+    return sim
+
+
+def run(model: str, duration: float, every: int = 200) -> np.ndarray:
+    sim = tower(model)
+    rows = []
+    for _ in range(int(round(duration / sim.dt / every))):
+        sim.run(every)
+        w = sim.state()["angular_velocities"]
+        rows.append((sim.time, np.linalg.norm(w, axis=1).max(), np.abs(w[-1, :2]).max()))
+    return np.array(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=1.5)
+    parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "img" / "patch_tower.png"))
+    args = parser.parse_args()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for model, style in (("point", "C3-"), ("patch", "C0-")):
+        rows = run(model, args.duration)
+        ax.semilogy(rows[:, 0], np.maximum(rows[:, 1], 1e-16), style, lw=0.8, label=f"{model} model")
+        for lo, hi in ((0.9, 1.0), (1.0, args.duration)):
+            part = rows[(rows[:, 0] > lo) & (rows[:, 0] <= hi)]
+            print(f"{model}: max |omega| {lo}-{hi} s: {part[:, 1].max():.3e} rad/s")
+    ax.axhline(1e-3, color="0.5", ls=":", lw=1, label="the issue's 1e-3 rad/s")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("largest |omega| of the ten cubes (rad/s)")
+    ax.set_title("tower of ten e = 8 cubes on a floor (mu = 0.5)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    print("wrote", args.out)
+
+
+if __name__ == "__main__":
+    main()
