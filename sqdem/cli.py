@@ -11,6 +11,8 @@ import json
 import sys
 from collections.abc import Sequence
 
+from .health import EXIT_STATUS, HealthError
+
 
 class _OneLineParser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse prints usage + message; we print one line
@@ -169,6 +171,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .io.plot import plot_thermo
 
             print(plot_thermo(args.dir, args.output or str(Path(args.dir) / "thermo.png")))
+    except HealthError as exc:  # (every rank meets the same one: the checks are collective)
+        from .mpi import launched_rank
+
+        if launched_rank() == 0:
+            print(f"sqdem: stopped: {exc} (the last good checkpoint is kept; the failing state is the last frame)",
+                  file=sys.stderr)  # fmt: skip
+        return EXIT_STATUS
     except (ValueError, ImportError) as exc:  # CaseError and InsertionError are ValueErrors
         from .mpi import fail_everywhere, launched_rank
 

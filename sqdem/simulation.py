@@ -27,11 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import forces, integrate
+from . import forces, health, integrate
 from .contact import laws
 from .contact.history import PairHistory
 from .contact.pipeline import ContactPipeline, SphereForces
 from .contact.radius import RADIUS_MODES
+from .contact.slots import deepest_single
 from .domain import Domain
 from .materials import Material, MaterialTable, time_step_guidance
 from .mpi import make_comm
@@ -121,6 +122,16 @@ TIMING_PHASES = ("neighbor", "detection", "forces", "integration", "communicatio
 log = logging.getLogger("sqdem")
 
 
+def _energy_bound(shape: Superquadric, density: float, velocities, angular_velocities) -> float:
+    """An upper bound of the kinetic energy (J) of particles added with these velocities."""
+    total = 0.0
+    if velocities is not None:
+        total += 0.5 * shape.mass(density) * float(np.sum(np.asarray(velocities, dtype=float) ** 2))
+    if angular_velocities is not None:
+        total += 0.5 * float(np.max(shape.inertia(density))) * float(np.sum(np.asarray(angular_velocities, float) ** 2))
+    return total if math.isfinite(total) else 0.0
+
+
 def _fmt_point(x) -> str:
     return "[" + ", ".join(f"{v:g}" for v in x) + "]"
 
@@ -190,6 +201,9 @@ class Simulation:
         hooke_velocity: float = 1.0,
         contact_model: str = "point",
         allow_large_dt: bool = False,
+        on_failure: str = "stop",
+        max_overlap_fraction: float = health.OVERLAP_FRACTION,
+        max_lost: float | None = None,
         processor_grid: Sequence[int] | None = None,
         rebalance_threshold: float = 1.2,
         comm=None,
@@ -204,6 +218,30 @@ class Simulation:
         self.dt = dt
         #: run with dt above the Rayleigh time (RAYLEIGH_LIMIT) anyway, warned, not refused
         self.allow_large_dt = bool(allow_large_dt)
+        if on_failure not in health.ON_FAILURE:
+            raise ValueError(f"on_failure = {on_failure!r} is not one of {list(health.ON_FAILURE)}")
+        #: what a failed health check does (sqdem.health): "stop" (raise HealthError) or "warn"
+        self.on_failure = on_failure
+        max_overlap_fraction = float(max_overlap_fraction)
+        if not 0.0 < max_overlap_fraction <= 1.0:
+            raise ValueError(f"max_overlap_fraction = {max_overlap_fraction!r} is out of range: it must be > 0 and "
+                             "<= 1 (of the smaller particle's smallest semi-axis)")  # fmt: skip
+        self.max_overlap_fraction = max_overlap_fraction
+        if max_lost is not None:
+            max_lost = float(max_lost)
+            if not (math.isfinite(max_lost) and max_lost > 0.0 and (max_lost < 1.0 or max_lost == int(max_lost))):
+                raise ValueError(f"max_lost = {max_lost!r} is out of range: it must be a fraction in (0, 1) of the "
+                                 "particles added, or a whole count >= 1 (or None: no limit)")  # fmt: skip
+        #: the health check's limit of particles lost through the box: a fraction (< 1) of those
+        #: added, or a count; None: losses are counted and logged only
+        self.max_lost = max_lost
+        self._energy_reference: tuple[float, float] | None = None  # kinetic, elastic energy at the last check (J)
+        self._energy_added = 0.0  # kinetic energy brought by particles added since (J)
+        self._health_warned: set[str] = set()
+        #: the deepest contact since the last health check: (ratio, step, ids); every step's
+        #: contacts are looked at (a transient overlap between checks is not missed)
+        self._deepest_seen: tuple[float, int, tuple[int, ...]] = (0.0, 0, ())
+        self._smallest: tuple[int, float] = (-1, math.inf)  # (shapes counted, their smallest semi-axis (m))
         g = np.asarray(gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity = {gravity!r} must be a finite 3-vector (m/s^2)")
@@ -313,6 +351,7 @@ class Simulation:
         select = self.comm.select_owned(self.domain)
         ids = self.store.add(shape, material.density, positions, orientations, velocities, angular_velocities,
                              type_id=self.shapes.index(shape), material=mat, select=select)  # fmt: skip
+        self._energy_added += _energy_bound(shape, material.density, velocities, angular_velocities)
         self._remove_lost()
         self._forces_current = False
         self._ready = False
@@ -515,6 +554,8 @@ class Simulation:
             self._advance(min([end] + [s for s in upcoming if s is not None]) - self.step)
             if self.step >= end:
                 break
+        if steps and self.step % health.HEALTH_EVERY:
+            self.check_health()  # (a run's last steps are checked too)
 
     def _advance(self, steps: int) -> None:
         """The step loop proper."""
@@ -524,6 +565,10 @@ class Simulation:
             self._forces_current = False
         if not self._forces_current:
             self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched
+        if self._energy_reference is None and steps:  # the energy check's first reference
+            energy = float(self.comm.sum(np.array([health.kinetic_energy(self.store)]))[0])
+            self._energy_reference = (energy, self._elastic_bound())
+            self._energy_added = 0.0
         clock, t = time.perf_counter, self.timing
         for _ in range(steps):
             t0 = clock()
@@ -537,11 +582,136 @@ class Simulation:
                 t["communication"] += clock() - t1
             self.time = (self.step + 1) * self.dt  # forces at the new time level
             self._compute_forces()
+            self._track_overlap()
             t2 = clock()
             integrate.second_half(self.store, self.dt)
             t["integration"] += clock() - t2 + t1 - t0
             self.step += 1
             self.stats["steps"] += 1
+            if self.step % health.HEALTH_EVERY == 0:
+                self.check_health()
+
+    # -- health --------------------------------------------------------------------------------
+    def check_health(self) -> None:
+        """Run the health checks now (sqdem.health; the step loop does every HEALTH_EVERY
+        steps): raise the first failure's HealthError (on_failure = "stop") or log it, once
+        per check (on_failure = "warn"). Collective under MPI."""
+        failure = self._diagnose()
+        if failure is None:
+            return
+        if self.on_failure == "stop":
+            raise failure
+        if failure.check not in self._health_warned:
+            self._health_warned.add(failure.check)
+            log.warning("%s (on_failure = 'warn': going on; this check is not reported again)", failure)
+
+    def _diagnose(self) -> health.HealthError | None:
+        s, comm = self.store, self.comm
+        rows = health.non_finite_rows(s)
+        if comm.any(len(rows) > 0):
+            return self._failure("non-finite", rows, "a particle's state is not finite (NaN or inf)")
+        x = s.array("x")
+        k, w = self.walls.wrong_side(x, self.time, margin=s.array("bounding_radius"))
+        if comm.any(k >= 0):
+            wall = f" (wall {w}: {_describe(self.walls.walls[w])})" if k >= 0 else ""
+            return self._failure("tunnelling", np.array([k] if k >= 0 else [], dtype=np.int64),
+                                 f"a particle went through a wall{wall}: its centre is beyond it by more than its "
+                                 "bounding radius")  # fmt: skip
+        worst, seen_at, named = self._deepest_seen
+        self._deepest_seen = (0.0, 0, ())
+        top = float(comm.max(worst))
+        if top > self.max_overlap_fraction:
+            mine = worst == top  # (the rank, or ranks, that saw it)
+            rows = np.flatnonzero(np.isin(s.array("id"), np.array(named if mine else (), dtype=np.int64)))
+            return self._failure("overlap", rows, f"at step {int(comm.max(seen_at if mine else 0))} an overlap of "
+                                 f"{100 * top:.0f}% of the smaller particle's smallest semi-axis (the limit, "
+                                 f"max_overlap_fraction: {100 * self.max_overlap_fraction:.0f}%)")  # fmt: skip
+        if self.max_lost is not None:
+            limit = self.max_lost * s.next_id if self.max_lost < 1.0 else self.max_lost
+            if self.lost_particles > limit:
+                return health.HealthError(self.step, "lost", self.lost_ids[-health.MAX_NAMED:],
+                                          np.empty((0, 3)), f"step {self.step}: lost check failed: "
+                                          f"{self.lost_particles} of the {s.next_id} particles added left the box, "
+                                          f"more than max_lost = {self.max_lost:g}; the last ids lost: "
+                                          f"{self.lost_ids[-health.MAX_NAMED:]}")  # fmt: skip
+        energy = float(comm.sum(np.array([health.kinetic_energy(s)]))[0])
+        stored = self._elastic_bound()
+        (reference, stored_then), self._energy_reference = self._energy_reference or (None, 0.0), (energy, stored)
+        added, self._energy_added = comm.sum(np.array([self._energy_added]))[0], 0.0
+        if reference is not None and not self._external:
+            supplied = reference + stored_then + added
+            # (gravity's and the walls' share, and the floor, only where the rest is exceeded)
+            if energy > health.ENERGY_GROWTH * supplied and energy > health.ENERGY_GROWTH * (
+                    supplied + self._energy_supply()) and energy > 0.5 * self._total_mass() * health.QUIET_SPEED**2:
+                speed = np.linalg.norm(s.array("v"), axis=1)
+                fastest = np.argsort(speed)[::-1][: health.MAX_NAMED]
+                return self._failure("energy", fastest, f"the kinetic energy grew to {energy:.3g} J from "
+                                     f"{reference:.3g} J since the last check, more than {health.ENERGY_GROWTH:g} x "
+                                     "what gravity, the walls and the particles added could supply")  # fmt: skip
+        return None
+
+    def _track_overlap(self) -> None:
+        """Keep this step's deepest contact (pairs and walls) if it is the deepest since the
+        last health check (local: no communication). Skipped when no overlap reaches the
+        limit even against the smallest particle present (the usual step: two maxima)."""
+        w = self.walls.contacts
+        deepest = max(self.pipeline.max_overlap(), float(w["overlap"].max()) if len(w["overlap"]) else 0.0)
+        if deepest <= self.max_overlap_fraction * self._smallest_semi_axis():
+            return
+        semi = self.store.array("semi_axes", ghosts=True)
+        ratio, i, j = self.pipeline.deepest(semi)
+        wall_ratio, k = deepest_single(w["overlap"], w["rows"], semi) if len(w["rows"]) else (0.0, -1)
+        if wall_ratio > ratio:
+            ratio, i, j = wall_ratio, int(w["rows"][k]), -1
+        if ratio > self._deepest_seen[0]:
+            ids = self.store.array("id", ghosts=True)
+            self._deepest_seen = (ratio, self.step + 1, tuple(int(ids[r]) for r in (i, j) if r >= 0))
+
+    def _smallest_semi_axis(self) -> float:
+        """The smallest semi-axis of the shapes present (m; of every rank: the shapes are)."""
+        if self._smallest[0] != len(self.shapes):
+            self._smallest = (len(self.shapes), min((min(sh.semi_axes) for sh in self.shapes), default=math.inf))
+        return self._smallest[1]
+
+    def _elastic_bound(self) -> float:
+        """An upper bound of the elastic energy the contacts hold now (J): the sum of normal
+        force times overlap (Hertz's energy is 2/5 of it, Hooke's 1/2)."""
+        w = self.wall_contacts
+        local = self.pipeline.elastic_bound() + float(np.abs(w["force"]) @ w["overlap"])
+        return float(self.comm.sum(np.array([local]))[0])
+
+    def _total_mass(self) -> float:
+        return float(self.comm.sum(np.array([float(np.sum(self.store.array("mass")))]))[0])
+
+    def _energy_supply(self) -> float:
+        """What gravity and the walls can give the particles between two health checks at
+        most (J): the whole mass falling the box's height along gravity, and moving at twice
+        the fastest wall surface's speed (inf along a periodic axis of gravity)."""
+        mass = self._total_mass()
+        g = float(np.linalg.norm(self.gravity))
+        dom = self.domain
+        height = 0.0
+        if g > 0.0:
+            along = np.abs(self.gravity) / g
+            height = math.inf if np.any(along[np.asarray(dom.periodic)] > 0.0) else float(along @ dom.length)
+        speed = self.walls.fastest_surface(float(np.linalg.norm(dom.length)))
+        return mass * (g * height + 2.0 * speed * speed)
+
+    def _failure(self, check: str, rows: np.ndarray, what: str, ghosts: bool = False) -> health.HealthError:
+        """The HealthError of ``check`` at this step, naming the particles of local (or, with
+        ``ghosts``, local and ghost) ``rows`` on every rank (collective)."""
+        s = self.store
+        found = self.comm.allgather({"ids": s.array("id", ghosts=ghosts)[rows].astype(np.int64),
+                                     "x": s.array("x", ghosts=ghosts)[rows].reshape(-1, 3)})  # fmt: skip
+        ids, order = np.unique(found["ids"], return_index=True)
+        ids, x = ids[: health.MAX_NAMED], found["x"][order][: health.MAX_NAMED]
+        named = ", ".join(f"{i} at {_fmt_point(p)} m" for i, p in zip(ids.tolist(), x, strict=True))
+        speeds = np.linalg.norm(s.array("v"), axis=1)
+        fastest = float(self.comm.max(float(np.max(speeds[np.isfinite(speeds)], initial=0.0))))
+        cause = health.likely_cause(self.time_step_guidance(), fastest)
+        more = f" (of {len(found['ids'])})" if len(found["ids"]) > health.MAX_NAMED else ""
+        message = f"step {self.step}: {check} check failed: {what}; particle(s){more} {named}; likely cause: {cause}"
+        return health.HealthError(self.step, check, ids, x, message)
 
     # -- pours -------------------------------------------------------------------------------
     def add_pour(self, pour, materials: Sequence[Material]) -> None:
@@ -727,6 +897,9 @@ class Simulation:
             "hooke_velocity": self.hooke_velocity,
             "contact_model": self.contact_model,
             "allow_large_dt": self.allow_large_dt,
+            "on_failure": self.on_failure,
+            "max_overlap_fraction": self.max_overlap_fraction,
+            "max_lost": self.max_lost,
         }
 
     # -- observables -----------------------------------------------------------------------------

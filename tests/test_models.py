@@ -17,7 +17,9 @@ def _head_on(shape_a, shape_b, mat, speed, dt, axis=(1.0, 0.0, 0.0), reach=None,
     """Two bodies approaching along ``axis`` at +-speed/2, just apart; returns
     (max overlap, contact duration, relative speed after, sim, peak force)."""
     axis = np.asarray(axis, dtype=float)
-    sim = sqdem.Simulation(box=BOX, dt=dt, gravity=(0, 0, 0), **kw)
+    # (the laws are validated up to 10 m/s, where the overlap passes the health check's
+    # default 30% of the radius)
+    sim = sqdem.Simulation(box=BOX, dt=dt, gravity=(0, 0, 0), max_overlap_fraction=1.0, **kw)
     ra, rb = reach if reach is not None else (shape_a.bounding_radius, shape_b.bounding_radius)
     sim.add_particles(shape_a, mat, [-axis * (ra + 1e-7)], velocities=[axis * speed / 2])
     sim.add_particles(shape_b, mat, [axis * (rb + 1e-7)], velocities=[-axis * speed / 2])

@@ -53,8 +53,9 @@ def _flow(periodic: bool) -> Simulation:
     ghosts' travel comes with them), else walls."""
     rng = np.random.default_rng(11)
     side = 8 * MM
+    # (a stress test of the detection: its fast, spinning bodies pass the health check's default 30% overlap)
     sim = Simulation(box=((-side, -side, 0.0), (side, side, 10 * side)), periodic=(periodic, periodic, False),
-                     dt=2e-6, gravity=(0.0, 0.0, -9.81))  # fmt: skip
+                     dt=2e-6, gravity=(0.0, 0.0, -9.81), max_overlap_fraction=1.0)  # fmt: skip
     sim.add_wall((0, 0, 0), (0, 0, 1), MATERIAL)
     if not periodic:
         for point, normal in (((-side, 0, 0), (1, 0, 0)), ((side, 0, 0), (-1, 0, 0)), ((0, -side, 0), (0, 1, 0)),

@@ -16,7 +16,15 @@ import numpy as np
 from .history import PairHistory
 from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces, sphere_pairs
 from .pairloop import COUNT_NAMES, N_COUNTS, detect
-from .slots import DETECT_CHUNKS, RECORD_FORCE, RECORD_NORMAL, RECORD_OVERLAP, RECORD_POINT, ContactSlots
+from .slots import (
+    DETECT_CHUNKS,
+    RECORD_FORCE,
+    RECORD_NORMAL,
+    RECORD_OVERLAP,
+    RECORD_POINT,
+    ContactSlots,
+    deepest_slot,
+)
 
 log = logging.getLogger("sqdem")
 
@@ -72,6 +80,30 @@ class ContactPipeline:
         return {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids[rows_i], "ids_j": ids[rows_j],
                 "overlap": rec[:, RECORD_OVERLAP].copy(), "normal": normal.copy(), "point": point.copy(),
                 "force": rec[:, RECORD_FORCE].copy()}  # fmt: skip
+
+    def deepest(self, semi_axes: np.ndarray) -> tuple[float, int, int]:
+        """This step's deepest pair contact: (its overlap over the smaller of the two
+        particles' smallest semi-axes, row i, row j), or (0, -1, -1) without contacts
+        (semi_axes: the rows', ghosts included, m)."""
+        pairs_i, pairs_j, _ = self._pairs
+        if self.slots.m == 0:
+            return 0.0, -1, -1
+        ratio, k = deepest_slot(self.slots.m, self.slots.records, self.slots.pair, pairs_i, pairs_j, semi_axes)
+        if k < 0:
+            return 0.0, -1, -1
+        p = int(self.slots.pair[k])
+        return ratio, int(pairs_i[p]), int(pairs_j[p])
+
+    def max_overlap(self) -> float:
+        """This step's largest pair overlap (m; 0 without contacts)."""
+        m = self.slots.m
+        return float(self.slots.records[:m, RECORD_OVERLAP].max()) if m else 0.0
+
+    def elastic_bound(self) -> float:
+        """Sum over this step's pair contacts of |normal force| x overlap (J; an upper bound of
+        their elastic energy: Hertz's is 2/5 of it, Hooke's 1/2)."""
+        rec = self.slots.records[: self.slots.m]
+        return float(np.abs(rec[:, RECORD_FORCE]) @ rec[:, RECORD_OVERLAP])
 
     def forget(self) -> None:
         """No contacts until the next detection (the particles' rows changed)."""

@@ -200,3 +200,34 @@ class ContactSlots:
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.records, self.loads, self.pair, self.slot_of))
+
+
+@njit(cache=True, error_model="numpy")
+def deepest_slot(m, records, pair, pairs_i, pairs_j, semi_axes):
+    """The deepest of the table's first m contacts relative to the particles' size: (its
+    overlap over the smaller of the two particles' smallest semi-axes, its slot), or
+    (0, -1); pairs_i, pairs_j: the pair list's rows, semi_axes (rows, 3) m. About 3 ns a
+    contact: cheap enough for every step (sqdem.health)."""
+    worst, at = 0.0, -1
+    for k in range(m):
+        p = pair[k]
+        i, j = pairs_i[p], pairs_j[p]
+        size = min(semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2], semi_axes[j, 0], semi_axes[j, 1], semi_axes[j, 2])
+        r = records[k, RECORD_OVERLAP] / size
+        if r > worst:
+            worst, at = r, k
+    return worst, at
+
+
+@njit(cache=True, error_model="numpy")
+def deepest_single(overlap, rows, semi_axes):
+    """As deepest_slot for contacts of one particle each (walls): overlap (m) and row per
+    contact; returns (the largest overlap over the particle's smallest semi-axis, its
+    contact) or (0, -1)."""
+    worst, at = 0.0, -1
+    for k in range(overlap.shape[0]):
+        i = rows[k]
+        r = overlap[k] / min(semi_axes[i, 0], semi_axes[i, 1], semi_axes[i, 2])
+        if r > worst:
+            worst, at = r, k
+    return worst, at

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import health, integrate
 from .. import insert as insertion
-from .. import integrate
 from ..materials import Material
 from ..shape import Superquadric
 from ..simulation import Simulation
@@ -69,6 +69,15 @@ SCHEMA: dict[str, Key] = {
                              " (hertz only)", "point", choices=("point", "patch")),
         "allow_large_dt": Key("bool", "run with dt above the Rayleigh time (else an error; above 20% a warning)",
                               False),
+        "on_failure": Key("str", "what a failed health check does (a non-finite state, an overlap beyond "
+                          "max_overlap_fraction, a particle through a wall, kinetic energy from nowhere): stop the "
+                          "run (exit status 3) or warn once and go on", "stop", choices=health.ON_FAILURE),
+        "max_overlap_fraction": Key("float", "the health check's limit of a contact's overlap, of the smaller "
+                                    "particle's smallest semi-axis", health.OVERLAP_FRACTION, lo=0.0, lo_open=True,
+                                    hi=1.0),
+        "max_lost": Key("float", "stop the run (a health failure) once more particles have left the box than this: "
+                        "a fraction (< 1) of those added, or a whole count (unset: counted and logged only)", None,
+                        lo=0.0, lo_open=True),
         "contact_radius": Key("str", "effective radius of a contact", "curvature",
                               choices=("curvature", "volume_equivalent")),
         "damping": Key("str", "normal damping from restitution", "calibrated", choices=("calibrated", "liggghts")),
@@ -434,7 +443,9 @@ def build(case: Case, insert: bool = True):
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
                      hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],
-                     allow_large_dt=s["allow_large_dt"], processor_grid=d["parallel"]["grid"],
+                     allow_large_dt=s["allow_large_dt"], on_failure=s["on_failure"],
+                     max_overlap_fraction=s["max_overlap_fraction"], max_lost=s["max_lost"],
+                     processor_grid=d["parallel"]["grid"],
                      rebalance_threshold=d["parallel"]["rebalance_threshold"])  # fmt: skip
     materials = {name: Material(**m) for name, m in d["materials"].items()}
     for p in d["pairs"]:

@@ -27,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..health import HealthError
 from ..mpi import launched_rank
 from . import checkpoint
 from .atomic import atomic_file
@@ -223,7 +224,15 @@ class Runner:
         events = (self.thermo_every, self.frame_every, self.checkpoint_every)
         while sim.step < self.end_step:
             nxt = min([self.end_step] + [(sim.step // e + 1) * e for e in events])
-            sim.run(nxt - sim.step)
+            try:
+                sim.run(nxt - sim.step)
+            except HealthError:
+                # the failing state as a last frame, for inspection; no checkpoint of it (the
+                # last good one stays the latest, for --resume after a fix)
+                if bar is not None:
+                    bar.close()
+                self._frame()
+                raise
             if bar is not None:
                 bar.update(nxt - bar.n)
             last = sim.step == self.end_step

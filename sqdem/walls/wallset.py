@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ..contact.history import match_keys, match_wall_contacts, widened
 from ..contact.laws.records import STATE_WIDTH
@@ -34,6 +35,19 @@ _NO_WALL_CONTACTS: dict[str, np.ndarray] = {
 }  # fmt: skip
 
 
+@njit(cache=True, error_model="numpy")
+def _behind_planes(x, points, normals, margin):
+    """The first row of x more than margin[row] behind one of the planes (point, unit normal
+    per plane) and that plane, or (-1, -1)."""
+    for i in range(x.shape[0]):
+        for p in range(points.shape[0]):
+            d = ((x[i, 0] - points[p, 0]) * normals[p, 0] + (x[i, 1] - points[p, 1]) * normals[p, 1]
+                 + (x[i, 2] - points[p, 2]) * normals[p, 2])  # fmt: skip
+            if d < -margin[i]:
+                return i, p
+    return -1, -1
+
+
 def _wall_keys(ids: np.ndarray, walls) -> np.ndarray:
     """The keys of wall contacts: (particle id << 32) | wall index."""
     return (ids.astype(np.int64) << 32) | walls
@@ -58,23 +72,28 @@ class WallSet:
     def __len__(self) -> int:
         return len(self.walls)
 
-    def wrong_side(self, points: np.ndarray, time: float, walls=None) -> tuple[int, int]:
+    def wrong_side(self, points: np.ndarray, time: float, walls=None, margin=0.0) -> tuple[int, int]:
         """The first of ``points`` (m, (n, 3)) whose centre is on a wall's solid side at
-        ``time`` (s), and that wall's index, or (-1, -1): behind an unbounded plane, outside a
-        drum or inside a post (within its axial range). Of ``walls`` (indices; default all).
-        Meshes and bounded planes are not checked (a ball may pass beside a bounded floor)."""
-        for w in range(len(self.walls)) if walls is None else walls:
+        ``time`` (s) by more than ``margin`` (m, scalar or per point), and that wall's index,
+        or (-1, -1): behind an unbounded plane, outside a drum or inside a post (within its
+        axial range). Of ``walls`` (indices; default all). Meshes and bounded planes are not
+        checked (a ball may pass beside a bounded floor)."""
+        margin = np.ascontiguousarray(np.broadcast_to(np.asarray(margin, dtype=float), (len(points),)))
+        chosen = range(len(self.walls)) if walls is None else walls
+        planes = [w for w in chosen if isinstance(self.walls[w], PlaneWall) and not self.walls[w].limited]
+        if planes and len(points):
+            placed = [self.walls[w].at(time) for w in planes]
+            k, p = _behind_planes(np.ascontiguousarray(points, dtype=float), np.array([q[0] for q in placed]),
+                                  np.array([q[1] for q in placed]), margin)  # fmt: skip
+            if k >= 0:
+                return k, planes[p]
+        for w in chosen:
             wall = self.walls[w]
-            if isinstance(wall, PlaneWall):
-                if wall.limited:
-                    continue
-                point, normal, _ = wall.at(time)
-                bad = (points - point) @ normal < 0.0
-            elif isinstance(wall, CylinderWall):
+            if isinstance(wall, CylinderWall):
                 rel = points - wall.point
                 along = rel @ wall.axis
                 rho = np.linalg.norm(rel - along[:, None] * wall.axis, axis=1)
-                bad = rho > wall.radius if wall.inside else rho < wall.radius
+                bad = rho > wall.radius + margin if wall.inside else rho < wall.radius - margin
                 if wall.axial is not None:
                     bad &= (along >= wall.axial[0]) & (along <= wall.axial[1])
             else:
@@ -82,6 +101,18 @@ class WallSet:
             if bad.any():
                 return int(np.argmax(bad)), w
         return -1, -1
+
+    def fastest_surface(self, reach: float) -> float:
+        """The fastest a wall's surface moves (m/s): its speed plus its angular speed times
+        ``reach`` (m; a cylinder's: its radius)."""
+        fastest = 0.0
+        for wall in self.walls:
+            if isinstance(wall, CylinderWall):
+                fastest = max(fastest, abs(wall.angular_velocity) * wall.radius)
+            else:
+                fastest = max(fastest, float(np.linalg.norm(wall.velocity))
+                              + float(np.linalg.norm(wall.angular_velocity)) * reach)  # fmt: skip
+        return fastest
 
     def add(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
         self.walls.append(wall)
