@@ -613,7 +613,8 @@ class Simulation:
         x = s.array("x")
         k, w = self.walls.wrong_side(x, self.time, margin=s.array("bounding_radius"))
         if comm.any(k >= 0):
-            wall = f" (wall {w}: {_describe(self.walls.walls[w])})" if k >= 0 else ""
+            w = int(comm.max(w))  # (the same wall named on every rank)
+            wall = f" (wall {w}: {_describe(self.walls.walls[w])})"
             return self._failure("tunnelling", np.array([k] if k >= 0 else [], dtype=np.int64),
                                  f"a particle went through a wall{wall}: its centre is beyond it by more than its "
                                  "bounding radius")  # fmt: skip

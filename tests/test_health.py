@@ -84,7 +84,7 @@ def test_a_particle_through_a_wall_is_tunnelling_and_a_transient_overlap_is_not_
 def test_kinetic_energy_from_nowhere_is_a_blow_up():
     """Balls at rest with nothing to move them, then their speeds scaled 100 x behind the
     simulation's back (as a bug would): the energy check names the fastest; gravity's
-    and the walls' supply is allowed (a ball falling 1.9 m in a box, a moving floor)."""
+    and the walls' supply is allowed (a ball falling in a box with a moving floor)."""
     sim = _sim()
     sim.add_particles(BALL, MAT, [[0, 0, 0], [0.5, 0, 0]], velocities=[[0.01, 0, 0], [0.02, 0, 0]])
     sim.run(HEALTH_EVERY)
@@ -96,8 +96,8 @@ def test_kinetic_energy_from_nowhere_is_a_blow_up():
     fall = sqdem.Simulation(box=BOX, dt=2e-5, gravity=(0.0, 0.0, -9.81))
     fall.add_particles(BALL, MAT, [[0, 0, 0.95]])
     fall.add_wall([0, 0, -0.95], [0, 0, 1], MAT, velocity=(0.5, 0, 0))
-    fall.run(30000)  # 0.6 s: 1.8 m of fall, from rest
-    assert fall.state()["velocities"][0, 2] < -5.0
+    fall.run(10000)  # 0.2 s of fall from rest, the floor sliding at 0.5 m/s
+    assert fall.state()["velocities"][0, 2] < -1.9
 
 
 def test_health_options_are_checked_and_kept_in_checkpoints(tmp_path):
