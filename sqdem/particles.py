@@ -430,6 +430,10 @@ class ParticleStore:
             arr = snap[f"field.{name}"]
             if name not in self._schema:
                 self.add_field(name, arr.dtype, 1 if arr.ndim == 1 else arr.shape[1])
+            elif arr.dtype.kind != self._data[name].dtype.kind or arr.shape[1:] != self._data[name].shape[1:]:
+                raise ValueError(f"checkpoint particle field {name} is {arr.dtype} {arr.shape}; this sqdem's is "
+                                 f"{self._data[name].dtype} (n{', ' if arr.ndim > 1 else ''}"
+                                 f"{', '.join(map(str, self._data[name].shape[1:]))})")  # fmt: skip
         self.n_local, self.n_ghost = 0, 0
         self._reserve(n_local + n_ghost)
         for name in _ADDED_LATER:

@@ -208,16 +208,29 @@ class Case:
         return self.path.stem
 
 
+#: the largest case file read (bytes): a case names its meshes and data by file, so a larger
+#: one is a mistake (or hostile), refused before it is read; with it the parse holds under
+#: about 100 MB
+MAX_CASE_BYTES = 4 * 2**20
+
+
 def load_case(path: str | Path) -> Case:
     """Parse and validate a case file; raises CaseError naming the file and key."""
     path = Path(path)
     where = str(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_CASE_BYTES:
+            raise CaseError(f"{where}: is {size / 2**20:.1f} MiB, more than a case file may be "
+                            f"({MAX_CASE_BYTES // 2**20} MiB): meshes and data belong in files of their "
+                            "own")  # fmt: skip
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise CaseError(f"{where}: no such case file") from None
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{where}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise CaseError(f"{where}: invalid TOML: arrays or tables nested too deeply") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise CaseError(f"{where}: cannot be read: {exc}") from None
     chk = Checker(where)

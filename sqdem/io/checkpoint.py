@@ -26,7 +26,9 @@ import hashlib
 import inspect
 import json
 import logging
+import math
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -118,10 +120,31 @@ def write_checkpoint(path: str | Path, sim, extra: dict[str, np.ndarray] | None 
     return path
 
 
+def _check_members(path: Path) -> None:
+    """Refuse, before anything is allocated, an array of the file that holds Python objects
+    or whose header claims more bytes than its member holds (a damaged or hostile file: what
+    a read allocates is then bounded by the file's size)."""
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            with archive.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0  # fmt: skip
+                shape, _, dtype = read_header(fh)
+            name = info.filename.removesuffix(".npy")
+            if dtype.hasobject:
+                raise ValueError(f"checkpoint {path} is not plain arrays: {name} holds Python objects")
+            claimed = math.prod(int(n) for n in shape) * dtype.itemsize
+            if claimed > info.file_size:
+                raise ValueError(f"checkpoint {path} is damaged: {name} claims {claimed} bytes and holds "
+                                 f"{info.file_size}")  # fmt: skip
+
+
 def _load(path: Path, main: bool, names=None) -> dict[str, np.ndarray]:
     """The arrays of a checkpoint file (only ``names`` when given), its format checked
     when it is a ``main`` file, its CHECKSUM when it is read whole."""
     try:
+        _check_members(path)
         with np.load(path, allow_pickle=False) as data:
             if main and ("format" not in data.files or str(data["format"]) != FORMAT):
                 raise ValueError(f"{path} is not a sqdem checkpoint")
@@ -133,8 +156,10 @@ def _load(path: Path, main: bool, names=None) -> dict[str, np.ndarray]:
         return arrays
     except FileNotFoundError:
         raise ValueError(f"checkpoint {path} does not exist") from None
-    except ValueError:
-        raise
+    except ValueError as exc:
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"checkpoint {path} cannot be read: {exc}") from None
     except Exception as exc:  # a torn or foreign file: zipfile.BadZipFile, EOFError, OSError, KeyError
         raise ValueError(f"checkpoint {path} cannot be read: {type(exc).__name__}: {exc}") from None
 
@@ -229,6 +254,16 @@ def restore(sim, path: str | Path) -> dict[str, np.ndarray]:
     the checkpoint was written on, each rank reads its own part; otherwise each keeps what
     it owns of every part). Returns the checkpoint's extra arrays."""
     path = Path(path)
+    try:
+        return _restore(sim, path)
+    except (ValueError, TypeError, KeyError, IndexError) as exc:  # arrays of the wrong dtype or shape, missing
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"checkpoint {path} does not hold what this sqdem restores: {type(exc).__name__}: "
+                         f"{exc}") from None  # fmt: skip
+
+
+def _restore(sim, path: Path) -> dict[str, np.ndarray]:
     comm = sim.comm
     if not comm.parallel:
         _, snap, extra = read_checkpoint(path)
