@@ -132,6 +132,10 @@ def _energy_bound(shape: Superquadric, density: float, velocities, angular_veloc
     return total if math.isfinite(total) else 0.0
 
 
+#: no contact seen since the last health check (Simulation._deepest_seen)
+_NOTHING_SEEN = (0.0, 0, np.empty(0, dtype=np.int64), np.empty((0, 3)))
+
+
 def _fmt_point(x) -> str:
     return "[" + ", ".join(f"{v:g}" for v in x) + "]"
 
@@ -238,9 +242,9 @@ class Simulation:
         self._energy_reference: tuple[float, float] | None = None  # kinetic, elastic energy at the last check (J)
         self._energy_added = 0.0  # kinetic energy brought by particles added since (J)
         self._health_warned: set[str] = set()
-        #: the deepest contact since the last health check: (ratio, step, ids); every step's
+        #: the deepest contact since the last health check: (ratio, step, ids, positions); every step's
         #: contacts are looked at (a transient overlap between checks is not missed)
-        self._deepest_seen: tuple[float, int, tuple[int, ...]] = (0.0, 0, ())
+        self._deepest_seen = _NOTHING_SEEN
         self._smallest: tuple[int, float] = (-1, math.inf)  # (shapes counted, their smallest semi-axis (m))
         g = np.asarray(gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
@@ -618,15 +622,16 @@ class Simulation:
             return self._failure("tunnelling", np.array([k] if k >= 0 else [], dtype=np.int64),
                                  f"a particle went through a wall{wall}: its centre is beyond it by more than its "
                                  "bounding radius")  # fmt: skip
-        worst, seen_at, named = self._deepest_seen
-        self._deepest_seen = (0.0, 0, ())
+        worst, seen_at, ids, x = self._deepest_seen
+        self._deepest_seen = _NOTHING_SEEN
         top = float(comm.max(worst))
         if top > self.max_overlap_fraction:
-            mine = worst == top  # (the rank, or ranks, that saw it)
-            rows = np.flatnonzero(np.isin(s.array("id"), np.array(named if mine else (), dtype=np.int64)))
-            return self._failure("overlap", rows, f"at step {int(comm.max(seen_at if mine else 0))} an overlap of "
-                                 f"{100 * top:.0f}% of the smaller particle's smallest semi-axis (the limit, "
-                                 f"max_overlap_fraction: {100 * self.max_overlap_fraction:.0f}%)")  # fmt: skip
+            mine = worst == top  # (the rank, or ranks, that saw it; named as they were then)
+            return self._failure("overlap", np.empty(0, dtype=np.int64), f"at step "
+                                 f"{int(comm.max(seen_at if mine else 0))} an overlap of {100 * top:.0f}% of the "
+                                 "smaller particle's smallest semi-axis (the limit, max_overlap_fraction: "
+                                 f"{100 * self.max_overlap_fraction:.0f}%)",
+                                 seen=(ids, x) if mine else None)  # fmt: skip
         if self.max_lost is not None:
             limit = self.max_lost * s.next_id if self.max_lost < 1.0 else self.max_lost
             if self.lost_particles > limit:
@@ -665,8 +670,9 @@ class Simulation:
         if wall_ratio > ratio:
             ratio, i, j = wall_ratio, int(w["rows"][k]), -1
         if ratio > self._deepest_seen[0]:
-            ids = self.store.array("id", ghosts=True)
-            self._deepest_seen = (ratio, self.step + 1, tuple(int(ids[r]) for r in (i, j) if r >= 0))
+            rows = [r for r in (i, j) if r >= 0]
+            self._deepest_seen = (ratio, self.step + 1, self.store.array("id", ghosts=True)[rows].copy(),
+                                  self.store.array("x", ghosts=True)[rows].copy())  # fmt: skip
 
     def _smallest_semi_axis(self) -> float:
         """The smallest semi-axis of the shapes present (m; of every rank: the shapes are)."""
@@ -698,12 +704,13 @@ class Simulation:
         speed = self.walls.fastest_surface(float(np.linalg.norm(dom.length)))
         return mass * (g * height + 2.0 * speed * speed)
 
-    def _failure(self, check: str, rows: np.ndarray, what: str, ghosts: bool = False) -> health.HealthError:
-        """The HealthError of ``check`` at this step, naming the particles of local (or, with
-        ``ghosts``, local and ghost) ``rows`` on every rank (collective)."""
+    def _failure(self, check: str, rows: np.ndarray, what: str, seen=None) -> health.HealthError:
+        """The HealthError of ``check`` at this step, naming the particles of the local
+        ``rows`` and the (ids, positions) ``seen`` of every rank (collective)."""
         s = self.store
-        found = self.comm.allgather({"ids": s.array("id", ghosts=ghosts)[rows].astype(np.int64),
-                                     "x": s.array("x", ghosts=ghosts)[rows].reshape(-1, 3)})  # fmt: skip
+        ids, x = (s.array("id")[rows], s.array("x")[rows]) if seen is None else seen
+        found = self.comm.allgather({"ids": np.asarray(ids, dtype=np.int64),
+                                     "x": np.asarray(x, dtype=float).reshape(-1, 3)})  # fmt: skip
         ids, order = np.unique(found["ids"], return_index=True)
         ids, x = ids[: health.MAX_NAMED], found["x"][order][: health.MAX_NAMED]
         named = ", ".join(f"{i} at {_fmt_point(p)} m" for i, p in zip(ids.tolist(), x, strict=True))
