@@ -83,6 +83,7 @@ def arrays(tmp_path_factory):
         ("text counters", r"does not hold what this sqdem restores: ValueError: invalid literal"),
         ("huge header", r"is damaged: sim/store.field.mass claims 80000000000 bytes and holds \d+"),
         ("not a zip", r"cannot be read: BadZipFile"),
+        ("unknown array", r"the checkpoint holds arrays this sqdem does not know: \['foo'\]"),
     ],
 )  # fmt: skip
 def test_hostile_checkpoints_are_one_error_naming_the_file(tmp_path, arrays, kind, pattern):
@@ -96,6 +97,8 @@ def test_hostile_checkpoints_are_one_error_naming_the_file(tmp_path, arrays, kin
         edited["sim/store.field.x"] = np.zeros((7, 2))
     elif kind == "missing field":
         del edited["sim/store.field.v"]
+    elif kind == "unknown array":
+        edited["sim/foo"] = np.zeros(3)
     elif kind == "text counters":
         edited["sim/store.counts"] = np.array(["a", "b", "c"])
     if kind == "huge header":  # a member whose header claims 10^10 doubles

@@ -58,11 +58,23 @@ def snapshot(sim) -> dict[str, np.ndarray]:
                                 dtype=np.int64).reshape(-1, 2)  # fmt: skip
     return out
 
+#: what a snapshot holds: arrays under these prefixes (each part restores its own), these
+#: ``sim.`` arrays, and an MPI checkpoint's decomposition; anything else is refused
+_PARTS = ("store.", "walls.", "comm.", "history.", "neighbor.", "sim.mesh")
+_SIM_ARRAYS = ("sim.shapes", "sim.materials", "sim.overrides", "sim.walls", "sim.counters", "sim.time", "sim.stats",
+               "sim.lost_ids", "sim.pours")  # fmt: skip
+_DECOMPOSITION = ("parts", "grid", "edges")
+
+
 def restore(sim, snap: Mapping[str, np.ndarray], share: bool = False) -> None:
     """Continue ``sim`` from a :func:`snapshot` taken of a simulation with the same config. The
     shapes, materials, walls and pair overrides are taken from the snapshot. Under MPI
     each rank keeps the particles it owns (``share``: the snapshot holds this rank's
-    share already, see checkpoint.restore) and re-neighbours before the first step."""
+    share already, see checkpoint.restore) and re-neighbours before the first step.
+    Arrays a snapshot cannot hold are refused, named."""
+    unknown = sorted(k for k in snap if not (k.startswith(_PARTS) or k in _SIM_ARRAYS or k in _DECOMPOSITION))
+    if unknown:
+        raise ValueError(f"the checkpoint holds arrays this sqdem does not know: {unknown[:5]}")
 
     if sim.comm.parallel and not share:  # this rank's share: its locals (no ghosts) and their contacts
         n_local, _, next_id = (int(v) for v in snap["store.counts"])
