@@ -412,7 +412,7 @@ class Simulation:
         rows = self.store.array("x")
         k, _ = self.walls.wrong_side(rows, self.time, [index])
         if self.comm.max(np.array([k >= 0], dtype=np.int64))[0]:  # (any rank's)
-            self.walls.walls.pop()
+            self.walls.discard_last()
             found = self.comm.allgather({"ids": self.store.array("id")[[k]] if k >= 0 else np.empty(0, np.int64),
                                          "x": rows[[k]] if k >= 0 else np.empty((0, 3))})  # fmt: skip
             raise ValueError(f"wall {index} ({_describe(wall)}) has particle id {int(found['ids'][0])} at "

@@ -59,6 +59,7 @@ class WallSet:
 
     def __init__(self) -> None:
         self.walls: list[PlaneWall | CylinderWall | MeshWall] = []
+        self._plane_cache: tuple | None = None  # (plane indices, (points, normals)) of static planes
         self._keys = np.empty(0, dtype=np.int64)  # (particle id << 32) | wall, of last step's contacts
         self._state = np.empty((0, STATE_WIDTH))  # per contact: the law's state (contact.laws.STATE_*)
         self._normals = np.empty((0, 3))  # per contact: its normal (to tell a mesh's contacts of one particle apart)
@@ -82,9 +83,7 @@ class WallSet:
         chosen = range(len(self.walls)) if walls is None else walls
         planes = [w for w in chosen if isinstance(self.walls[w], PlaneWall) and not self.walls[w].limited]
         if planes and len(points):
-            placed = [self.walls[w].at(time) for w in planes]
-            k, p = _behind_planes(np.ascontiguousarray(points, dtype=float), np.array([q[0] for q in placed]),
-                                  np.array([q[1] for q in placed]), margin)  # fmt: skip
+            k, p = _behind_planes(np.ascontiguousarray(points, dtype=float), *self._placed_planes(planes, time), margin)
             if k >= 0:
                 return k, planes[p]
         for w in chosen:
@@ -102,6 +101,18 @@ class WallSet:
                 return int(np.argmax(bad)), w
         return -1, -1
 
+    def _placed_planes(self, planes: list[int], time: float) -> tuple[np.ndarray, np.ndarray]:
+        """(points (m), unit normals) of the plane walls ``planes`` at ``time``; kept while
+        none of them moves (the health checks ask every few steps)."""
+        key = tuple(planes)
+        if self._plane_cache is not None and self._plane_cache[0] == key:
+            return self._plane_cache[1]
+        placed = [self.walls[w].at(time) for w in planes]
+        arrays = (np.array([q[0] for q in placed]), np.array([q[1] for q in placed]))
+        static = all(not self.walls[w].velocity.any() and not self.walls[w].angular_velocity.any() for w in planes)
+        self._plane_cache = (key, arrays) if static else None
+        return arrays
+
     def fastest_surface(self, reach: float) -> float:
         """The fastest a wall's surface moves (m/s): its speed plus its angular speed times
         ``reach`` (m; a cylinder's: its radius)."""
@@ -116,7 +127,13 @@ class WallSet:
 
     def add(self, wall: PlaneWall | CylinderWall | MeshWall) -> int:
         self.walls.append(wall)
+        self._plane_cache = None
         return len(self.walls) - 1
+
+    def discard_last(self) -> None:
+        """Take back the wall added last (one that was refused)."""
+        self.walls.pop()
+        self._plane_cache = None
 
     def apply(self, store, time: float, bodies, law, table, spring_dt: float, step: int, radius_mode: int,
               reach: float) -> tuple[int, int]:  # fmt: skip
