@@ -570,9 +570,7 @@ class Simulation:
         if not self._forces_current:
             self._compute_forces(spring_dt=0.0)  # forces of the current state: springs not stretched
         if self._energy_reference is None and steps:  # the energy check's first reference
-            energy = float(self.comm.sum(np.array([health.kinetic_energy(self.store)]))[0])
-            self._energy_reference = (energy, self._elastic_bound())
-            self._energy_added = 0.0
+            self._energy_reference, self._energy_added = self._energies(), 0.0
         clock, t = time.perf_counter, self.timing
         for _ in range(steps):
             t0 = clock()
@@ -640,11 +638,11 @@ class Simulation:
                                           f"{self.lost_particles} of the {s.next_id} particles added left the box, "
                                           f"more than max_lost = {self.max_lost:g}; the last ids lost: "
                                           f"{self.lost_ids[-health.MAX_NAMED:]}")  # fmt: skip
-        energy = float(comm.sum(np.array([health.kinetic_energy(s)]))[0])
-        stored = self._elastic_bound()
-        (reference, stored_then), self._energy_reference = self._energy_reference or (None, 0.0), (energy, stored)
-        added, self._energy_added = comm.sum(np.array([self._energy_added]))[0], 0.0
-        if reference is not None and not self._external:
+        previous, self._energy_reference = self._energy_reference, self._energies()
+        energy = self._energy_reference[0]
+        added, self._energy_added = self._energy_added, 0.0  # (every rank adds every particle's: global already)
+        if previous is not None and not self._external:
+            reference, stored_then = previous
             supplied = reference + stored_then + added
             # (gravity's and the walls' share, and the floor, only where the rest is exceeded)
             if energy > health.ENERGY_GROWTH * supplied and energy > health.ENERGY_GROWTH * (
@@ -664,15 +662,21 @@ class Simulation:
         deepest = max(self.pipeline.max_overlap(), float(w["overlap"].max()) if len(w["overlap"]) else 0.0)
         if deepest <= self.max_overlap_fraction * self._smallest_semi_axis():
             return
-        semi = self.store.array("semi_axes", ghosts=True)
-        ratio, i, j = self.pipeline.deepest(semi)
-        wall_ratio, k = deepest_single(w["overlap"], w["rows"], semi) if len(w["rows"]) else (0.0, -1)
-        if wall_ratio > ratio:
-            ratio, i, j = wall_ratio, int(w["rows"][k]), -1
+        ratio, i, j = self._deepest_here()
         if ratio > self._deepest_seen[0]:
             rows = [r for r in (i, j) if r >= 0]
             self._deepest_seen = (ratio, self.step + 1, self.store.array("id", ghosts=True)[rows].copy(),
                                   self.store.array("x", ghosts=True)[rows].copy())  # fmt: skip
+
+    def _deepest_here(self) -> tuple[float, int, int]:
+        """This rank's deepest contact of this step, pairs and walls: (its overlap over the
+        smaller of the two particles' smallest semi-axes, row i, row j (-1: a wall)), or
+        (0, -1, -1) without contacts."""
+        semi = self.store.array("semi_axes", ghosts=True)
+        ratio, i, j = self.pipeline.deepest(semi)
+        w = self.walls.contacts
+        wall_ratio, k = deepest_single(w["overlap"], w["rows"], semi) if len(w["rows"]) else (0.0, -1)
+        return (wall_ratio, int(w["rows"][k]), -1) if wall_ratio > ratio else (ratio, i, j)
 
     def _smallest_semi_axis(self) -> float:
         """The smallest semi-axis of the shapes present (m; of every rank: the shapes are)."""
@@ -680,15 +684,17 @@ class Simulation:
             self._smallest = (len(self.shapes), min((min(sh.semi_axes) for sh in self.shapes), default=math.inf))
         return self._smallest[1]
 
-    def _elastic_bound(self) -> float:
-        """An upper bound of the elastic energy the contacts hold now (J): the sum of normal
-        force times overlap (Hertz's energy is 2/5 of it, Hooke's 1/2)."""
+    def _energies(self) -> tuple[float, float]:
+        """(kinetic energy, an upper bound of the elastic energy the contacts hold) now (J,
+        all ranks'): the second the sum of normal force times overlap (Hertz's energy is 2/5
+        of it, Hooke's 1/2)."""
         w = self.wall_contacts
-        local = self.pipeline.elastic_bound() + float(np.abs(w["force"]) @ w["overlap"])
-        return float(self.comm.sum(np.array([local]))[0])
+        elastic = self.pipeline.elastic_bound() + float(np.abs(w["force"]) @ w["overlap"])
+        kinetic, elastic = self.comm.sum(np.array([health.kinetic_energy(self.store), elastic]))
+        return float(kinetic), float(elastic)
 
     def _total_mass(self) -> float:
-        return float(self.comm.sum(np.array([float(np.sum(self.store.array("mass")))]))[0])
+        return float(self.comm.sum(float(np.sum(self.store.array("mass")))))
 
     def _energy_supply(self) -> float:
         """What gravity and the walls can give the particles between two health checks at
@@ -972,15 +978,7 @@ class Simulation:
     def max_overlap_ratio(self) -> float:
         """The largest overlap of this step's contacts relative to the smaller of the two
         particles' smallest semi-axes (walls: the particle's); 0 without contacts."""
-        semi = self.store.array("semi_axes", ghosts=True).min(axis=1) if self.store.n_total else np.empty(0)
-        worst = 0.0
-        c = self.contacts
-        if len(c["overlap"]):
-            worst = float(np.max(c["overlap"] / np.minimum(semi[c["rows_i"]], semi[c["rows_j"]])))
-        w = self.wall_contacts
-        if len(w["overlap"]):
-            worst = max(worst, float(np.max(w["overlap"] / semi[w["rows"]])))
-        return float(self.comm.max(worst))
+        return float(self.comm.max(self._deepest_here()[0]))
 
     def kinetic_energy(self) -> tuple[float, float]:
         """(translational, rotational) kinetic energy, J. Rotational = 1/2 L_b . I^-1 L_b."""

@@ -3,12 +3,13 @@
 the largest |omega| of its cubes against time with the point and the patch contact models
 (docs/validation.md, "Flat faces: the patch model").
 
-    python docs/scripts/patch_tower.py [--duration 1.5]
+    python docs/scripts/patch_tower.py [--duration 1.5]   (needs pytest: the tower is the tests')
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -17,30 +18,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import sqdem  # noqa: E402
-from sqdem.rotation import axis_angle_to_quat  # noqa: E402
-
-A = 5e-3
-
-
-def tower(model: str, n: int = 10, dt: float = 5e-6, seed: int = 1) -> sqdem.Simulation:
-    rng = np.random.default_rng(seed)
-    material = sqdem.Material(2500.0, 1e7, 0.3, 0.3, 0.5)
-    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
-    sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=dt, gravity=(0.0, 0.0, -9.81), contact_model=model)
-    positions, orientations = [], []
-    for k in range(n):
-        off = rng.normal(size=2)
-        off *= 1e-4 / np.linalg.norm(off)
-        positions.append([off[0], off[1], A + (2 * A + 1e-6) * k - 1e-6])
-        orientations.append(axis_angle_to_quat(rng.normal(size=3), 1e-3))
-    sim.add_particles(cube, material, positions, orientations=orientations)
-    sim.add_wall([0, 0, 0], [0, 0, 1], material)
-    return sim
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from tests.test_patch import _stack  # noqa: E402  (the tower the tests build)
 
 
 def run(model: str, duration: float, every: int = 200) -> np.ndarray:
-    sim = tower(model)
+    sim = _stack(model, 10)
     rows = []
     for _ in range(int(round(duration / sim.dt / every))):
         sim.run(every)
