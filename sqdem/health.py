@@ -9,7 +9,9 @@ Every HEALTH_EVERY steps (and at the end of each ``run``) ``Simulation`` asks
   semi-axis (default OVERLAP_FRACTION: a contact that deep is far outside what the contact
   law models, and the next steps throw the pair apart);
 * a particle's centre is on a wall's solid side by more than its bounding radius (it went
-  through the wall: walls.WallSet.wrong_side; unbounded planes, drums, posts);
+  through the wall: walls.WallSet.wrong_side; unbounded planes, drums, posts), or its
+  centre's straight path since the last check went through a mesh wall's face (a mesh has
+  no solid side: walls.WallSet.through_mesh, Simulation._through_mesh);
 * the kinetic energy grew past ENERGY_GROWTH times what the run could have supplied since
   the last check: the kinetic energy then, plus the elastic energy the contacts held then
   (bounded by the sum of force times overlap), plus the whole mass falling the box's height

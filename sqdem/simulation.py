@@ -147,7 +147,7 @@ def _describe(wall) -> str:
     if isinstance(wall, CylinderWall):
         return (f"a cylinder of radius {wall.radius:g} m about {_fmt_point(wall.axis)} through "
                 f"{_fmt_point(wall.point)} m, particles {'inside' if wall.inside else 'outside'}")  # fmt: skip
-    return "a mesh"
+    return f"the mesh '{wall.name}' of {len(wall.faces)} triangles"
 
 
 class Simulation:
@@ -245,6 +245,9 @@ class Simulation:
         #: the deepest contact since the last health check: (ratio, step, ids, positions); every step's
         #: contacts are looked at (a transient overlap between checks is not missed)
         self._deepest_seen = _NOTHING_SEEN
+        #: where the particles were at the last health check (step, time (s), ids, positions (m)), while
+        #: there are mesh walls: a mesh has no solid side, so tunnelling is a path through a face
+        self._positions_then: tuple | None = None
         self._smallest: tuple[int, float] = (-1, math.inf)  # (shapes counted, their smallest semi-axis (m))
         g = np.asarray(gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
@@ -550,6 +553,8 @@ class Simulation:
         if steps < 0:
             raise ValueError(f"steps = {steps!r} is out of range: it must be >= 0")
         end = self.step + steps
+        if steps:
+            self._remember_positions()  # (the paths start here: the user may have moved particles between runs)
         while True:  # segments between pour events; run(0) only brings forces and contacts up to date
             for job in self.pours:
                 if job.last_step != self.step and job.pour.next_event(self.step, self.dt) == self.step:
@@ -620,6 +625,12 @@ class Simulation:
             return self._failure("tunnelling", np.array([k] if k >= 0 else [], dtype=np.int64),
                                  f"a particle went through a wall{wall}: its centre is beyond it by more than its "
                                  "bounding radius")  # fmt: skip
+        k, w, face, since = self._through_mesh()
+        if comm.any(k >= 0):
+            w, face, since = (int(comm.max(v)) for v in (w, face, since))  # (one rank's, named on every rank)
+            return self._failure("tunnelling", np.array([k] if k >= 0 else [], dtype=np.int64),
+                                 f"a particle went through a wall (wall {w}: {_describe(self.walls.walls[w])}): its "
+                                 f"centre crossed its face {face} since step {since}")  # fmt: skip
         worst, seen_at, ids, x = self._deepest_seen
         self._deepest_seen = _NOTHING_SEEN
         top = float(comm.max(worst))
@@ -653,6 +664,46 @@ class Simulation:
                                      f"{reference:.3g} J since the last check, more than {health.ENERGY_GROWTH:g} x "
                                      "what gravity, the walls and the particles added could supply")  # fmt: skip
         return None
+
+    def _remember_positions(self) -> None:
+        """Keep where the local particles are now, for the next check's paths (only while
+        there are mesh walls)."""
+        if not self.walls.has_meshes:
+            self._positions_then = None
+            return
+        self._positions_then = (self.step, self.time, self.store.array("id").copy(), self.store.array("x").copy())
+
+    def _through_mesh(self) -> tuple[int, int, int, int]:
+        """The first local row whose centre went through a mesh wall's face since the last
+        check (its straight path, the minimum image, relative to the mesh; a particle that
+        came to this rank since is followed from the next check), the wall, the face and the
+        step of the last check, or (-1, -1, -1, -1); then keeps where the particles are now.
+
+        Paths shorter than (1 - max_overlap_fraction) times the particle's smallest
+        semi-axis are not followed: a centre at distance d from a face overlaps it by at
+        least the smallest semi-axis minus d, so such a path through a face has an overlap
+        beyond the limit at its ends, which the overlap check sees (at the start the
+        previous check's, at the end this one's). Only the fast are followed."""
+        then = self._positions_then
+        self._remember_positions()
+        if then is None or self._positions_then is None:
+            return -1, -1, -1, -1
+        step_then, time_then, ids_then, x_then = then
+        if not len(ids_then):
+            return -1, -1, -1, -1
+        ids, x = self.store.array("id"), self.store.array("x")
+        if np.array_equal(ids, ids_then):  # (the usual case: the same rows)
+            rows, end, then = np.arange(len(ids)), x, x_then
+        else:
+            order = np.argsort(ids_then)
+            at = order[np.minimum(np.searchsorted(ids_then, ids, sorter=order), len(order) - 1)]
+            rows = np.flatnonzero(ids_then[at] == ids)
+            end, then = x[rows], x_then[at[rows]]
+        start = end - self.domain.minimum_image(end - then)
+        semi = self.store.array("semi_axes")[rows]
+        shortest = (1.0 - self.max_overlap_fraction) * np.minimum(np.minimum(semi[:, 0], semi[:, 1]), semi[:, 2])
+        k, w, face = self.walls.through_mesh(start, end, time_then, self.time, self._largest_reach(), shortest)
+        return (int(rows[k]), w, face, step_then) if k >= 0 else (-1, -1, -1, -1)
 
     def _track_overlap(self) -> None:
         """Keep this step's deepest contact (pairs and walls) if it is the deepest since the

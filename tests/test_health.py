@@ -156,3 +156,53 @@ def test_losses_past_max_lost_stop_the_run():
         assert sim.lost_particles == 6
     with pytest.raises(ValueError, match=r"max_lost = 2.5 is out of range"):
         thrown(max_lost=2.5)
+
+
+SHEET = (np.array([[-1e-2, -1e-2, 0.0], [1e-2, -1e-2, 0.0], [1e-2, 1e-2, 0.0], [-1e-2, 1e-2, 0.0]]),
+         np.array([[0, 1, 2], [0, 2, 3]]))  # a 20 mm square sheet at z = 0: an open mesh, no solid side
+
+
+def _sheet_case(position, velocity, sheet_velocity=(0.0, 0.0, 0.0), periodic=(False, False, False), gravity=0.0):
+    sim = sqdem.Simulation(box=BOX, periodic=periodic, dt=2e-5, gravity=(0.0, 0.0, gravity))
+    sim.add_particles(BALL, MAT, [position], velocities=[velocity])
+    sim.add_mesh(SHEET, MAT, velocity=sheet_velocity)
+    return sim
+
+
+def test_a_particle_through_a_mesh_sheet_is_tunnelling():
+    """A mesh has no solid side, so the check follows each centre's path between checks: a
+    ball at 300 m/s (6 mm a step, 1 mm radius) is through the 20 mm sheet in one step; a
+    sheet at 300 m/s goes through a ball at rest. Both stop the run naming the mesh, its
+    face and the ball, whether checked after that step or HEALTH_EVERY steps later."""
+    cases = (((0.0, 0.0, 2e-3), (0.0, 0.0, -300.0), (0.0, 0.0, 0.0)),  # the ball through the sheet
+             ((3e-3, -4e-3, 2e-3), (0.0, 0.0, 0.0), (0.0, 0.0, 300.0)))  # the sheet through the ball
+    for position, velocity, sheet_velocity in cases:
+        for steps in (1, HEALTH_EVERY):
+            sim = _sheet_case(position, velocity, sheet_velocity)
+            with pytest.raises(HealthError, match=r"tunnelling check failed: a particle went through a wall \(wall "
+                                                  r"0: the mesh 'arrays' of 2 triangles\): its centre crossed its face "
+                                                  r"[01] since step 0") as err:  # fmt: skip
+                sim.run(steps)
+            assert err.value.ids.tolist() == [0] and sim.step == steps
+    # another ball lost through the box's side in the same interval: the rows then and now differ
+    sim = _sheet_case((0.0, 0.0, 2e-3), (0.0, 0.0, -300.0))
+    sim.add_particles(BALL, MAT, [[0.0, 0.999, 0.5]], velocities=[[0.0, 300.0, 0.0]])
+    with pytest.raises(HealthError, match=r"tunnelling check failed: .* its centre crossed its face") as err:
+        sim.run(HEALTH_EVERY)
+    assert err.value.ids.tolist() == [0] and sim.lost_particles == 1
+
+
+def test_paths_beside_along_and_with_a_mesh_are_not_tunnelling():
+    """No false alarms: a ball passing beside the sheet's edge at 300 m/s (2 mm clear of it),
+    one resting on it under gravity, one carried along with the moving sheet, and one that
+    leaves a periodic box through its top face above the sheet and comes in at the bottom
+    (its wrapped jump crosses the sheet's plane inside the sheet: the path is the minimum
+    image, 2 mm a step, not the 2 m jump)."""
+    runs = [_sheet_case((1.2e-2, 0.0, 2e-3), (0.0, 0.0, -300.0)),
+            _sheet_case((0.0, 0.0, 1e-3 - 2e-6), (0.0, 0.0, 0.0), gravity=-9.81),
+            _sheet_case((0.0, 0.0, 2e-3), (0.0, 0.0, 300.0), sheet_velocity=(0.0, 0.0, 300.0)),
+            _sheet_case((0.0, 0.0, 0.999), (0.0, 0.0, 100.0), periodic=(False, False, True))]
+    for sim in runs:
+        sim.run(3 * HEALTH_EVERY + 1)
+    assert runs[1].state()["positions"][0, 2] > 0.5e-3  # (resting on the sheet, not through it)
+    assert -0.9 < runs[3].state()["positions"][0, 2] < -0.85  # (wrapped once: through the top face)

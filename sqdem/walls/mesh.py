@@ -169,6 +169,7 @@ class MeshWall:
         self._bins: tuple | None = None
         self._bins_reach = 0.0
         self._placed: tuple | None = None
+        self._rotations: list[tuple[float, np.ndarray]] = []
 
     # --- topology -------------------------------------------------------------------------
     def _topology(self) -> None:
@@ -239,7 +240,15 @@ class MeshWall:
         return bool(self.velocity.any() or self.angular_velocity.any())
 
     def rotation(self, time: float) -> np.ndarray:
-        return turned(self.angular_velocity, time)
+        """R(t); the last two times' kept (each step's contacts and each health check ask)."""
+        if not self.angular_velocity.any():
+            return np.eye(3)
+        for kept_time, rot in self._rotations:
+            if kept_time == time:
+                return rot
+        rot = turned(self.angular_velocity, time)
+        self._rotations = [(time, rot), *self._rotations[:1]]
+        return rot
 
     def centre(self, time: float) -> np.ndarray:
         """Where the origin is at ``time`` (m)."""
@@ -273,6 +282,27 @@ class MeshWall:
         """(vertices (m), faces) at ``time``, for output."""
         return self.placed(time)[0], self.faces
 
+    # --- tunnelling -----------------------------------------------------------------------
+    def first_crossing(self, start: np.ndarray, end: np.ndarray, time_start: float, time_end: float,
+                       reach: float, shortest: np.ndarray) -> tuple[int, int]:  # fmt: skip
+        """The first row whose centre went through a face on the straight way from
+        ``start`` (m, (n, 3), world, at ``time_start``) to ``end`` (at ``time_end``),
+        relative to the mesh (a chord of the path: the health checks' interval is short),
+        and that face, or (-1, -1); rows whose way is shorter than ``shortest`` (m, per row)
+        are not followed. Faces are found through the bins for particles of bounding-box
+        corner radius ``reach`` (m): O(path length / reach) cells per row."""
+        if not len(start):
+            return -1, -1
+        lo, cell, dims, table, slots, first, items = self.bins(reach)
+        frames = np.empty((2, 4, 3))
+        for k, t in enumerate((time_start, time_end)):
+            frames[k, :3], frames[k, 3] = self.rotation(t), self.centre(t)
+        row, face = _first_crossing(np.ascontiguousarray(start, dtype=float), np.ascontiguousarray(end, dtype=float),
+                                    frames, self.origin, self.vertices, self.faces, self.normals, lo, cell, dims,
+                                    table, slots, first, items, max(reach, MIN_BIN_REACH),
+                                    np.ascontiguousarray(shortest, dtype=float))  # fmt: skip
+        return int(row), int(face)
+
 
 def _bin_features(vertices, faces, edges, corners, reach: float) -> tuple:
     """See MeshWall.bins."""
@@ -304,6 +334,91 @@ def _bin_features(vertices, faces, edges, corners, reach: float) -> tuple:
     slots = np.empty(len(table), dtype=np.int64)
     _fill_table(cells, table, slots)
     return lo, cell, dims, table, slots, np.append(first, total).astype(np.int64), items
+
+
+@njit(cache=True, error_model="numpy")
+def _first_crossing(start_world, end_world, frames, origin, vertices, faces, normals, lo, cell, dims, table,
+                    table_cells, cell_start, cell_items, spacing, shortest):  # fmt: skip
+    """See MeshWall.first_crossing. The paths' ends are taken to the mesh's frame at t = 0,
+    origin + R^T (x - c), with frames[0] = (R, c) at the start's time (rows 0-2: R, row 3:
+    c) and frames[1] at the end's; the features are there. Each path, clipped to
+    the grid, is sampled every ``spacing`` (m) at most; the faces of the samples' cells are
+    tested. A face is binned into every cell whose centre lies within reach + the cell's
+    half-diagonal of it (_bin_features), so the cell of a sample within spacing/2 <= reach
+    of the crossing point lists the face crossed. Paths shorter than shortest[row] are
+    skipped."""
+    n_faces = faces.shape[0]
+    d = np.empty(3)
+    p = np.empty(3)
+    start, end = np.empty((1, 3)), np.empty((1, 3))
+    for row in range(start_world.shape[0]):
+        for ax in range(3):
+            start[0, ax], end[0, ax] = origin[ax], origin[ax]
+            for k in range(3):
+                start[0, ax] += frames[0, k, ax] * (start_world[row, k] - frames[0, 3, k])
+                end[0, ax] += frames[1, k, ax] * (end_world[row, k] - frames[1, 3, k])
+        i = 0
+        for ax in range(3):
+            d[ax] = end[i, ax] - start[i, ax]
+        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < shortest[row] * shortest[row]:
+            continue
+        t0, t1 = 0.0, 1.0
+        for ax in range(3):  # clip to the grid's box (Liang-Barsky)
+            hi = lo[ax] + dims[ax] * cell
+            if d[ax] == 0.0:
+                if start[i, ax] < lo[ax] or start[i, ax] > hi:
+                    t0 = 2.0
+            else:
+                ta, tb = (lo[ax] - start[i, ax]) / d[ax], (hi - start[i, ax]) / d[ax]
+                t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if not t0 <= t1:  # (outside the grid, or a non-finite path: the non-finite check's)
+            continue
+        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * (t1 - t0)
+        samples = int(length / spacing) + 1
+        last_key = -1
+        for k in range(samples + 1):
+            t = t0 + (t1 - t0) * k / samples
+            key = 0
+            for ax in range(3):
+                p[ax] = start[i, ax] + t * d[ax]
+                key = key * dims[ax] + min(max(int(math.floor((p[ax] - lo[ax]) / cell)), 0), dims[ax] - 1)
+            if key == last_key:  # (a short path: its samples share a cell)
+                continue
+            last_key = key
+            probe = table_slot(key, table.shape[0])
+            while table[probe] != key and table[probe] != -1:
+                probe = (probe + 1) & (table.shape[0] - 1)
+            if table[probe] == -1:
+                continue
+            c = table_cells[probe]
+            for slot in range(cell_start[c], cell_start[c + 1]):
+                f = cell_items[slot]
+                if f < n_faces and _segment_crosses(start, end, i, vertices, faces, normals, f):
+                    return row, f
+    return -1, -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _segment_crosses(start, end, i, vertices, faces, normals, f):
+    """Whether the segment start[i]-end[i] passes through face f (its ends strictly on
+    opposite sides of the face's plane, the crossing point inside it or on its rim)."""
+    v = faces[f, 0]
+    nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
+    da = (start[i, 0] - vertices[v, 0]) * nx + (start[i, 1] - vertices[v, 1]) * ny + (start[i, 2] - vertices[v, 2]) * nz
+    db = (end[i, 0] - vertices[v, 0]) * nx + (end[i, 1] - vertices[v, 1]) * ny + (end[i, 2] - vertices[v, 2]) * nz
+    if not da * db < 0.0:
+        return False
+    s = da / (da - db)
+    x = start[i, 0] + s * (end[i, 0] - start[i, 0])
+    y = start[i, 1] + s * (end[i, 1] - start[i, 1])
+    z = start[i, 2] + s * (end[i, 2] - start[i, 2])
+    for k in range(3):  # on the inner side of each edge (the normal's sense)
+        p, q = faces[f, k], faces[f, (k + 1) % 3]
+        ex, ey, ez = vertices[q, 0] - vertices[p, 0], vertices[q, 1] - vertices[p, 1], vertices[q, 2] - vertices[p, 2]
+        rx, ry, rz = x - vertices[p, 0], y - vertices[p, 1], z - vertices[p, 2]
+        if (ey * rz - ez * ry) * nx + (ez * rx - ex * rz) * ny + (ex * ry - ey * rx) * nz < 0.0:
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -101,6 +101,24 @@ class WallSet:
                 return int(np.argmax(bad)), w
         return -1, -1
 
+    def through_mesh(self, start: np.ndarray, end: np.ndarray, time_start: float, time_end: float,
+                     reach: float, shortest: np.ndarray) -> tuple[int, int, int]:  # fmt: skip
+        """The first row whose centre went through a mesh wall's face on the straight way from
+        ``start`` (m, (n, 3), at ``time_start``) to ``end`` (at ``time_end``), relative to the
+        mesh, and the wall's index and the face's, or (-1, -1, -1) (MeshWall.first_crossing;
+        ``reach``: the particles' largest bounding-box corner radius, m; ways shorter than
+        ``shortest`` (m, per row) not followed)."""
+        for w, wall in enumerate(self.walls):
+            if isinstance(wall, MeshWall):
+                k, face = wall.first_crossing(start, end, time_start, time_end, reach, shortest)
+                if k >= 0:
+                    return k, w, face
+        return -1, -1, -1
+
+    @property
+    def has_meshes(self) -> bool:
+        return any(isinstance(w, MeshWall) for w in self.walls)
+
     def _placed_planes(self, planes: list[int], time: float) -> tuple[np.ndarray, np.ndarray]:
         """(points (m), unit normals) of the plane walls ``planes`` at ``time``; kept while
         none of them moves (the health checks ask every few steps)."""
