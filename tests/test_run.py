@@ -202,17 +202,20 @@ def test_results_do_not_depend_on_the_thread_count():
     _same_state(*states)
 
 
-def test_the_threaded_and_serial_kernels_agree(monkeypatch):
+@pytest.mark.parametrize("shape, model", [("e4", "point"), ("e8", "patch")])
+def test_the_threaded_and_serial_kernels_agree(monkeypatch, shape, model):
     """Every kernel compiled twice (serial, threaded) gives the same run: all threaded
-    (threshold 0) and all serial end bit-identical. (The thread-count test above runs the
-    threaded variants both times: a write the threaded variant drops would pass it.)"""
+    (threshold 0) and all serial end bit-identical, with either contact model (the patch's
+    wall loop does the most per contact). (The thread-count test above runs the threaded
+    variants both times: a write the threaded variant drops would pass it.)"""
     from sqdem import _jit
     from sqdem.bench import build_bed
 
     states = []
     for threshold in (0, 10**12):
         monkeypatch.setattr(_jit, "PARALLEL_THRESHOLD", threshold)
-        sim = build_bed("e4", 4, 3)  # 48 particles falling onto the floor and each other
+        sim = build_bed(shape, 4, 3)  # 48 particles falling onto the floor and each other
+        sim.contact_model = model
         sim.run(2500)
         assert sim.stats["contacts"] > 1000
         states.append(sim.state())

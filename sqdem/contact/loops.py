@@ -1,7 +1,8 @@
 """The contact force loops, generic over the contact law (sqdem.contact.laws): the pair
 loop (in parallel, each contact writing only its own row, then gathered per particle in
-pair order, so results do not depend on the thread count) and the wall loop (serial: it
-sums each wall's loads).
+pair order, so results do not depend on the thread count) and the wall loop (in parallel
+over the contacts, then summed into the particles and each wall's loads in contact order,
+serially).
 
 Each loop is a kernel factory: ``pair_forces(law)`` and ``wall_forces(law)`` return the
 loop compiled with ``law.evaluate`` bound in (sqdem._jit.specialise), once per law. The
@@ -351,80 +352,110 @@ def _add_force_and_torque(f, torque, i, sign, fx, fy, fz, ax, ay, az):
     torque[i, 2] += sign * (ax * fy - ay * fx)
 
 
-def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, loads):
-    """Contact force of each particle-wall contact k (the wall is rigid: j; its surface
-    moves at u + w x (P - c) at the contact point P, from its motion record). The
-    effective radius combines the particle's with the wall's curvature (radius.wall_radius).
-    state[k] is contact k's state (laws.STATE_*); force_out[k] the normal force (N);
-    loads[w] += (force on the wall (N), torque on it about its reference point (N m)).
-    Returns the number of held radii refreshed."""
-    refreshes = 0
-    x, v, omega, motion_rows = bodies.x, bodies.v, bodies.omega, contacts.motion
+@njit(cache=True, error_model="numpy")
+def _sum_wall_wrenches(contacts, x, motion_rows, wrench, f, torque, loads):
+    """Add each wall contact's force and moment (wrench[k], on the wall) to its particle
+    and its wall's loads, in contact order (serial: the sums do not depend on the threads)."""
     for k in range(contacts.particle.shape[0]):
-        i = contacts.particle[k]
-        w = contacts.wall[k]
-        nx, ny, nz = contacts.normal[k, 0], contacts.normal[k, 1], contacts.normal[k, 2]
+        i, w = contacts.particle[k], contacts.wall[k]
         px, py, pz = contacts.point[k, 0], contacts.point[k, 1], contacts.point[k, 2]
-        params = pair_params(table, bodies.material[i], contacts.material[w])
-        wm = motion_rows[w]
-        c, axis = MOTION_CENTRE, MOTION_AXIS
-        patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = wall_patch(
-            bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz, contacts.overlap[k],
-            params.e_star, int(wm[MOTION_SURFACE]), (wm[c], wm[c + 1], wm[c + 2]),
-            (wm[axis], wm[axis + 1], wm[axis + 2]), wm[MOTION_CURVATURE])  # fmt: skip
-        if patched == PATCH:  # (EMPTY_PATCH: the point model's contact, as in _one_contact)
-            nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
-            r_rolling = bodies.r_volume[i]
-            _patch_spring(state, k, r_eff, overlap)
-            for d, value in enumerate((nx, ny, nz)):
-                contacts.normal[k, d] = value
-            for d, value in enumerate((px, py, pz)):
-                contacts.point[k, d] = value
-        else:
-            overlap, r_eff, refreshed = contacts.overlap[k], state[k, STATE_RADIUS], 0
-            if radius_due(state, k, ctx.step, ctx.keys):
-                r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
-                r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
-            refreshes += refreshed
-            r_rolling = r_eff
-        aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
-        vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
-        u, a = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY
-        cx, cy, cz = px - wm[c], py - wm[c + 1], pz - wm[c + 2]  # the wall's surface velocity there: u + w x (P - c)
-        uwx = wm[u] + wm[a + 1] * cz - wm[a + 2] * cy
-        uwy = wm[u + 1] + wm[a + 2] * cx - wm[a] * cz
-        uwz = wm[u + 2] + wm[a] * cy - wm[a + 1] * cx
-        geometry = Geometry(overlap, nx, ny, nz, r_eff, bodies.mass[i], r_rolling)
-        motion = Motion(uwx - vix, uwy - viy, uwz - viz, omega[i, 0] - wm[a], omega[i, 1] - wm[a + 1],
-                        omega[i, 2] - wm[a + 2])  # fmt: skip
-        fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
-        if patched == PATCH:
-            inertia = _patch_inertia(bodies, i, nx, ny, nz, px, py, pz)
-            mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, k,
-                                       ctx.dt)  # fmt: skip
-        else:
-            state[k, STATE_TWIST] = 0.0
-        force_out[k] = fn
-        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, aix, aiy, aiz)
+        fx, fy, fz, mx, my, mz = wrench[k, 0], wrench[k, 1], wrench[k, 2], wrench[k, 3], wrench[k, 4], wrench[k, 5]
+        _add_force_and_torque(f, torque, i, -1.0, fx, fy, fz, px - x[i, 0], py - x[i, 1], pz - x[i, 2])
         torque[i, 0] -= mx
         torque[i, 1] -= my
         torque[i, 2] -= mz
         t = MOTION_TORQUE_POINT
-        rx, ry, rz = px - wm[t], py - wm[t + 1], pz - wm[t + 2]
+        rx, ry, rz = px - motion_rows[w, t], py - motion_rows[w, t + 1], pz - motion_rows[w, t + 2]
         loads[w, 0] += fx
         loads[w, 1] += fy
         loads[w, 2] += fz
         loads[w, 3] += ry * fz - rz * fy + mx
         loads[w, 4] += rz * fx - rx * fz + my
         loads[w, 5] += rx * fy - ry * fx + mz
+
+
+def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench):
+    """Wall contact k's force and moment (wrench[k], on the wall) and normal force
+    (force_out[k]); returns whether its held radius was refreshed (see _wall_forces)."""
+    refreshed = 0
+    x, v, omega, motion_rows = bodies.x, bodies.v, bodies.omega, contacts.motion
+    i = contacts.particle[k]
+    w = contacts.wall[k]
+    nx, ny, nz = contacts.normal[k, 0], contacts.normal[k, 1], contacts.normal[k, 2]
+    px, py, pz = contacts.point[k, 0], contacts.point[k, 1], contacts.point[k, 2]
+    params = pair_params(table, bodies.material[i], contacts.material[w])
+    wm = motion_rows[w]
+    c, axis = MOTION_CENTRE, MOTION_AXIS
+    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = wall_patch(
+        bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz, contacts.overlap[k],
+        params.e_star, int(wm[MOTION_SURFACE]), (wm[c], wm[c + 1], wm[c + 2]),
+        (wm[axis], wm[axis + 1], wm[axis + 2]), wm[MOTION_CURVATURE])  # fmt: skip
+    if patched == PATCH:  # (EMPTY_PATCH: the point model's contact, as in _one_contact)
+        nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
+        r_rolling = bodies.r_volume[i]
+        _patch_spring(state, k, r_eff, overlap)
+        for d, value in enumerate((nx, ny, nz)):
+            contacts.normal[k, d] = value
+        for d, value in enumerate((px, py, pz)):
+            contacts.point[k, d] = value
+    else:
+        overlap, r_eff, refreshed = contacts.overlap[k], state[k, STATE_RADIUS], 0
+        if radius_due(state, k, ctx.step, ctx.keys):
+            r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
+            r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
+        r_rolling = r_eff
+    aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
+    vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
+    u, a = MOTION_VELOCITY, MOTION_ANGULAR_VELOCITY
+    cx, cy, cz = px - wm[c], py - wm[c + 1], pz - wm[c + 2]  # the wall's surface velocity there: u + w x (P - c)
+    uwx = wm[u] + wm[a + 1] * cz - wm[a + 2] * cy
+    uwy = wm[u + 1] + wm[a + 2] * cx - wm[a] * cz
+    uwz = wm[u + 2] + wm[a] * cy - wm[a + 1] * cx
+    geometry = Geometry(overlap, nx, ny, nz, r_eff, bodies.mass[i], r_rolling)
+    motion = Motion(uwx - vix, uwy - viy, uwz - viz, omega[i, 0] - wm[a], omega[i, 1] - wm[a + 1],
+                    omega[i, 2] - wm[a + 2])  # fmt: skip
+    fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, k, ctx.dt)
+    if patched == PATCH:
+        inertia = _patch_inertia(bodies, i, nx, ny, nz, px, py, pz)
+        mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, k,
+                                   ctx.dt)  # fmt: skip
+    else:
+        state[k, STATE_TWIST] = 0.0
+    force_out[k] = fn
+    for d, value in enumerate((fx, fy, fz, mx, my, mz)):
+        wrench[k, d] = value
+    return refreshed
+
+
+def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, loads, wrench):
+    """Contact force of each particle-wall contact k (the wall is rigid: j; its surface
+    moves at u + w x (P - c) at the contact point P, from its motion record). The
+    effective radius combines the particle's with the wall's curvature (radius.wall_radius).
+    state[k] is contact k's state (laws.STATE_*); force_out[k] the normal force (N);
+    loads[w] += (force on the wall (N), torque on it about its reference point (N m)).
+    Returns the number of held radii refreshed. The contacts are worked out in parallel
+    (wrench[k]: the force on the wall and the moment beyond the force's, N and N m), then
+    summed into the particles and walls in contact order: the sums do not depend on the
+    thread count. (The per-contact work is a function of its own, not written into the
+    prange body: written there, Numba 0.68's parfor pass changed the patch branch's results,
+    even on one thread; tests/test_run.py's serial-against-threaded test caught it.)"""
+    refreshes = 0
+    for k in prange(contacts.particle.shape[0]):
+        refreshes += one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
+    _sum_wall_wrenches(contacts, bodies.x, contacts.motion, wrench, f, torque, loads)
     return refreshes
 
 
 @cache
-def wall_forces(law):
-    """The wall loop of ``law``; call ``wall_forces(law)(contacts, bodies, table, ctx, state,
-    f, torque, force_out, loads)``."""
-    return specialise(_wall_forces, _kernel_tag(law), evaluate=law.evaluate, **_model(law))
+def wall_forces(law) -> Kernel:
+    """The wall loop of ``law``; call ``wall_forces(law)(n, contacts, bodies, table, ctx,
+    state, f, torque, force_out, loads, wrench)`` (n contacts; wrench: (n, 6) scratch)."""
+    one = specialise(_one_wall_contact, _kernel_tag(law), evaluate=law.evaluate, **_model(law))
+    return Kernel(_wall_forces, _kernel_tag(law), one_wall_contact=one)
+
+
+def one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench):  # placeholder, bound by wall_forces
+    raise NotImplementedError
 
 
 def _kernel_tag(law) -> str:

@@ -215,8 +215,9 @@ class WallSet:
         wall_material = np.array([w.material for w in self.walls], dtype=np.int32)
         contacts = WallContacts(particle, wall, overlap, normal, point, self._motion(time, placed), wall_material)
         loads = np.zeros((m, 6))
-        refreshes = wall_forces(law)(contacts, bodies, table, StepContext(spring_dt, step, keys, radius_mode), state,
-                                     store.full("f"), store.full("torque"), force, loads)  # fmt: skip
+        refreshes = wall_forces(law)(len(particle), contacts, bodies, table,
+                                     StepContext(spring_dt, step, keys, radius_mode), state, store.full("f"),
+                                     store.full("torque"), force, loads, np.empty((len(particle), 6)))  # fmt: skip
         self._keys, self._state, self._normals = keys, state, normal
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
