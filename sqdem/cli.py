@@ -84,13 +84,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_shape.add_argument("--density", type=float, default=1000.0, help="kg/m^3 (default 1000)")
     p_shape.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
-    p_run = sub.add_parser("run", help="run a TOML case file (docs/case-file.md)")
-    p_run.add_argument("case", help="the case file")
+    p_run = sub.add_parser("run", help="run a TOML case file (docs/case-file.md) or a LIGGGHTS deck "
+                           "(docs/liggghts.md)")  # fmt: skip
+    p_run.add_argument("case", help="the case file (a deck: in.*, *.in, *.liggghts, or --format liggghts)")
+    p_run.add_argument("--format", choices=("toml", "liggghts"), help="the case's format (default: by its name)")
+    p_run.add_argument("--var", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
+                       help="a deck's index variable, as LIGGGHTS' -var (repeatable)")  # fmt: skip
     p_run.add_argument("--out", help="output folder (default: the case's [output] dir, else CASE_output)")
     p_run.add_argument("--steps", type=int, help="stop at step N counted from the case's start (default: its end)")
     p_run.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in the folder")
     p_run.add_argument("--check", action="store_true", help="validate the case and build it, but do not run")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar or thermo lines on the screen")
+
+    p_convert = sub.add_parser("convert", help="convert a LIGGGHTS deck to a TOML case file (docs/liggghts.md)")
+    p_convert.add_argument("deck", help="the LIGGGHTS input script")
+    p_convert.add_argument("-o", "--output", required=True, help="the case file to write (.toml)")
+    p_convert.add_argument("--var", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
+                           help="an index variable, as LIGGGHTS' -var (repeatable)")  # fmt: skip
 
     p_render = sub.add_parser("render", help="render a frame of an output folder to PNG (offscreen)")
     p_render.add_argument("dir", help="output folder of `sqdem run`")
@@ -161,6 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .bench import main_bench
 
             return main_bench(args)
+        elif args.command == "convert":
+            return _convert(args)
         elif args.command == "render":
             from .io.render import render_frame
 
@@ -198,7 +210,18 @@ def _run(args: argparse.Namespace) -> int:
     from .io.runner import Runner
 
     logging.basicConfig(level=logging.WARNING, format="sqdem: %(message)s")
-    case = load_case(args.case)
+    if args.format == "liggghts" or (args.format is None and _is_deck(args.case)):
+        from .io.liggghts import deck_case
+        from .mpi import launched_rank
+
+        if launched_rank() == 0:  # (the deck's accepted commands: one line each, once)
+            logging.getLogger("sqdem").setLevel(logging.INFO)
+        case = deck_case(args.case, dict(args.var))
+        logging.getLogger("sqdem").setLevel(logging.WARNING)
+    else:
+        if args.var:
+            raise ValueError("--var applies to LIGGGHTS decks only (a TOML case has no variables)")
+        case = load_case(args.case)
     if args.check:
         sim = build(case)
         n = sim.n_particles
@@ -213,6 +236,33 @@ def _run(args: argparse.Namespace) -> int:
     n = runner.sim.n_particles
     if runner.rank == 0:
         print(f"{runner.out_dir}: step {runner.sim.step} of {case.steps}, {n} particles")
+    return 0
+
+
+def _is_deck(path: str) -> bool:
+    from .io.liggghts import is_deck
+
+    return is_deck(path)
+
+
+def _convert(args: argparse.Namespace) -> int:
+    import logging
+    from pathlib import Path
+
+    from .io.atomic import atomic_file
+    from .io.case import case_from_text
+    from .io.liggghts import read_deck
+
+    logging.basicConfig(level=logging.INFO, format="sqdem: %(message)s")
+    out = Path(args.output)
+    if out.suffix != ".toml":
+        raise ValueError(f"--output = '{out}' must be a .toml file")
+    deck = read_deck(args.deck, dict(args.var))
+    text = deck.toml(out.resolve().parent)
+    case_from_text(text, out)  # (validated as the written file will be)
+    with atomic_file(out, "w") as f:
+        f.write(text)
+    print(f"{out}: written from {args.deck} ({deck.steps} steps)")
     return 0
 
 

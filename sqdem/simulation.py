@@ -173,6 +173,10 @@ class Simulation:
         (blocky particles' faces in contact, with each other and with plane walls, as a
         pressure over the patch: its force at the patch's centre, from the energy of the
         overlap; with Hertz's normal law only); see sqdem.contact.patch.
+    limit_normal_force : True (default): the damped normal force is clipped at zero, so
+        that where the dashpot would pull at the end of a contact the bodies part
+        (LIGGGHTS' limitForce on); False: it may turn tensile there (LIGGGHTS' default,
+        limitForce off: a lower restitution for the same damping; point model only).
     processor_grid : (px, py, pz) subdomains of an MPI run (default: the grid of least
         subdomain surface for the number of processes); see sqdem.mpi.
     rebalance_threshold : in an MPI run, at a re-neighbouring where the most loaded rank
@@ -204,6 +208,7 @@ class Simulation:
         normal_model: str = "hertz",
         hooke_velocity: float = 1.0,
         contact_model: str = "point",
+        limit_normal_force: bool = True,
         allow_large_dt: bool = False,
         on_failure: str = "stop",
         max_overlap_fraction: float = health.OVERLAP_FRACTION,
@@ -301,6 +306,8 @@ class Simulation:
         if normal_model not in laws.NORMAL_LAWS:
             raise ValueError(f"normal_model = {normal_model!r} is not one of {sorted(laws.NORMAL_LAWS)}")
         self.normal_model = normal_model
+        #: clip the damped normal force at zero (see the class docstring)
+        self.limit_normal_force = bool(limit_normal_force)
         self._contact_model = "point"
         self.contact_model = contact_model
         hooke_velocity = float(hooke_velocity)
@@ -483,7 +490,7 @@ class Simulation:
 
     @contact_model.setter
     def contact_model(self, model: str) -> None:
-        laws.ContactLaw(self.normal_model, model=model)  # validates the model and its normal law
+        laws.ContactLaw(self.normal_model, model=model, limit_force=self.limit_normal_force)  # (validates them)
         self._contact_model = model
         self._law_cache = None
 
@@ -494,7 +501,7 @@ class Simulation:
         mt = self.material_table
         return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off",
                                "sjkr" if mt.any_pair("cohesion_energy_density") else "off",
-                               self.contact_model)  # fmt: skip
+                               self.contact_model, self.limit_normal_force)  # fmt: skip
 
     def _law_table(self) -> tuple[laws.ContactLaw, np.ndarray]:
         """The contact law and its material table (laws.PairParams columns), derived again
@@ -961,6 +968,7 @@ class Simulation:
             "normal_model": self.normal_model,
             "hooke_velocity": self.hooke_velocity,
             "contact_model": self.contact_model,
+            "limit_normal_force": self.limit_normal_force,
             "allow_large_dt": self.allow_large_dt,
             "on_failure": self.on_failure,
             "max_overlap_fraction": self.max_overlap_fraction,

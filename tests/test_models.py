@@ -114,16 +114,25 @@ def test_restitution_on_a_wall_and_mixing():
 
 
 def test_liggghts_head_on_case():
-    """LIGGGHTS' figures with its default radius (volume-equivalent) and damping:
-    a = b = 2 mm, c = 4 mm, e = 4, E = 1e7 Pa, nu = 0.3, e = 0.5, +-0.1 m/s: peak force
-    0.0880 N, 897 us of contact (density 2500 kg/m^3; LIGGGHTS lets the force turn tensile,
-    sqdem clips it, which ends the contact 0.8% earlier)."""
+    """LIGGGHTS' figures with its default radius (volume-equivalent), damping and force
+    limit (limitForce off: the damped force may pull at the end): a = b = 2 mm, c = 4 mm,
+    e = 4, E = 1e7 Pa, nu = 0.3, e = 0.5, +-0.1 m/s, 2500 kg/m^3: peak force 0.0880 N,
+    897 us of contact, restitution 0.500 (LIGGGHTS' closed-form damping). With the force
+    clipped (sqdem's default) the overlap lasts 890 us, the force 730 us, and the pair
+    rebounds at 0.550."""
     shape = sqdem.Superquadric((2e-3, 2e-3, 4e-3), (4.0, 4.0))
     mat = sqdem.Material(2500.0, 1e7, 0.3, 0.5, 0.5)
-    _, duration, _, _, peak = _head_on(shape, shape, mat, 0.2, 1e-7, axis=np.array([0, 0, 1.0]), reach=(4e-3, 4e-3),
-                                       contact_radius="volume_equivalent", damping="liggghts")  # fmt: skip
-    assert peak == pytest.approx(0.0880, rel=0.005)
-    assert duration == pytest.approx(897e-6, rel=0.01)
+    for limit in (False, True):
+        _, duration, v_after, sim, peak = _head_on(shape, shape, mat, 0.2, 1e-7, axis=np.array([0, 0, 1.0]),
+                                                   reach=(4e-3, 4e-3), contact_radius="volume_equivalent",
+                                                   damping="liggghts", limit_normal_force=limit)  # fmt: skip
+        assert peak == pytest.approx(0.0880, rel=0.005)
+        if not limit:
+            assert duration == pytest.approx(897e-6, rel=0.002)
+            assert v_after / 0.2 == pytest.approx(0.500, abs=1e-3)
+        else:
+            assert duration == pytest.approx(890e-6, rel=0.002)
+            assert v_after / 0.2 == pytest.approx(0.550, abs=2e-3)
 
 
 def test_ellipsoid_tip_on_wall_uses_tip_curvature():

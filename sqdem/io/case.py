@@ -23,7 +23,7 @@ from ..shape import Superquadric
 from ..simulation import Simulation
 from .schema import REQUIRED, CaseError, Checker, Key, markdown
 
-__all__ = ["CaseError", "Case", "load_case", "build", "reference_markdown", "SCHEMA"]
+__all__ = ["CaseError", "Case", "load_case", "case_from_text", "build", "reference_markdown", "SCHEMA"]
 
 INF = math.inf
 
@@ -67,6 +67,8 @@ SCHEMA: dict[str, Key] = {
                               lo=0.0, lo_open=True),
         "contact_model": Key("str", "contact geometry: the deepest point, or blocky faces as a pressure over a patch"
                              " (hertz only)", "point", choices=("point", "patch")),
+        "limit_normal_force": Key("bool", "clip the damped normal force at zero (LIGGGHTS' limitForce on); false: it "
+                                  "may turn tensile at a contact's end (LIGGGHTS' default; point model only)", True),
         "allow_large_dt": Key("bool", "run with dt above the Rayleigh time (else an error; above 20% a warning)",
                               False),
         "on_failure": Key("str", "what a failed health check does (a non-finite state, an overlap beyond "
@@ -137,6 +139,13 @@ SCHEMA: dict[str, Key] = {
         "interval": Key("float", "pour: time between insertion events (default 100 dt)", None, "s", lo=0.0,
                         lo_open=True),
     }),
+    "particles": Key("table", "single particles, placed before the insertions", None, keys={
+        "template": Key("str", "template name (its shape and material; a distribution's first class)", REQUIRED),
+        "position": Key("vec3", "centre", REQUIRED, "m"),
+        "orientation": Key("floats", "unit quaternion (w, x, y, z), normalised", [1.0, 0.0, 0.0, 0.0]),
+        "velocity": Key("vec3", "initial velocity", [0.0, 0.0, 0.0], "m/s"),
+        "angular_velocity": Key("vec3", "initial angular velocity (world)", [0.0, 0.0, 0.0], "rad/s"),
+    }),
     "walls": Key("table", "plane walls", None, keys={
         "point": Key("vec3", "a point of the plane at t = 0", REQUIRED, "m"),
         "normal": Key("vec3", "normal pointing into the particles' side", REQUIRED),
@@ -191,7 +200,7 @@ SCHEMA: dict[str, Key] = {
     }),
 }  # fmt: skip
 
-_ARRAYS_OF_TABLES = ("pairs", "insert", "walls", "cylinders", "meshes")
+_ARRAYS_OF_TABLES = ("pairs", "particles", "insert", "walls", "cylinders", "meshes")
 _NAMED_TABLES = ("materials", "templates")
 
 
@@ -224,15 +233,25 @@ def load_case(path: str | Path) -> Case:
             raise CaseError(f"{where}: is {size / 2**20:.1f} MiB, more than a case file may be "
                             f"({MAX_CASE_BYTES // 2**20} MiB): meshes and data belong in files of their "
                             "own")  # fmt: skip
-        raw = tomllib.loads(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise CaseError(f"{where}: no such case file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"{where}: cannot be read: {exc}") from None
+    return case_from_text(text, path)
+
+
+def case_from_text(text: str, path: str | Path) -> Case:
+    """Parse and validate a case's TOML ``text``; ``path`` names it in messages and is
+    where the files it names are found from (a LIGGGHTS deck's converted text: the deck)."""
+    path = Path(path)
+    where = str(path)
+    try:
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{where}: invalid TOML: {exc}") from None
     except RecursionError:
         raise CaseError(f"{where}: invalid TOML: arrays or tables nested too deeply") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"{where}: cannot be read: {exc}") from None
     chk = Checker(where)
     for name in raw:
         if name not in SCHEMA:
@@ -261,6 +280,8 @@ def load_case(path: str | Path) -> Case:
     sim = data["simulation"]
     if (sim["duration"] is None) == (sim["steps"] is None):
         chk.fail("simulation", "needs exactly one of duration (s) or steps")
+    if sim["contact_model"] == "patch" and not sim["limit_normal_force"]:
+        chk.fail("simulation.limit_normal_force", "= false needs contact_model = 'point'")
     if sim["contact_model"] == "patch" and sim["normal_model"] != "hertz":
         chk.fail("simulation.contact_model", f"= 'patch' needs normal_model = 'hertz' (it is {sim['normal_model']!r})")
     steps = sim["steps"] if sim["steps"] is not None else max(1, round(sim["duration"] / sim["dt"]))
@@ -326,6 +347,12 @@ def _check_references(chk: Checker, data: dict) -> None:
             for k in ("rate", "mass_rate", "stop", "interval"):
                 if ins[k] is not None:
                     chk.fail(f"{path}.{k}", f'applies only to kind = "pour" (this is {kind!r})')
+    for i, p in enumerate(data["particles"]):
+        if p["template"] not in templates:
+            chk.fail(f"particles[{i}].template", f"= {p['template']!r} is not a template ({_defined(templates)})")
+        q = p["orientation"]
+        if len(q) != 4 or not math.fsum(c * c for c in q) > 0.0:
+            chk.fail(f"particles[{i}].orientation", f"= {q!r} must be a non-zero quaternion [w, x, y, z]")
     for i, w in enumerate(data["walls"]):
         if w["material"] not in materials:
             chk.fail(f"walls[{i}].material", f"= {w['material']!r} is not a material ({_defined(materials)})")
@@ -456,6 +483,7 @@ def build(case: Case, insert: bool = True):
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
                      hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],
+                     limit_normal_force=s["limit_normal_force"],
                      allow_large_dt=s["allow_large_dt"], on_failure=s["on_failure"],
                      max_overlap_fraction=s["max_overlap_fraction"], max_lost=s["max_lost"],
                      processor_grid=d["parallel"]["grid"],
@@ -477,6 +505,15 @@ def build(case: Case, insert: bool = True):
                          m["velocity"], m["angular_velocity"], m["origin"], m["merge_angle"])  # fmt: skip
         except ValueError as exc:
             raise CaseError(f"{case.path}: meshes[{k}].file: {exc}") from None
+    for k, p in enumerate(d["particles"] if insert else []):
+        template = d["templates"][p["template"]]
+        shape = template_classes(template)[0][0]
+        q = np.asarray(p["orientation"], dtype=float)
+        try:
+            sim.add_particles(shape, materials[template["material"]], [p["position"]], [q / np.linalg.norm(q)],
+                              [p["velocity"]], [p["angular_velocity"]])  # fmt: skip
+        except ValueError as exc:
+            raise CaseError(f"{case.path}: particles[{k}]: {exc}") from None
     for k, spec in enumerate(d["insert"]):
         where = f"{case.path}: insert[{k}]"
         shapes, fractions, mats = _mixture(case, spec)

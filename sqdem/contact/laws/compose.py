@@ -61,8 +61,9 @@ def _evaluate(geometry, motion, params, state, row, dt):
     vn = motion.vx * nx + motion.vy * ny + motion.vz * nz
     repulsion, scale, damping_factor = _normal_force(geometry, -vn, params)
     fn = repulsion - _cohesion_force(geometry, params)
-    ftx, fty, ftz = _tangential_force(geometry, motion, vn, repulsion, scale, damping_factor, params, state, row, dt)
-    mx, my, mz = _rolling_torque(motion, repulsion, geometry.r_rolling, params)
+    load = abs(repulsion)  # (friction and rolling resistance scale with |F_n|, as LIGGGHTS': a tensile law's too)
+    ftx, fty, ftz = _tangential_force(geometry, motion, vn, load, scale, damping_factor, params, state, row, dt)
+    mx, my, mz = _rolling_torque(motion, load, geometry.r_rolling, params)
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, fn
 
 
@@ -70,13 +71,16 @@ def _evaluate(geometry, motion, params, state, row, dt):
 class ContactLaw:
     """A contact law: the names of its four parts (see sqdem.contact.laws) and the contact
     model, the geometry its normal law sees: "point" (the deepest point) or "patch" (faces
-    in contact as a pressure over a patch: sqdem.contact.patch; Hertz's normal law only)."""
+    in contact as a pressure over a patch: sqdem.contact.patch; Hertz's normal law only);
+    ``limit_force`` False lets the normal law's damped force turn tensile at the end of a
+    contact (LIGGGHTS' default, limitForce off) instead of clipping it at zero."""
 
     normal: str = "hertz"
     tangential: str = "mindlin"
     rolling: str = "off"
     cohesion: str = "off"
     model: str = "point"
+    limit_force: bool = True
 
     def __post_init__(self) -> None:
         for part, registry in self._registries().items():
@@ -84,6 +88,9 @@ class ContactLaw:
                 raise ValueError(f"{part} law = {getattr(self, part)!r} is not one of {sorted(registry)}")
         if self.model not in patch.CONTACT_MODELS:
             raise ValueError(f"contact_model = {self.model!r} is not one of {list(patch.CONTACT_MODELS)}")
+        if self.model == "patch" and not self.limit_force:
+            raise ValueError("contact_model = 'patch' needs limit_normal_force = True (its patch pressure is the "
+                             "spring's)")
         if self.model == "patch" and self.normal != "hertz":
             raise ValueError(f"contact_model = 'patch' needs normal_model = 'hertz' (its equivalent point contact is"
                              f" Hertz's), not {self.normal!r}")  # fmt: skip
@@ -95,9 +102,11 @@ class ContactLaw:
 
     @property
     def name(self) -> str:
-        """e.g. "hertz_mindlin_off_off" (and "_patch" for the patch model)."""
+        """e.g. "hertz_mindlin_off_off" (and "_patch" for the patch model, "_tensile" without
+        the force limit)."""
         name = "_".join((self.normal, self.tangential, self.rolling, self.cohesion))
-        return name if self.model == "point" else f"{name}_{self.model}"
+        name = name if self.model == "point" else f"{name}_{self.model}"
+        return name if self.limit_force else f"{name}_tensile"
 
     @property
     def tag(self) -> str:
@@ -141,6 +150,7 @@ def source_digest(*modules) -> str:
 @cache
 def _compiled_evaluate(law: ContactLaw):
     normal, tangential, rolling, cohesion = law.parts
-    return specialise(_evaluate, law.tag, inline="always", _normal_force=normal.force,
+    return specialise(_evaluate, law.tag, inline="always",
+                      _normal_force=normal.force if law.limit_force else normal.tensile_force,
                       _tangential_force=tangential.force, _rolling_torque=rolling.torque,
                       _cohesion_force=cohesion.force)  # fmt: skip

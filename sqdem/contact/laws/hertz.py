@@ -46,13 +46,20 @@ def pair_parameters(a, b, pair_property, settings) -> dict[str, float]:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def normal_force_magnitude(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
-    """Normal force magnitude (N, >= 0): overlap (m), overlap_rate d(overlap)/dt (m/s, > 0
-    while approaching), r_eff (m), e_eff = E* (Pa), m_eff (kg), beta (<= 0)."""
+def damped_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
+    """The spring's and the dashpot's normal force (N; negative where the dashpot pulls
+    harder than the spring pushes): overlap (m), overlap_rate d(overlap)/dt (m/s, > 0 while
+    approaching), r_eff (m), e_eff = E* (Pa), m_eff (kg), beta (<= 0)."""
     root = math.sqrt(r_eff * overlap)
     elastic = 4.0 / 3.0 * e_eff * root * overlap
     gamma = damping_factor(beta) * math.sqrt(2.0 * e_eff * root * m_eff)
-    return max(elastic + gamma * overlap_rate, 0.0)
+    return elastic + gamma * overlap_rate
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def normal_force_magnitude(overlap, overlap_rate, r_eff, e_eff, m_eff, beta):
+    """Normal force magnitude (N, >= 0): damped_force clipped at zero."""
+    return max(damped_force(overlap, overlap_rate, r_eff, e_eff, m_eff, beta), 0.0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -68,6 +75,14 @@ def force(geometry, overlap_rate, params):
     """(normal force (N, >= 0), tangential stiffness scale sqrt(R* delta) (m), tangential damping factor)."""
     fn = normal_force_magnitude(geometry.overlap, overlap_rate, geometry.r_eff, params.e_star, geometry.m_eff,
                                 params.beta)  # fmt: skip
+    return fn, math.sqrt(geometry.r_eff * geometry.overlap), TANGENTIAL_DAMPING
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def tensile_force(geometry, overlap_rate, params):
+    """As force, not clipped: the damped force may pull at the end of a contact
+    (LIGGGHTS' default, limitForce off)."""
+    fn = damped_force(geometry.overlap, overlap_rate, geometry.r_eff, params.e_star, geometry.m_eff, params.beta)
     return fn, math.sqrt(geometry.r_eff * geometry.overlap), TANGENTIAL_DAMPING
 
 

@@ -46,8 +46,17 @@ def stiffness(r_eff, e_eff, m_eff, velocity):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def force(geometry, overlap_rate, params):
-    """(normal force (N, >= 0), tangential stiffness scale k_n / (2 E*) (m), tangential damping factor)."""
+def tensile_force(geometry, overlap_rate, params):
+    """(normal force (N; negative where the dashpot pulls harder than the spring pushes),
+    tangential stiffness scale k_n / (2 E*) (m), tangential damping factor)."""
     k = stiffness(geometry.r_eff, params.e_star, geometry.m_eff, params.hooke_velocity)
-    fn = max(k * geometry.overlap - 2.0 * params.beta * math.sqrt(k * geometry.m_eff) * overlap_rate, 0.0)
+    fn = k * geometry.overlap - 2.0 * params.beta * math.sqrt(k * geometry.m_eff) * overlap_rate
     return fn, k / (2.0 * params.e_star), TANGENTIAL_DAMPING
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def force(geometry, overlap_rate, params):
+    """(normal force (N, >= 0): tensile_force's clipped at zero, its stiffness scale, its
+    tangential damping factor)."""
+    fn, scale, damping_factor = tensile_force(geometry, overlap_rate, params)
+    return max(fn, 0.0), scale, damping_factor
