@@ -173,6 +173,10 @@ class Simulation:
         (blocky particles' faces in contact, with each other and with plane walls, as a
         pressure over the patch: its force at the patch's centre, from the energy of the
         overlap; with Hertz's normal law only); see sqdem.contact.patch.
+    rolling_model : "cdt" (default: a constant torque mu_r F_n R* against the relative
+        rotation, LIGGGHTS' cdt) or "epsd2" (an elastic-plastic rolling spring capped at
+        that torque, LIGGGHTS' epsd2: a body comes to rest); used where a pair has
+        rolling_friction > 0; see sqdem.contact.laws.
     limit_normal_force : True (default): the damped normal force is clipped at zero, so
         that where the dashpot would pull at the end of a contact the bodies part
         (LIGGGHTS' limitForce on); False: it may turn tensile there (LIGGGHTS' default,
@@ -209,6 +213,7 @@ class Simulation:
         hooke_velocity: float = 1.0,
         contact_model: str = "point",
         limit_normal_force: bool = True,
+        rolling_model: str = "cdt",
         allow_large_dt: bool = False,
         on_failure: str = "stop",
         max_overlap_fraction: float = health.OVERLAP_FRACTION,
@@ -308,6 +313,10 @@ class Simulation:
         self.normal_model = normal_model
         #: clip the damped normal force at zero (see the class docstring)
         self.limit_normal_force = bool(limit_normal_force)
+        if rolling_model not in ("cdt", "epsd2"):
+            raise ValueError(f"rolling_model = {rolling_model!r} is not one of 'cdt', 'epsd2'")
+        #: the rolling law where a pair has rolling friction (see the class docstring)
+        self.rolling_model = rolling_model
         self._contact_model = "point"
         self.contact_model = contact_model
         hooke_velocity = float(hooke_velocity)
@@ -499,7 +508,8 @@ class Simulation:
         """The contact law of this simulation's materials: its normal model, Mindlin
         friction, rolling resistance where some pair has it, cohesion where some pair has it."""
         mt = self.material_table
-        return laws.ContactLaw(self.normal_model, "mindlin", "cdt" if mt.any_pair("rolling_friction") else "off",
+        return laws.ContactLaw(self.normal_model, "mindlin",
+                               self.rolling_model if mt.any_pair("rolling_friction") else "off",
                                "sjkr" if mt.any_pair("cohesion_energy_density") else "off",
                                self.contact_model, self.limit_normal_force)  # fmt: skip
 
@@ -969,6 +979,7 @@ class Simulation:
             "hooke_velocity": self.hooke_velocity,
             "contact_model": self.contact_model,
             "limit_normal_force": self.limit_normal_force,
+            "rolling_model": self.rolling_model,
             "allow_large_dt": self.allow_large_dt,
             "on_failure": self.on_failure,
             "max_overlap_fraction": self.max_overlap_fraction,

@@ -433,6 +433,57 @@ def test_rolling_resistance_decelerates_a_rolling_ball():
     assert slopes[mu_r] == pytest.approx(-5 / 7 * mu_r * g, rel=0.02)
 
 
+def test_the_epsd2_rolling_spring_brakes_then_holds_a_spinning_ball():
+    """A ball spinning about a horizontal axis on a frictionless floor (mu = 0: no
+    tangential force, only the rolling couple). With rolling_model = "epsd2" the spring
+    saturates at once and brakes the spin at mu_r R m g / I (I = 2/5 m R^2, as the constant
+    torque); once stopped the spring holds it: the spin then oscillates at the spring's
+    frequency sqrt(k_r / I), k_r = 8 G* sqrt(R delta) R^2 with delta the static Hertz
+    overlap of the weight (LIGGGHTS' k_t R^2), undamped (epsd2 has no dashpot), and its
+    rolling angle stays within the spring's slack, +-mu_r m g R / k_r. Under the constant
+    torque ("cdt") the spin chatters about zero instead. Measured: braking 1226.25 rad/s^2
+    (exact to 1e-14), period 1.0972 ms against 1.0968, angle range 7.51e-5 against twice
+    the slack 7.47e-5 rad."""
+    g, mu_r, r, density, youngs, nu = 9.81, 0.05, 1e-3, 2500.0, 5e6, 0.3
+    ball = sqdem.Superquadric.sphere(r)
+    mass = density * 4.0 / 3.0 * np.pi * r**3
+    inertia = 0.4 * mass * r * r
+    e_star = 1.0 / (2.0 * (1.0 - nu**2) / youngs)  # (a ball on a wall of its material)
+    shear = youngs / (2.0 * (1.0 + nu))
+    g_star = 1.0 / (2.0 * (2.0 - nu) / shear)
+    delta = (3.0 * mass * g / (4.0 * e_star * np.sqrt(r))) ** (2.0 / 3.0)
+    k_r = 8.0 * g_star * np.sqrt(r * delta) * r * r
+    omega_n = np.sqrt(k_r / inertia)
+    mat = sqdem.Material(density, youngs, nu, 0.5, 0.0, rolling_friction=mu_r)
+    spins = {}
+    for model in ("epsd2", "cdt"):
+        sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=2e-6, gravity=(0, 0, -g), rolling_model=model)
+        sim.add_particles(ball, mat, [[0, 0, r - delta]])
+        sim.add_wall([0, 0, 0], [0, 0, 1], mat)
+        sim.run(3000)  # at rest on the floor
+        sim.store.array("angmom")[0] = (0.0, inertia * 2.0, 0.0)  # 2 rad/s about y
+        t, w = [], []
+        for _ in range(4000):
+            sim.run(5)
+            t.append(sim.time)
+            w.append(sim.state()["angular_velocities"][0, 1])
+        spins[model] = (np.array(t), np.array(w))
+    t, w = spins["epsd2"]
+    t_stop = t[np.argmax(w < 0.0)]
+    braking = (t < t_stop) & (w > 0.3) & (w < 1.8)
+    slope = np.polyfit(t[braking], w[braking], 1)[0]
+    assert slope == pytest.approx(-mu_r * r * mass * g / inertia, rel=0.01)
+    stopped = t > t_stop + 0.002
+    after = t[stopped], w[stopped]
+    angle = np.cumsum(after[1]) * (after[0][1] - after[0][0])
+    assert np.ptp(angle) <= 2.0 * mu_r * mass * g * r / k_r * 1.05  # (within the slack, both ways)
+    crossings = after[0][1:][np.diff(np.sign(after[1])) != 0]
+    period = 2.0 * np.mean(np.diff(crossings))
+    assert period == pytest.approx(2.0 * np.pi / omega_n, rel=0.02)
+    t_cdt, w_cdt = spins["cdt"]
+    assert np.sum(np.diff(np.sign(w_cdt[t_cdt > t_stop])) != 0) > 50  # (chatter about zero)
+
+
 def test_time_step_guidance(caplog):
     """The Rayleigh time against the Rayleigh wave speed solved here from Rayleigh's
     equation (the fit in the code is within 0.5%), and a warning for a too-long step."""

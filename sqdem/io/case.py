@@ -67,6 +67,9 @@ SCHEMA: dict[str, Key] = {
                               lo=0.0, lo_open=True),
         "contact_model": Key("str", "contact geometry: the deepest point, or blocky faces as a pressure over a patch"
                              " (hertz only)", "point", choices=("point", "patch")),
+        "rolling_model": Key("str", "rolling resistance where a pair has rolling_friction: a constant torque (cdt) or "
+                             "an elastic-plastic spring capped at it (epsd2; LIGGGHTS' models)", "cdt",
+                             choices=("cdt", "epsd2")),
         "limit_normal_force": Key("bool", "clip the damped normal force at zero (LIGGGHTS' limitForce on); false: it "
                                   "may turn tensile at a contact's end (LIGGGHTS' default; point model only)", True),
         "allow_large_dt": Key("bool", "run with dt above the Rayleigh time (else an error; above 20% a warning)",
@@ -483,7 +486,7 @@ def build(case: Case, insert: bool = True):
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
                      hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],
-                     limit_normal_force=s["limit_normal_force"],
+                     limit_normal_force=s["limit_normal_force"], rolling_model=s["rolling_model"],
                      allow_large_dt=s["allow_large_dt"], on_failure=s["on_failure"],
                      max_overlap_fraction=s["max_overlap_fraction"], max_lost=s["max_lost"],
                      processor_grid=d["parallel"]["grid"],

@@ -49,7 +49,7 @@ CHECKSUM = "checksum"
 #: config keys added since VERSION 1's first files: read from older checkpoints as the
 #: constructor's defaults
 _CONFIG_ADDED = ("contact_model", "allow_large_dt", "on_failure", "max_overlap_fraction", "max_lost",
-                 "limit_normal_force")
+                 "limit_normal_force", "rolling_model")
 _NAME = re.compile(r"checkpoint_(\d+)\.npz$")
 #: snapshot keys held per particle (or per contact): the parts of an MPI checkpoint
 _PER_PARTICLE = ("store.field.", "history.", "walls.")

@@ -445,9 +445,8 @@ class Deck:
                     raise self.fail(f"tangential {value} is not supported", "history")
                 tangential = value
             elif key == "rolling_friction":
-                if value not in ("cdt", "off"):
-                    raise self.fail(f"rolling_friction {value} is not supported (sqdem has LIGGGHTS' constant "
-                                    "directional torque only)", "cdt, off")  # fmt: skip
+                if value not in ("cdt", "epsd2", "off"):
+                    raise self.fail(f"rolling_friction {value} is not supported", "cdt, epsd2, off")
                 rolling = value
             elif key == "cohesion":
                 if value not in ("sjkr", "off"):
@@ -1040,7 +1039,10 @@ class Deck:
         data: dict = {"simulation": sim, "domain": {"box": self.box, "periodic": list(self.periodic)},
                       "materials": {}, "pairs": [], "templates": {}, "particles": [], "insert": [], "walls": [],
                       "cylinders": [], "meshes": [], "output": {}}  # fmt: skip
-        materials = _Materials(self, rolling == "cdt", cohesion == "sjkr")
+        if rolling == "epsd2":
+            sim["rolling_model"] = "epsd2"
+            self.origin["simulation.rolling_model"] = self.origin.get("simulation.normal_model", 0)
+        materials = _Materials(self, rolling != "off", cohesion == "sjkr")
         seeds = [(fix.data[kind]["seed"], fix.line) for fix in self.fixes.values() for kind in ("insert", "pour")
                  if kind in fix.data]  # fmt: skip
         if seeds:  # (sqdem draws every insertion from one seed: the first insertion's)

@@ -8,7 +8,8 @@ damping coefficient) and one jitted scalar function:
   its rate, and the tangential stiffness scale and damping factor that go with it;
 * a **tangential** law (``mindlin``): the tangential spring with damping and Coulomb's
   limit, its per-contact state the spring;
-* a **rolling** law (``rolling``: LIGGGHTS' constant directional torque, or ``off``);
+* a **rolling** law (``rolling``: LIGGGHTS' constant directional torque ``cdt``;
+  ``epsd2``: its elastic-plastic rolling spring; or ``off``);
 * a **cohesion** law (``cohesion``: LIGGGHTS' simplified JKR, or ``off``).
 
 :func:`compose` builds from them one jitted ``evaluate(geometry, motion, params, state,
@@ -23,8 +24,9 @@ once). The records a law sees are named:
 * :class:`PairParams`: the mixed parameters of the two materials, one row of the material
   table (sqdem.materials.MaterialTable), a column per field;
 * the per-contact state: a row of ``state`` with the columns STATE_SPRING (3, m),
-  STATE_RADIUS (the held effective radius, m) and STATE_TWIST (the patch model's twist
-  spring, N m: contact.loops writes it, no law reads it), zeroed when the contact ends.
+  STATE_RADIUS (the held effective radius, m), STATE_TWIST (the patch model's twist
+  spring, N m: contact.loops writes it, no law reads it) and STATE_ROLLING (3, the epsd2
+  rolling spring, N m), zeroed when the contact ends.
 
 Adding a law: write its module (its ``pair_parameters`` and its jitted function), add its
 parameters to PairParams and to sqdem.Material if they are material properties, and
@@ -43,7 +45,16 @@ from .compose import (
     damping_beta,
     pair_params,
 )
-from .records import STATE_RADIUS, STATE_SPRING, STATE_TWIST, STATE_WIDTH, Geometry, Motion, PairParams
+from .records import (
+    STATE_RADIUS,
+    STATE_ROLLING,
+    STATE_SPRING,
+    STATE_TWIST,
+    STATE_WIDTH,
+    Geometry,
+    Motion,
+    PairParams,
+)
 
 __all__ = [
     "ContactLaw",
@@ -60,5 +71,6 @@ __all__ = [
     "STATE_SPRING",
     "STATE_RADIUS",
     "STATE_TWIST",
+    "STATE_ROLLING",
     "STATE_WIDTH",
 ]

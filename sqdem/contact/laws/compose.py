@@ -12,13 +12,13 @@ from numba import njit
 
 from ..._jit import specialise
 from .. import patch
-from . import cohesion, hertz, hooke, mindlin, off, rolling
+from . import cohesion, epsd2, hertz, hooke, mindlin, off, rolling
 from .records import PairParams
 
 #: the registered parts, by the name a simulation or a case file gives
 NORMAL_LAWS = {"hertz": hertz, "hooke": hooke}
 TANGENTIAL_LAWS = {"mindlin": mindlin}
-ROLLING_LAWS = {"off": off, "cdt": rolling}
+ROLLING_LAWS = {"off": off, "cdt": rolling, "epsd2": epsd2}
 COHESION_LAWS = {"off": off, "sjkr": cohesion}
 
 
@@ -63,7 +63,7 @@ def _evaluate(geometry, motion, params, state, row, dt):
     fn = repulsion - _cohesion_force(geometry, params)
     load = abs(repulsion)  # (friction and rolling resistance scale with |F_n|, as LIGGGHTS': a tensile law's too)
     ftx, fty, ftz = _tangential_force(geometry, motion, vn, load, scale, damping_factor, params, state, row, dt)
-    mx, my, mz = _rolling_torque(motion, load, geometry.r_rolling, params)
+    mx, my, mz = _rolling_torque(geometry, motion, load, scale, params, state, row, dt)
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, fn
 
 

@@ -17,6 +17,6 @@ def force(geometry, params):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def torque(motion, normal_force, r_eff, params):
+def torque(geometry, motion, normal_force, scale, params, state, row, dt):
     """No couple (N m)."""
     return 0.0, 0.0, 0.0

@@ -8,7 +8,8 @@ from collections import namedtuple
 STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
 STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
 STATE_TWIST = 4  # the patch model's torsional spring: its moment on j about the normal (N m; contact.patch)
-STATE_WIDTH = 5
+STATE_ROLLING = 5  # 3 columns: the epsd2 rolling spring's couple on j (N m; contact.laws.epsd2)
+STATE_WIDTH = 8
 
 #: r_rolling: the radius of the rolling resistance's lever (m): R* for a point contact; for a
 #: patch (contact.patch), whose R_eq follows the patch, the volume-equivalent radii's R*

@@ -17,12 +17,12 @@ def pair_parameters(a, b, pair_property, settings) -> dict[str, float]:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def torque(motion, normal_force, r_eff, params):
-    """The couple on j (N m)."""
+def torque(geometry, motion, normal_force, scale, params, state, row, dt):
+    """The couple on j (N m); the lever is geometry.r_rolling (no state)."""
     mu_r = params.rolling_friction
     if not mu_r > 0.0:
         return 0.0, 0.0, 0.0
-    magnitude = mu_r * normal_force * r_eff
+    magnitude = mu_r * normal_force * geometry.r_rolling
     wx, wy, wz = motion.wx, motion.wy, motion.wz
     w = math.sqrt(wx * wx + wy * wy + wz * wz)
     if w == 0.0:
