@@ -297,3 +297,40 @@ def test_mangled_decks_never_show_a_traceback(tmp_path, capsys):
         if status == 2:
             errors = [ln for ln in err.splitlines() if ln.startswith("sqdem: error")]
             assert len(errors) == 1, err
+
+
+def test_a_text_dump_is_lammps_format_and_survives_a_resume(tmp_path, capsys):
+    """in.collision's `dump custom` (one file, frames appended): a frame every 1000 steps
+    from step 0, LAMMPS' layout, the last frame's columns those of the final state; a run
+    stopped at step 6500 and resumed leaves the same file as an uninterrupted run. A dump
+    file named with a * gets one file per frame."""
+    deck = DECKS / "in.collision"
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert main(["run", str(deck), "--out", str(whole), "--quiet"]) == 0
+    assert main(["run", str(deck), "--out", str(parts), "--quiet", "--steps", "6500"]) == 0
+    assert main(["run", str(deck), "--out", str(parts), "--quiet", "--resume"]) == 0
+    text = (whole / "post" / "collision.liggghts").read_text()
+    assert text == (parts / "post" / "collision.liggghts").read_text()
+    frames = text.split("ITEM: TIMESTEP\n")[1:]
+    assert [int(f.split("\n", 1)[0]) for f in frames] == list(range(0, 12001, 1000))
+    lines = frames[-1].splitlines()
+    assert lines[1:8] == ["ITEM: NUMBER OF ATOMS", "2", "ITEM: BOX BOUNDS ff ff ff", "-0.02 0.02", "-0.02 0.02",
+                          "-0.02 0.02", "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz quat1 quat2 quat3 "
+                          "quat4 shapex shapey shapez blockiness1 blockiness2"]  # fmt: skip
+    table = np.array([[float(v) for v in row.split()] for row in lines[8:]])
+    state = sqdem.load_state(whole)
+    np.testing.assert_array_equal(table[:, 0], state.ids + 1)
+    np.testing.assert_allclose(table[:, 2:5], state.positions, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(table[:, 5:8], state.velocities, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(table[:, 11:15], state.orientations, rtol=1e-9, atol=1e-15)
+    np.testing.assert_array_equal(table[:, 15:], [[2e-3, 2e-3, 4e-3, 4, 4]] * 2)
+    each = tmp_path / "in.each"
+    text = deck.read_text().replace("post/collision.liggghts", "post/frame*.txt")
+    each.write_text(text.replace("run             12000", "run 3000"))
+    assert main(["run", str(each), "--out", str(tmp_path / "each"), "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "each" / "post").iterdir()) == [f"frame{s}.txt" for s in
+                                                                               (0, 1000, 2000, 3000)]  # fmt: skip
+    bad = tmp_path / "in.bad"
+    bad.write_text(deck.read_text().replace("blockiness1 blockiness2", "press"))
+    assert main(["convert", str(bad), "-o", str(tmp_path / "bad.toml")]) == 2
+    assert "dump custom column press is not supported" in capsys.readouterr().err

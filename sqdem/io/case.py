@@ -182,6 +182,13 @@ SCHEMA: dict[str, Key] = {
         "merge_angle": Key("float", "contacts of one particle whose normals are closer than this are one (a flat or "
                            "gently curved surface made of several triangles)", 20.0, "degrees", lo=0.0, hi=89.0),
     }),
+    "dumps": Key("table", "LAMMPS-format text dumps (LIGGGHTS' dump custom; sqdem.io.textdump)", None, keys={
+        "every": Key("int", "steps between frames", REQUIRED, lo=1),
+        "file": Key("str", "the file, relative to the output folder; a * in the name: one file per frame (the "
+                    "step), else the frames appended", REQUIRED),
+        "columns": Key("names", "columns: id type x y z vx vy vz fx fy fz omegax omegay omegaz tqx tqy tqz mass "
+                       "radius shapex shapey shapez blockiness1 blockiness2 quat1 quat2 quat3 quat4", REQUIRED),
+    }),
     "parallel": Key("table", "MPI runs (mpiexec -n P sqdem run CASE): domain decomposition", {}, keys={
         "grid": Key("ints3", "processor grid (px, py, pz) with px py pz = P (default: least subdomain surface)",
                     None, lo=1),
@@ -203,7 +210,7 @@ SCHEMA: dict[str, Key] = {
     }),
 }  # fmt: skip
 
-_ARRAYS_OF_TABLES = ("pairs", "particles", "insert", "walls", "cylinders", "meshes")
+_ARRAYS_OF_TABLES = ("pairs", "particles", "insert", "walls", "cylinders", "meshes", "dumps")
 _NAMED_TABLES = ("materials", "templates")
 
 
@@ -371,6 +378,17 @@ def _check_references(chk: Checker, data: dict) -> None:
     for i, m in enumerate(data["meshes"]):
         if m["material"] not in materials:
             chk.fail(f"meshes[{i}].material", f"= {m['material']!r} is not a material ({_defined(materials)})")
+    from .textdump import COLUMNS
+
+    for i, d in enumerate(data["dumps"]):
+        unknown = [c for c in d["columns"] if c not in COLUMNS]
+        if unknown or not d["columns"]:
+            chk.fail(f"dumps[{i}].columns", f"= {d['columns']!r}: {unknown[0] if unknown else 'none'} is not a "
+                     f"column (allowed: {', '.join(COLUMNS)})")  # fmt: skip
+        file = Path(d["file"])
+        if file.is_absolute() or ".." in file.parts or not file.name or d["file"].count("*") > 1:
+            chk.fail(f"dumps[{i}].file", f"= {d['file']!r} must be a relative path inside the output folder, with "
+                     "at most one *")  # fmt: skip
 
 
 _REGION_KEYS = {"box": ("lo", "hi"), "cylinder": ("center", "axis", "radius", "length"), "sphere": ("center", "radius")}

@@ -127,7 +127,8 @@ class Deck:
         self.atoms: list[_Atom] = []
         self.groups: dict[str, tuple[str, set[int]]] = {}  # name -> ("type" | "id", values)
         self.thermo_every: int | None = None
-        self.dumps: dict[str, tuple[int, int]] = {}  # id -> (line, every)
+        self.dumps: dict[str, tuple[int, int]] = {}  # VTK dumps: id -> (line, every)
+        self.text_dumps: dict[str, tuple[int, dict]] = {}  # dump custom: id -> (line, [[dumps]] entry)
         self.checkpoint_every: int | None = None
         self.steps = 0
         self.run_line = 0
@@ -959,23 +960,40 @@ class Deck:
             raise self.fail(f"compute {words[3]} is not supported", "erotate/superquadric, erotate/sphere, ke")
 
     def do_dump(self, words):
+        from .textdump import COLUMNS
+
         self.need(words, 5, "dump ID all custom | custom/vtk N FILE columns ...")
-        if words[3] not in ("custom", "custom/vtk", "atom", "mesh/stl", "mesh/vtk"):
-            raise self.fail(f"dump style {words[3]} is not supported", "custom, custom/vtk, atom, mesh/stl")
+        if words[2] != "all":
+            raise self.fail(f"dump group {words[2]!r}: sqdem dumps all particles", "all")
+        style = words[3]
+        if style not in ("custom", "custom/vtk", "mesh/stl", "mesh/vtk"):
+            raise self.fail(f"dump style {style} is not supported", "custom, custom/vtk, mesh/stl, mesh/vtk")
         every = self.integer(words[4], "dump interval", 1)
+        if style == "custom":
+            self.need(words, 7, "dump ID all custom N FILE column ...")
+            file, columns = words[5], words[6:]
+            unknown = [c for c in columns if c not in COLUMNS]
+            if unknown:
+                raise self.fail(f"dump custom column {unknown[0]} is not supported", " ".join(COLUMNS))
+            if Path(file).is_absolute() or ".." in Path(file).parts or file.count("*") > 1:
+                raise self.fail(f"dump file {file!r} must be a relative path inside the output folder, with at "
+                                "most one *")  # fmt: skip
+            self.text_dumps[words[1]] = (self.line, {"every": every, "file": file, "columns": columns})
+            return
         self.dumps[words[1]] = (self.line, every)
-        self.info("written as sqdem's VTK series (particles.pvd, surfaces.pvd, walls.pvd) every "
-                  f"{every} steps; the LAMMPS text columns are not written")  # fmt: skip
+        what = "the mesh walls in walls.pvd" if style.startswith("mesh") else "sqdem's VTK series (particles.pvd)"
+        self.info(f"written as {what} every {every} steps")
 
     def do_dump_modify(self, words):
         self.info("accepted and not needed (sqdem's VTK output has its own format)")
 
     def do_undump(self, words):
         self.need(words, 2, "undump ID")
-        if words[1] not in self.dumps:
+        if words[1] not in self.dumps and words[1] not in self.text_dumps:
             raise self.fail(f"no dump {words[1]!r} to remove")
         if not self.steps:
-            del self.dumps[words[1]]
+            self.dumps.pop(words[1], None)
+            self.text_dumps.pop(words[1], None)
 
     def do_restart(self, words):
         self.need(words, 2, "restart N FILE")
@@ -1038,7 +1056,7 @@ class Deck:
             sim["neighbor_skin"] = self.skin
         data: dict = {"simulation": sim, "domain": {"box": self.box, "periodic": list(self.periodic)},
                       "materials": {}, "pairs": [], "templates": {}, "particles": [], "insert": [], "walls": [],
-                      "cylinders": [], "meshes": [], "output": {}}  # fmt: skip
+                      "cylinders": [], "meshes": [], "dumps": [], "output": {}}  # fmt: skip
         if rolling == "epsd2":
             sim["rolling_model"] = "epsd2"
             self.origin["simulation.rolling_model"] = self.origin.get("simulation.normal_model", 0)
@@ -1132,6 +1150,9 @@ class Deck:
             self.origin["output.frame_every"] = line
         if self.checkpoint_every is not None:
             out["checkpoint_every"] = self.checkpoint_every
+        for line, spec in self.text_dumps.values():
+            data["dumps"].append(spec)
+            self.origin[f"dumps.{len(data['dumps']) - 1}"] = line
         return data
 
     def _packing(self, fix) -> dict:
@@ -1340,7 +1361,7 @@ def _toml(data: dict, origin: dict[str, int], path: Path) -> str:
             lines.append(f"[{table}.{name}]{note(f'{table}.{name}')}")
             lines.extend(f"{key} = {_toml_value(value)}" for key, value in entry.items())
             lines.append("")
-    for table in ("pairs", "particles", "insert", "walls", "cylinders", "meshes"):
+    for table in ("pairs", "particles", "insert", "walls", "cylinders", "meshes", "dumps"):
         for k, entry in enumerate(data[table]):
             lines.append(f"[[{table}]]{note(f'{table}.{k}')}")
             lines.extend(f"{key} = {_toml_value(value)}" for key, value in entry.items())

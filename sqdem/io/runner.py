@@ -27,9 +27,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..health import HealthError
+from ..materials import Material
 from ..mpi import launched_rank
-from . import checkpoint
+from . import checkpoint, textdump
 from .atomic import atomic_file
 from .case import Case, build
 from .plot import THERMO_COLUMNS
@@ -57,6 +60,7 @@ class Runner:
         self.frame_every = _every(out["frame_every"], case.steps, 50)
         self.thermo_every = _every(out["thermo_every"], case.steps, 100)
         self.checkpoint_every = _every(out["checkpoint_every"], case.steps, 10)
+        self.dumps = case.data["dumps"]
         self.keep = out["keep_checkpoints"]
         self.progress = sys.stderr.isatty() if progress is None else progress
         self.quiet = quiet
@@ -94,6 +98,8 @@ class Runner:
             (self.out_dir / name).unlink(missing_ok=True)
         for sub in ("vtk", "checkpoints"):
             shutil.rmtree(self.out_dir / sub, ignore_errors=True)
+        for spec in self.case.data["dumps"]:
+            textdump.truncate_after(self.out_dir, spec, -1)
 
     def _truncate_outputs(self) -> None:
         """On resume: drop thermo lines and frames written after the checkpoint."""
@@ -107,6 +113,8 @@ class Runner:
             kept = [rows[0]] + [r for r in whole if int(r[1]) <= step] if rows else []
             with atomic_file(path, "w") as fh:
                 fh.write("".join(",".join(r) + "\n" for r in kept))
+        for spec in self.dumps:
+            textdump.truncate_after(self.out_dir, spec, step)
         from .vtk import PvdSeries
 
         if (self.out_dir / "walls.pvd").exists():
@@ -176,6 +184,28 @@ class Runner:
         if self.rank == 0:
             self.series = add_pieces(self.out_dir, sim.step, sim.time, self.series, out["surfaces"], sim.comm.size)
 
+    def _dump(self, due: list[dict]) -> None:
+        """The text dumps ``due`` now (collective: the rows are gathered to rank 0)."""
+        sim = self.sim
+        rows = textdump.dump_rows(sim, self._material_types())
+        if rows is None:
+            return
+        box = (sim.domain.lo, sim.domain.hi)
+        for spec in due:
+            textdump.write_frame(self.out_dir, spec, sim.step, box, sim.domain.periodic, rows)
+
+    def _material_types(self) -> np.ndarray:
+        """Per material of the simulation: its LIGGGHTS atom type (a deck's materials are
+        named typeT...), else its index plus 1."""
+        import re
+
+        named = {Material(**m): n for n, m in self.case.data["materials"].items()}
+        types = []
+        for k, material in enumerate(self.sim.materials):
+            found = re.match(r"type(\d+)", named.get(material, ""))
+            types.append(int(found.group(1)) if found else k + 1)
+        return np.array(types, dtype=np.int64)
+
     def _write_meshes(self) -> None:
         """Rank 0: the mesh walls where they are now, vtk/walls_STEP.vtp in walls.pvd."""
         from ..walls import MeshWall
@@ -221,7 +251,9 @@ class Runner:
             sim.run(0)
             say(self._thermo())
             self._frame()
-        events = (self.thermo_every, self.frame_every, self.checkpoint_every)
+            if self.dumps:
+                self._dump(self.dumps)
+        events = (self.thermo_every, self.frame_every, self.checkpoint_every, *(d["every"] for d in self.dumps))
         while sim.step < self.end_step:
             nxt = min([self.end_step] + [(sim.step // e + 1) * e for e in events])
             try:
@@ -240,6 +272,9 @@ class Runner:
                 say(self._thermo())
             if sim.step % self.frame_every == 0 or last:
                 self._frame()
+            due = [d for d in self.dumps if sim.step % d["every"] == 0]
+            if due:
+                self._dump(due)
             if sim.step % self.checkpoint_every == 0 or last:
                 self._checkpoint()
         if bar is not None:
