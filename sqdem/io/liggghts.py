@@ -1144,9 +1144,9 @@ class Deck:
         out = data["output"]
         if self.thermo_every is not None:
             out["thermo_every"] = self.thermo_every
-        if self.dumps:
-            line, every = min(self.dumps.values(), key=lambda d: d[1])
-            out["frame_every"] = every
+        every = [*self.dumps.values(), *((line, spec["every"]) for line, spec in self.text_dumps.values())]
+        if every:  # (VTK frames at the most frequent dump: a dump custom also gets the VTK series)
+            line, out["frame_every"] = min(every, key=lambda d: d[1])
             self.origin["output.frame_every"] = line
         if self.checkpoint_every is not None:
             out["checkpoint_every"] = self.checkpoint_every
