@@ -338,7 +338,7 @@ class Simulation:
     def contacts(self) -> dict[str, np.ndarray]:
         """This step's particle-particle contacts: pairs (indices into the pair list), rows_i,
         rows_j, ids_i, ids_j, overlap (m), normal (i -> j), point (m), force (N, normal; < 0
-        attractive); every key always present."""
+        attractive), force_vector (N, the whole force on j); every key always present."""
         return self.pipeline.contacts
 
     @property

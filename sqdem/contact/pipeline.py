@@ -18,6 +18,7 @@ from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces
 from .pairloop import COUNT_NAMES, N_COUNTS, detect
 from .slots import (
     DETECT_CHUNKS,
+    LOAD_FORCE,
     RECORD_FORCE,
     RECORD_NORMAL,
     RECORD_OVERLAP,
@@ -29,12 +30,13 @@ from .slots import (
 log = logging.getLogger("sqdem")
 
 #: the keys of ``ContactPipeline.contacts`` (this step's touching pairs)
-CONTACT_FIELDS = ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force")
+CONTACT_FIELDS = ("pairs", "rows_i", "rows_j", "ids_i", "ids_j", "overlap", "normal", "point", "force",
+                  "force_vector")
 
 
 def no_contacts() -> dict[str, np.ndarray]:
     """The contacts of a step without any: every key, empty."""
-    vectors, floats = ("normal", "point"), ("overlap", "normal", "point", "force")
+    vectors, floats = ("normal", "point", "force_vector"), ("overlap", "normal", "point", "force", "force_vector")
     return {name: np.empty((0, 3) if name in vectors else 0, dtype=float if name in floats else np.int64)
             for name in CONTACT_FIELDS}  # fmt: skip
 
@@ -68,7 +70,8 @@ class ContactPipeline:
     @property
     def contacts(self) -> dict[str, np.ndarray]:
         """This step's touching pairs (CONTACT_FIELDS, copies, in pair order): pair indices,
-        rows, ids, overlap (m), normal (i -> j), point (m), normal force (N)."""
+        rows, ids, overlap (m), normal (i -> j), point (m), normal force (N), the whole
+        contact force on j (N: normal and tangential)."""
         m = self.slots.m
         if m == 0:
             return no_contacts()
@@ -79,7 +82,8 @@ class ContactPipeline:
         normal, point = rec[:, RECORD_NORMAL : RECORD_NORMAL + 3], rec[:, RECORD_POINT : RECORD_POINT + 3]
         return {"pairs": k, "rows_i": rows_i, "rows_j": rows_j, "ids_i": ids[rows_i], "ids_j": ids[rows_j],
                 "overlap": rec[:, RECORD_OVERLAP].copy(), "normal": normal.copy(), "point": point.copy(),
-                "force": rec[:, RECORD_FORCE].copy()}  # fmt: skip
+                "force": rec[:, RECORD_FORCE].copy(),
+                "force_vector": self.slots.loads[:m, LOAD_FORCE : LOAD_FORCE + 3].copy()}  # fmt: skip
 
     def deepest(self, semi_axes: np.ndarray) -> tuple[float, int, int]:
         """This step's deepest pair contact: (its overlap over the smaller of the two

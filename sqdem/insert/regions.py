@@ -94,6 +94,16 @@ class Region:
         p = _points(points)
         return self._contains(p, self._margin(margin, p.shape[:-1], None))
 
+    def excludes(self, points, margin=0.0) -> np.ndarray:
+        """Boolean mask: which points (..., 3) (m) lie further than ``margin`` (m; scalar or
+        one per point, >= 0) outside the region (the ball of radius margin about them
+        misses it)."""
+        p = _points(points)
+        return self._distance_outside(p) > self._margin(margin, p.shape[:-1], None)
+
+    def _distance_outside(self, p: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
     def sample(self, rng: np.random.Generator, n: int, margin=0.0) -> np.ndarray:
         """(n, 3) points (m), independent and uniform in the region shrunk by ``margin``
         (m; scalar or one per point, in [0, inradius]). Exact (direct formulas)."""
@@ -132,6 +142,10 @@ class Box(Region):
         u = rng.random((n, 3))
         m = m[:, None]
         return self.lo + m + u * (self.hi - self.lo - 2.0 * m)
+
+    def _distance_outside(self, p):
+        gap = np.maximum(np.maximum(self.lo - p, p - self.hi), 0.0)
+        return np.sqrt(np.einsum("...i,...i->...", gap, gap))
 
     def __repr__(self) -> str:
         return f"Box({_fmt(self.lo)}, {_fmt(self.hi)})"
@@ -176,6 +190,13 @@ class Cylinder(Region):
         r_in = self.radius - m
         return (np.abs(s) <= 0.5 * self.length - m) & (r_in >= 0.0) & (radial2 <= r_in * r_in)
 
+    def _distance_outside(self, p):
+        d = p - self.center
+        s = d @ self.axis
+        radial = np.sqrt(np.maximum(np.einsum("...i,...i->...", d, d) - s * s, 0.0))
+        gap_r, gap_s = np.maximum(radial - self.radius, 0.0), np.maximum(np.abs(s) - 0.5 * self.length, 0.0)
+        return np.sqrt(gap_r * gap_r + gap_s * gap_s)
+
     def _sample(self, rng, n, m):
         u = rng.random((n, 3))
         s = (u[:, 0] - 0.5) * (self.length - 2.0 * m)
@@ -211,6 +232,10 @@ class Sphere(Region):
         d = p - self.center
         r_in = self.radius - m
         return (r_in >= 0.0) & (np.einsum("...i,...i->...", d, d) <= r_in * r_in)
+
+    def _distance_outside(self, p):
+        d = p - self.center
+        return np.maximum(np.sqrt(np.einsum("...i,...i->...", d, d)) - self.radius, 0.0)
 
     def _sample(self, rng, n, m):
         g = rng.standard_normal((n, 3))

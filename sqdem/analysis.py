@@ -1,0 +1,259 @@
+"""Measurements of a packing: solid fraction, contacts, stress, orientational order
+(docs/analysis.md).
+
+Every function takes a :class:`Packing`: the particles' positions, orientations and
+shapes, the box, and (when it came from a simulation) that step's contacts. Build one
+with ``Packing.of(sim)`` (collective under MPI: every rank gets all particles; contacts
+in serial runs only) or ``Packing.of("RUN_DIR" or a checkpoint file)``.
+
+* :func:`solid_fraction`: the solid fraction of a region (sqdem.insert Box, Cylinder,
+  Sphere). Particles wholly inside count their exact volume, particles wholly outside
+  nothing, and the cut ones the share of uniform points in them (drawn with the exact
+  inside-outside function) that fall in the region. It returns the value and the standard
+  error of that sampling. In a periodic box, points are wrapped into the box.
+* :func:`coordination`: the mean contact number Z = 2 C / N, with rattlers (particles with
+  fewer than ``min_contacts`` contacts, removed repeatedly) excluded or not, and its
+  distribution.
+* :func:`fabric`: the fabric tensor <n n> of the contact normals.
+* :func:`force_distribution`: P(f / <f>) of the normal forces.
+* :func:`stress`: the stress tensor of the box from the contact virial and the kinetic
+  part, positive in compression.
+* :func:`nematic_order`: S2 and its director for a body axis; :func:`cubatic_order`: P4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .insert.regions import Region
+from .rotation import rotation_matrix
+from .shape import Superquadric
+
+__all__ = ["Packing", "Measurement", "solid_fraction", "coordination", "fabric", "force_distribution", "stress",
+           "nematic_order", "cubatic_order"]  # fmt: skip
+
+#: default number of uniform points drawn in each particle the region's boundary cuts
+SAMPLES_PER_CUT_PARTICLE = 4096
+#: rattlers: particles with fewer contacts than this (d + 1 in 3-D: the fewest that can hold
+#: a frictionless particle in place against any load), removed repeatedly
+RATTLER_CONTACTS = 4
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A measured value and its standard error (0 where it is exact)."""
+
+    value: float
+    error: float
+
+
+@dataclass
+class Packing:
+    """Particles (rows ordered by id): ``ids``, ``positions`` (m), ``orientations`` (unit
+    quaternions w, x, y, z), ``kinds`` (index into ``shapes``), ``masses`` (kg),
+    ``velocities`` (m/s); the box ``lo``, ``hi`` (m) and ``periodic``; ``contacts`` (the
+    simulation's contact dict, or None)."""
+
+    ids: np.ndarray
+    positions: np.ndarray
+    orientations: np.ndarray
+    kinds: np.ndarray
+    shapes: list[Superquadric]
+    lo: np.ndarray
+    hi: np.ndarray
+    periodic: np.ndarray
+    masses: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    contacts: dict | None = None
+
+    @classmethod
+    def of(cls, source) -> Packing:
+        """The packing of a Simulation, a checkpoint file or a run's output folder (its
+        latest checkpoint)."""
+        if isinstance(source, str | Path):
+            from .io.checkpoint import load_simulation
+
+            source = load_simulation(source)
+            source.run(0)  # (this step's contacts)
+        sim = source
+        rows = sim._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("kinds", "type"),
+                               ("masses", "mass"), ("velocities", "v"))  # fmt: skip
+        rows = sim.comm.gather_by_id(rows)
+        order = np.argsort(rows["ids"], kind="stable")
+        rows = {k: v[order] for k, v in rows.items()}
+        contacts = None if sim.comm.parallel else sim.contacts
+        dom = sim.domain
+        return cls(rows["ids"], rows["positions"], rows["orientations"], rows["kinds"].astype(np.int64),
+                   list(sim.shapes), dom.lo.copy(), dom.hi.copy(), np.asarray(dom.periodic, dtype=bool),
+                   rows["masses"], rows["velocities"], contacts)  # fmt: skip
+
+    @property
+    def volumes(self) -> np.ndarray:
+        """Each particle's volume (m^3, exact)."""
+        return np.array([sh.volume for sh in self.shapes])[self.kinds]
+
+    @property
+    def bounding_radii(self) -> np.ndarray:
+        return np.array([sh.bounding_radius for sh in self.shapes])[self.kinds]
+
+    def _wrap(self, points: np.ndarray) -> np.ndarray:
+        length = self.hi - self.lo
+        out = points.copy()
+        for d in np.flatnonzero(self.periodic):
+            out[..., d] = self.lo[d] + np.mod(out[..., d] - self.lo[d], length[d])
+        return out
+
+    def _contacts(self) -> dict:
+        if self.contacts is None:
+            raise ValueError("this packing has no contacts (made from an MPI run, or without a simulation): "
+                             "measure contacts in a serial run")  # fmt: skip
+        return self.contacts
+
+
+def solid_fraction(packing: Packing, region: Region, samples: int = SAMPLES_PER_CUT_PARTICLE,
+                   seed: int = 0) -> Measurement:  # fmt: skip
+    """The solid fraction of ``region`` and its standard error (see the module docstring)."""
+    if not isinstance(region, Region):
+        raise ValueError(f"region = {region!r} must be a sqdem.insert Box, Cylinder or Sphere")
+    samples = int(samples)
+    if samples < 16:
+        raise ValueError(f"samples = {samples} is out of range: it must be >= 16 per cut particle")
+    x, r = packing.positions, packing.bounding_radii
+    inside = region.contains(x, margin=r)
+    outside = region.excludes(x, margin=r)
+    if packing.periodic.any():  # (a particle across a periodic face is sampled, its points wrapped)
+        near = np.zeros(len(x), dtype=bool)
+        for d in np.flatnonzero(packing.periodic):
+            near |= (x[:, d] - packing.lo[d] < r) | (packing.hi[d] - x[:, d] < r)
+        inside &= ~near
+        outside &= ~near
+    volumes = packing.volumes
+    total, variance = float(volumes[inside].sum()), 0.0
+    rng = np.random.default_rng(seed)
+    for i in np.flatnonzero(~inside & ~outside):
+        shape = packing.shapes[packing.kinds[i]]
+        semi = np.asarray(shape.semi_axes)
+        body = (rng.random((samples, 3)) * 2.0 - 1.0) * semi
+        body = body[shape.inside_outside(body) < 1.0]
+        if not len(body):
+            continue
+        world = packing._wrap(x[i] + body @ rotation_matrix(packing.orientations[i]).T)
+        share = float(np.mean(region.contains(world)))
+        total += volumes[i] * share
+        variance += volumes[i] ** 2 * share * (1.0 - share) / len(body)
+    return Measurement(total / region.volume, math.sqrt(variance) / region.volume)
+
+
+def _rattler_free(n: int, i: np.ndarray, j: np.ndarray, min_contacts: int) -> np.ndarray:
+    """Which of n particles remain when those with fewer than min_contacts contacts (among
+    the remaining) are removed repeatedly."""
+    keep = np.ones(n, dtype=bool)
+    while True:
+        live = keep[i] & keep[j]
+        count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
+        drop = keep & (count < min_contacts)
+        if not drop.any():
+            return keep
+        keep &= ~drop
+
+
+def _contact_pairs(packing: Packing) -> tuple[np.ndarray, np.ndarray]:
+    c = packing._contacts()
+    row = {int(v): k for k, v in enumerate(packing.ids)}
+    i = np.array([row[int(v)] for v in c["ids_i"]], dtype=np.int64)
+    j = np.array([row[int(v)] for v in c["ids_j"]], dtype=np.int64)
+    return i, j
+
+
+def coordination(packing: Packing, rattlers: bool = False, min_contacts: int = RATTLER_CONTACTS) -> dict:
+    """Particle-particle contacts: {"z": mean contact number 2 C / N, "particles": N,
+    "contacts": C, "rattlers": particles removed, "histogram": counts of particles with
+    0, 1, 2, ... contacts}; with ``rattlers`` False (the default) the rattlers are removed
+    first (particles with fewer than ``min_contacts`` contacts, repeatedly)."""
+    i, j = _contact_pairs(packing)
+    n = len(packing.ids)
+    keep = np.ones(n, dtype=bool) if rattlers else _rattler_free(n, i, j, min_contacts)
+    live = keep[i] & keep[j]
+    count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
+    m = int(keep.sum())
+    return {"z": 2.0 * int(live.sum()) / m if m else 0.0, "particles": m, "contacts": int(live.sum()),
+            "rattlers": n - m, "histogram": np.bincount(count[keep], minlength=1)}  # fmt: skip
+
+
+def fabric(packing: Packing) -> np.ndarray:
+    """The fabric tensor (3 x 3) <n n> over the particle-particle contacts' normals (trace
+    1; isotropic: I / 3)."""
+    n = packing._contacts()["normal"]
+    if not len(n):
+        raise ValueError("there are no contacts")
+    return n.T @ n / len(n)
+
+
+def force_distribution(packing: Packing, bins: int = 40, top: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """P(f / <f>): (bin centres, probability densities) of the normal forces over [0, top]
+    in ``bins`` bins (densities of the whole set: the part above ``top`` is left out)."""
+    f = np.abs(packing._contacts()["force"])
+    if not len(f) or not f.mean() > 0.0:
+        raise ValueError("there are no loaded contacts")
+    edges = np.linspace(0.0, top, bins + 1)
+    counts, _ = np.histogram(f / f.mean(), edges)
+    return 0.5 * (edges[1:] + edges[:-1]), counts / (len(f) * np.diff(edges))
+
+
+def stress(packing: Packing) -> np.ndarray:
+    """The stress tensor (3 x 3, Pa, positive in compression) of the whole box:
+    (sum over contacts of f (x_j - x_i), f the force on j, the branch vector the minimum
+    image; plus sum of m v v) / V. Walls' forces are not in it: use it for periodic boxes."""
+    c = packing._contacts()
+    i, j = _contact_pairs(packing)
+    branch = packing.positions[j] - packing.positions[i]
+    length = packing.hi - packing.lo
+    for d in np.flatnonzero(packing.periodic):
+        branch[:, d] -= length[d] * np.round(branch[:, d] / length[d])
+    contact = c["force_vector"].T @ branch  # (a repulsive f on j points along the branch: compression > 0)
+    kinetic = np.zeros((3, 3))
+    if packing.velocities is not None and packing.masses is not None:
+        v = packing.velocities - np.average(packing.velocities, axis=0, weights=packing.masses)
+        kinetic = (packing.masses[:, None] * v).T @ v
+    return (contact + kinetic) / float(np.prod(length))
+
+
+def _body_axes(packing: Packing) -> np.ndarray:
+    """(n, 3, 3): each particle's body axes (columns) in the world."""
+    return rotation_matrix(packing.orientations)
+
+
+def nematic_order(packing: Packing, axis: int = 2) -> tuple[float, np.ndarray]:
+    """(S2, director): the largest eigenvalue of Q = <3/2 u u - I/2> over the particles'
+    body axis ``axis`` (0, 1, 2: the a, b, c semi-axis), and its eigenvector. S2 = 1 when
+    all are aligned; for N uniformly random axes it is of order 1/sqrt(N)."""
+    u = _body_axes(packing)[:, :, axis]
+    q = 1.5 * (u.T @ u) / len(u) - 0.5 * np.eye(3)
+    values, vectors = np.linalg.eigh(q)
+    return float(values[-1]), vectors[:, -1]
+
+
+def cubatic_order(packing: Packing, seed: int = 0) -> tuple[float, np.ndarray]:
+    """(P4, direction): the cubatic order max over unit n of 1/(14 N) sum_i sum_k
+    (35 (u_ik.n)^4 - 30 (u_ik.n)^2 + 3) over each particle's three body axes u_ik: 1 for
+    cubes all aligned, 0 on average for uniformly random ones. The maximum is searched from
+    every particle's axes and 200 random directions, then refined (SciPy)."""
+    from scipy.optimize import minimize
+
+    axes = _body_axes(packing).transpose(0, 2, 1).reshape(-1, 3)  # every body axis, as rows
+
+    def p4(n):
+        n = n / np.linalg.norm(n)
+        c = axes @ n
+        return float(np.sum(35.0 * c**4 - 30.0 * c**2 + 3.0)) / (14.0 * len(packing.ids))
+
+    rng = np.random.default_rng(seed)
+    candidates = np.vstack([axes[: 3 * min(len(packing.ids), 300)], rng.standard_normal((200, 3))])
+    best = max(candidates, key=p4)
+    result = minimize(lambda n: -p4(n), best, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12})
+    n = result.x / np.linalg.norm(result.x)
+    return p4(n), n

@@ -1,0 +1,156 @@
+"""sqdem.analysis against lattices with known answers and brute-force references."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem.analysis import Packing, coordination, cubatic_order, fabric, nematic_order, solid_fraction, stress
+from sqdem.insert import Box, Sphere
+from sqdem.rotation import random_quaternions, rotation_matrix
+
+FCC = math.pi / (3.0 * math.sqrt(2.0))  # 0.74048
+
+
+def _packing(positions, shapes, kinds=None, orientations=None, lo=(-1, -1, -1), hi=(1, 1, 1), periodic=(0, 0, 0)):
+    n = len(positions)
+    q = np.tile([1.0, 0, 0, 0], (n, 1)) if orientations is None else orientations
+    return Packing(np.arange(n), np.asarray(positions, dtype=float), q,
+                   np.zeros(n, dtype=np.int64) if kinds is None else kinds, shapes, np.asarray(lo, dtype=float),
+                   np.asarray(hi, dtype=float), np.asarray(periodic, dtype=bool))  # fmt: skip
+
+
+def _grid(n: int, spacing: float) -> np.ndarray:
+    k = np.arange(n) * spacing
+    return np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _fcc(cells: int, a: float) -> np.ndarray:
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]) * a
+    return (_grid(cells, a)[:, None, :] + basis[None]).reshape(-1, 3)
+
+
+def test_a_simple_cubic_superball_lattice_has_the_solid_fraction_v_over_d_cubed():
+    """Superballs (a = 1 mm, e = 4) on a simple cubic lattice of spacing d = 2.1 mm, the
+    region a box of 5 x 5 x 5 cells whose faces cut particles through their centres: phi =
+    V / d^3 exactly; the estimate within 4 of its standard errors, which are below 1e-3."""
+    ball = sqdem.Superquadric((1e-3,) * 3, (4.0, 4.0))
+    d = 2.1e-3
+    packing = _packing(_grid(8, d) - d, [ball])
+    m = solid_fraction(packing, Box((0, 0, 0), (5 * d, 5 * d, 5 * d)))
+    exact = ball.volume / d**3
+    assert 0.0 < m.error < 1e-3
+    assert abs(m.value - exact) < 4 * m.error
+
+
+@pytest.mark.parametrize("stretch", [1.0, 1.7])
+def test_fcc_spheres_and_stretched_fcc_ellipsoids_fill_0_7405(stretch):
+    """Touching spheres on an FCC lattice, and the same lattice and spheres stretched 1.7 x
+    along x (ellipsoids): phi = pi / (3 sqrt 2) over any box of whole unit cells, at any
+    offset (here cutting particles anywhere)."""
+    r = 1e-3
+    a = 2.0 * math.sqrt(2.0) * r
+    shape = sqdem.Superquadric((stretch * r, r, r))
+    x = _fcc(7, a) - 2 * a
+    x[:, 0] *= stretch
+    lo = np.array([0.37 * a * stretch, 0.21 * a, 0.11 * a])
+    region = Box(lo, lo + np.array([3 * a * stretch, 3 * a, 3 * a]))
+    m = solid_fraction(_packing(x, [shape]), region, samples=8192)
+    assert abs(m.value - FCC) < 4 * m.error and m.error < 2e-3
+
+
+def test_a_random_set_agrees_with_brute_force_monte_carlo():
+    """40 randomly turned superquadrics of two kinds placed without overlap (bounding
+    spheres apart), a sphere region cutting many: against 400 000 uniform points in the
+    region each tested against every particle, within 4 combined standard errors."""
+    rng = np.random.default_rng(5)
+    shapes = [sqdem.Superquadric((1.5e-3, 1e-3, 0.7e-3), (6.0, 3.0)), sqdem.Superquadric((1e-3,) * 3, (2.0, 2.0))]
+    x, kinds = [], []
+    while len(x) < 40:
+        p, k = rng.uniform(-6e-3, 6e-3, 3), int(rng.integers(2))
+        if all(np.linalg.norm(p - y) > shapes[k].bounding_radius + shapes[kk].bounding_radius for y, kk in
+               zip(x, kinds, strict=True)):  # fmt: skip
+            x.append(p)
+            kinds.append(k)
+    x, kinds = np.array(x), np.array(kinds)
+    q = random_quaternions(len(x), rng)
+    packing = _packing(x, shapes, kinds, q)
+    region = Sphere((0.5e-3, 0, 0), 5e-3)
+    m = solid_fraction(packing, region, samples=20000)
+    points = region.sample(rng, 400_000)
+    hit = np.zeros(len(points), dtype=bool)
+    for i in range(len(x)):
+        body = (points - x[i]) @ rotation_matrix(q[i])
+        hit |= shapes[kinds[i]].inside_outside(body) < 1.0
+    brute = hit.mean()
+    brute_error = math.sqrt(brute * (1 - brute) / len(points))
+    assert 0.05 < brute < 0.5
+    assert abs(m.value - brute) < 4 * math.hypot(m.error, brute_error)
+
+
+def _lattice_sim(positions, box, radius=1e-3):
+    sim = sqdem.Simulation(box=box, periodic=(True, True, True), dt=1e-6, gravity=(0, 0, 0))
+    sim.add_particles(sqdem.Superquadric.sphere(radius), sqdem.Material(2500.0, 1e7, 0.3, 0.5, 0.0), positions)
+    sim.run(0)
+    return sim
+
+
+def test_lattice_coordination_fabric_and_the_virial_stress_of_a_compressed_lattice():
+    """Periodic simple cubic (spacing d = 1.998 mm, r = 1 mm) and FCC lattices of spheres,
+    compressed so neighbours touch: Z = 6 and 12, fabric I/3, no rattlers; the simple cubic
+    lattice's stress is F/d^2 on the diagonal with F Hertz's 4/3 E* sqrt(R*) delta^(3/2)
+    (R* = r/2, E* = E / (2 (1 - nu^2))), within 1e-9, and 0 off it."""
+    r, d, n = 1e-3, 1.998e-3, 4
+    sim = _lattice_sim(_grid(n, d) + 0.5 * d, ((0, 0, 0), (n * d,) * 3))
+    packing = Packing.of(sim)
+    c = coordination(packing)
+    assert (c["z"], c["rattlers"], c["contacts"]) == (6.0, 0, 3 * n**3)
+    np.testing.assert_allclose(fabric(packing), np.eye(3) / 3, atol=1e-12)
+    e_star = 1e7 / (2 * (1 - 0.3**2))
+    force = 4.0 / 3.0 * e_star * math.sqrt(r / 2) * (2 * r - d) ** 1.5
+    np.testing.assert_allclose(stress(packing), np.eye(3) * force / d**2, rtol=1e-9, atol=1e-9 * force / d**2)
+    a = 2 * math.sqrt(2) * r * 0.999
+    fcc = Packing.of(_lattice_sim(_fcc(3, a) + 0.25 * a, ((0, 0, 0), (3 * a,) * 3)))
+    assert coordination(fcc)["z"] == 12.0
+    np.testing.assert_allclose(fabric(fcc), np.eye(3) / 3, atol=1e-12)
+
+
+def test_rattlers_are_removed_repeatedly():
+    """A chain hanging off a simple cubic lattice (a sphere touching the lattice, a second
+    touching only the first): both are rattlers (fewer than 4 contacts), Z = 6 without
+    them; counted in, Z = 2 (3 * 64 + 2) / 66."""
+    r, d, n = 1e-3, 1.998e-3, 4
+    box = ((0, 0, 0), (n * d, n * d, n * d + 10e-3))
+    sim = sqdem.Simulation(box=box, periodic=(True, True, False), dt=1e-6, gravity=(0, 0, 0))
+    mat = sqdem.Material(2500.0, 1e7, 0.3, 0.5, 0.0)
+    top = (n - 0.5) * d
+    sim.add_particles(sqdem.Superquadric.sphere(r), mat, np.vstack([_grid(n, d) + 0.5 * d,
+                      [[0.5 * d, 0.5 * d, top + d], [0.5 * d, 0.5 * d, top + 2 * d]]]))  # fmt: skip
+    sim.run(0)
+    packing = Packing.of(sim)
+    lattice_contacts = 3 * n**3 - n**2  # (z is not periodic: the top layer has no neighbour above)
+    assert coordination(packing, rattlers=True)["contacts"] == lattice_contacts + 2
+    free = coordination(packing)
+    assert free["rattlers"] == 2 and free["contacts"] == lattice_contacts
+
+
+def test_orientational_order_of_aligned_and_random_particles():
+    """S2 = 1 and P4 = 1 for particles all turned alike (any common rotation, director and
+    cubatic axis found); for 2000 uniformly random ones S2 < 4 / sqrt(N) and P4 < 0.1."""
+    rng = np.random.default_rng(3)
+    cube = sqdem.Superquadric((1e-3, 1e-3, 1.5e-3), (8.0, 8.0))
+    common = random_quaternions(1, rng)[0]
+    aligned = _packing(rng.uniform(-0.5, 0.5, (300, 3)), [cube], orientations=np.tile(common, (300, 1)))
+    s2, director = nematic_order(aligned)
+    axis = rotation_matrix(common)[:, 2]
+    assert s2 == pytest.approx(1.0, abs=1e-12) and abs(abs(director @ axis) - 1.0) < 1e-12
+    p4, n = cubatic_order(aligned)
+    assert p4 == pytest.approx(1.0, abs=1e-8)
+    assert np.max(np.abs(rotation_matrix(common).T @ n)) == pytest.approx(1.0, abs=1e-6)
+    random = _packing(rng.uniform(-0.5, 0.5, (2000, 3)), [cube], orientations=random_quaternions(2000, rng))
+    s2_random, _ = nematic_order(random)
+    assert 0.0 < s2_random < 4.0 / math.sqrt(2000)
+    assert cubatic_order(random)[0] < 0.1
