@@ -19,6 +19,11 @@ in serial runs only) or ``Packing.of("RUN_DIR" or a checkpoint file)``.
 * :func:`stress`: the stress tensor of the box from the contact virial and the kinetic
   part, positive in compression.
 * :func:`nematic_order`: S2 and its director for a body axis; :func:`cubatic_order`: P4.
+* profiles: :func:`solid_fraction_profile` (slabs along an axis), :func:`radial_profile`
+  (annuli of a cylinder), :func:`velocity_profile` (mean velocity and granular temperature
+  per slab); :func:`bed_height` (from the solid volume and the bulk solid fraction);
+  :func:`mass_flow` through a plane between two packings.
+* :func:`summary`: what ``sqdem analyze`` writes.
 """
 
 from __future__ import annotations
@@ -33,14 +38,18 @@ from .insert.regions import Region
 from .rotation import rotation_matrix
 from .shape import Superquadric
 
-__all__ = ["Packing", "Measurement", "solid_fraction", "coordination", "fabric", "force_distribution", "stress",
-           "nematic_order", "cubatic_order"]  # fmt: skip
+__all__ = ["Packing", "Measurement", "solid_fraction", "solid_fraction_profile", "radial_profile",
+           "velocity_profile", "bed_height", "mass_flow", "coordination", "fabric", "force_distribution", "stress",
+           "nematic_order", "cubatic_order", "summary"]  # fmt: skip
 
 #: default number of uniform points drawn in each particle the region's boundary cuts
 SAMPLES_PER_CUT_PARTICLE = 4096
 #: rattlers: particles with fewer contacts than this (d + 1 in 3-D: the fewest that can hold
-#: a frictionless particle in place against any load), removed repeatedly
+#: a frictionless particle in place against any load; O'Hern et al. 2003), removed repeatedly
 RATTLER_CONTACTS = 4
+#: the same for frictional particles, which two contacts can hold (the criterion of
+#: frictional packing studies, e.g. Silbert 2010)
+FRICTIONAL_RATTLER_CONTACTS = 2
 
 
 @dataclass(frozen=True)
@@ -56,7 +65,8 @@ class Packing:
     """Particles (rows ordered by id): ``ids``, ``positions`` (m), ``orientations`` (unit
     quaternions w, x, y, z), ``kinds`` (index into ``shapes``), ``masses`` (kg),
     ``velocities`` (m/s); the box ``lo``, ``hi`` (m) and ``periodic``; ``contacts`` (the
-    simulation's contact dict, or None)."""
+    simulation's contact dict, or None), ``wall_contact_ids`` (each wall contact's particle
+    id, or None)."""
 
     ids: np.ndarray
     positions: np.ndarray
@@ -69,6 +79,7 @@ class Packing:
     masses: np.ndarray | None = None
     velocities: np.ndarray | None = None
     contacts: dict | None = None
+    wall_contact_ids: np.ndarray | None = None  # the particle id of each wall contact
 
     @classmethod
     def of(cls, source) -> Packing:
@@ -78,7 +89,7 @@ class Packing:
             from .io.checkpoint import load_simulation
 
             source = load_simulation(source)
-            source.run(0)  # (this step's contacts)
+            source.refresh_contacts()  # (a checkpoint does not hold the contact table)
         sim = source
         rows = sim._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("kinds", "type"),
                                ("masses", "mass"), ("velocities", "v"))  # fmt: skip
@@ -86,10 +97,11 @@ class Packing:
         order = np.argsort(rows["ids"], kind="stable")
         rows = {k: v[order] for k, v in rows.items()}
         contacts = None if sim.comm.parallel else sim.contacts
+        walls = None if sim.comm.parallel else np.asarray(sim.wall_contacts["ids"], dtype=np.int64)
         dom = sim.domain
         return cls(rows["ids"], rows["positions"], rows["orientations"], rows["kinds"].astype(np.int64),
                    list(sim.shapes), dom.lo.copy(), dom.hi.copy(), np.asarray(dom.periodic, dtype=bool),
-                   rows["masses"], rows["velocities"], contacts)  # fmt: skip
+                   rows["masses"], rows["velocities"], contacts, walls)  # fmt: skip
 
     @property
     def volumes(self) -> np.ndarray:
@@ -148,13 +160,13 @@ def solid_fraction(packing: Packing, region: Region, samples: int = SAMPLES_PER_
     return Measurement(total / region.volume, math.sqrt(variance) / region.volume)
 
 
-def _rattler_free(n: int, i: np.ndarray, j: np.ndarray, min_contacts: int) -> np.ndarray:
+def _rattler_free(n: int, i: np.ndarray, j: np.ndarray, min_contacts: int, walls: np.ndarray) -> np.ndarray:
     """Which of n particles remain when those with fewer than min_contacts contacts (among
-    the remaining) are removed repeatedly."""
+    the remaining, and with walls: ``walls`` per particle) are removed repeatedly."""
     keep = np.ones(n, dtype=bool)
     while True:
         live = keep[i] & keep[j]
-        count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
+        count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n) + walls
         drop = keep & (count < min_contacts)
         if not drop.any():
             return keep
@@ -171,17 +183,23 @@ def _contact_pairs(packing: Packing) -> tuple[np.ndarray, np.ndarray]:
 
 def coordination(packing: Packing, rattlers: bool = False, min_contacts: int = RATTLER_CONTACTS) -> dict:
     """Particle-particle contacts: {"z": mean contact number 2 C / N, "particles": N,
-    "contacts": C, "rattlers": particles removed, "histogram": counts of particles with
-    0, 1, 2, ... contacts}; with ``rattlers`` False (the default) the rattlers are removed
-    first (particles with fewer than ``min_contacts`` contacts, repeatedly)."""
+    "contacts": C, "wall_contacts": those of the N with walls, "rattlers": particles
+    removed, "histogram": counts of particles with 0, 1, 2, ... particle contacts}; with
+    ``rattlers`` False (the default) the rattlers are removed first (particles with fewer
+    than ``min_contacts`` contacts, walls' included, repeatedly)."""
     i, j = _contact_pairs(packing)
     n = len(packing.ids)
-    keep = np.ones(n, dtype=bool) if rattlers else _rattler_free(n, i, j, min_contacts)
+    walls = np.zeros(n, dtype=np.int64)
+    if packing.wall_contact_ids is not None and len(packing.wall_contact_ids):
+        row = {int(v): k for k, v in enumerate(packing.ids)}
+        walls = np.bincount([row[int(v)] for v in packing.wall_contact_ids], minlength=n)
+    keep = np.ones(n, dtype=bool) if rattlers else _rattler_free(n, i, j, min_contacts, walls)
     live = keep[i] & keep[j]
     count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
     m = int(keep.sum())
     return {"z": 2.0 * int(live.sum()) / m if m else 0.0, "particles": m, "contacts": int(live.sum()),
-            "rattlers": n - m, "histogram": np.bincount(count[keep], minlength=1)}  # fmt: skip
+            "wall_contacts": int(walls[keep].sum()), "rattlers": n - m,
+            "histogram": np.bincount(count[keep], minlength=1)}  # fmt: skip
 
 
 def fabric(packing: Packing) -> np.ndarray:
@@ -257,3 +275,150 @@ def cubatic_order(packing: Packing, seed: int = 0) -> tuple[float, np.ndarray]:
     result = minimize(lambda n: -p4(n), best, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12})
     n = result.x / np.linalg.norm(result.x)
     return p4(n), n
+
+
+Profile = tuple[np.ndarray, np.ndarray, np.ndarray]  # (bin centres (m), values, standard errors)
+
+
+def solid_fraction_profile(packing: Packing, axis: int, edges, box: Region | None = None,
+                           samples: int = SAMPLES_PER_CUT_PARTICLE) -> Profile:  # fmt: skip
+    """The solid fraction of slabs along ``axis`` (0, 1, 2) between ``edges`` (m), each the
+    slab of ``box`` (a Box; default the simulation box) there: (centres, values, errors)."""
+    from .insert.regions import Box
+
+    edges = np.asarray(edges, dtype=float)
+    lo, hi = (box.lo, box.hi) if box is not None else (packing.lo, packing.hi)
+    values, errors = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        slab_lo, slab_hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+        slab_lo[axis], slab_hi[axis] = a, b
+        m = solid_fraction(packing, Box(slab_lo, slab_hi), samples)
+        values.append(m.value)
+        errors.append(m.error)
+    return 0.5 * (edges[1:] + edges[:-1]), np.array(values), np.array(errors)
+
+
+def radial_profile(packing: Packing, center, axis, length: float, edges,
+                   samples: int = SAMPLES_PER_CUT_PARTICLE) -> Profile:  # fmt: skip
+    """The solid fraction of annuli of a cylinder (``center``, ``axis``, ``length``) between
+    radii ``edges`` (m, increasing, the first >= 0): each the difference of the cylinders'
+    solid volumes (centres, values, errors; the errors of the two added in quadrature)."""
+    from .insert.regions import Cylinder
+
+    edges = np.asarray(edges, dtype=float)
+    solid, error = [], []
+    for r in edges:
+        if r <= 0.0:
+            solid.append(0.0)
+            error.append(0.0)
+            continue
+        cylinder = Cylinder(center, axis, r, length)
+        m = solid_fraction(packing, cylinder, samples)
+        solid.append(m.value * cylinder.volume)
+        error.append(m.error * cylinder.volume)
+    ring = math.pi * (edges[1:] ** 2 - edges[:-1] ** 2) * length
+    values = np.diff(solid) / ring
+    errors = np.hypot(error[1:], error[:-1]) / ring
+    return 0.5 * (edges[1:] + edges[:-1]), values, errors
+
+
+def velocity_profile(packing: Packing, axis: int, edges) -> dict[str, np.ndarray]:
+    """Per slab along ``axis`` between ``edges`` (m), of the particles whose centre is in
+    it: "centres", "count", the mass-weighted mean "velocity" (m/s, (n, 3)) and the
+    granular "temperature" <|v - v_mean|^2> / 3 (m^2/s^2, mass-weighted); NaN where empty."""
+    if packing.velocities is None or packing.masses is None:
+        raise ValueError("this packing has no velocities")
+    edges = np.asarray(edges, dtype=float)
+    slab = np.digitize(packing.positions[:, axis], edges) - 1
+    n = len(edges) - 1
+    count = np.zeros(n, dtype=np.int64)
+    mean = np.full((n, 3), np.nan)
+    temperature = np.full(n, np.nan)
+    for k in range(n):
+        rows = slab == k
+        count[k] = int(rows.sum())
+        if count[k]:
+            m, v = packing.masses[rows], packing.velocities[rows]
+            mean[k] = np.average(v, axis=0, weights=m)
+            temperature[k] = float(np.average(np.sum((v - mean[k]) ** 2, axis=1), weights=m)) / 3.0
+    return {"centres": 0.5 * (edges[1:] + edges[:-1]), "count": count, "velocity": mean, "temperature": temperature}
+
+
+def bed_height(packing: Packing, axis: int = 2, samples: int = 1024) -> Measurement:
+    """The height (m, from the box's lower face along ``axis``) of a bed that spans the box
+    across: its solid volume over (the box's cross-section times its bulk solid fraction),
+    the bulk measured in the slab between the 25th and 75th percentiles of the centres'
+    heights. Exact for a lattice bed whose bulk slab is whole layers; the error is the bulk
+    fraction's."""
+    from .insert.regions import Box
+
+    heights = packing.positions[:, axis]
+    z25, z75 = np.percentile(heights, [25.0, 75.0])
+    if not z75 > z25:
+        raise ValueError("the bed is one layer thick: its bulk solid fraction is not defined")
+    lo, hi = packing.lo.copy(), packing.hi.copy()
+    lo[axis], hi[axis] = z25, z75
+    bulk = solid_fraction(packing, Box(lo, hi), samples)
+    area = float(np.prod(np.delete(packing.hi - packing.lo, axis)))
+    height = float(packing.volumes.sum()) / (area * bulk.value)
+    return Measurement(height, height * bulk.error / bulk.value)
+
+
+def mass_flow(before: Packing, after: Packing, point, normal) -> float:
+    """The mass (kg) that crossed the plane through ``point`` with unit ``normal`` towards
+    its negative side between two packings of the same run (by particle id, centres): mass
+    whose centre went from the positive to the negative side, less the reverse; particles
+    gone from ``after`` (left the box) count as crossed if they were on the positive side.
+    Divide by the time between the two for the rate."""
+    if before.masses is None:
+        raise ValueError("the packing has no masses")
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    side_before = (before.positions - np.asarray(point, dtype=float)) @ n
+    where = {int(v): k for k, v in enumerate(after.ids)}
+    total = 0.0
+    for k, pid in enumerate(before.ids.tolist()):
+        j = where.get(pid)
+        above_after = j is not None and (after.positions[j] - np.asarray(point, dtype=float)) @ n >= 0.0
+        if side_before[k] >= 0.0 and not above_after:
+            total += float(before.masses[k])
+        elif side_before[k] < 0.0 and above_after:
+            total -= float(before.masses[k])
+    return total
+
+
+def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) -> dict:
+    """What ``sqdem analyze`` reports of a packing (JSON-compatible): the particles, the
+    solid fraction of the box (the volume fraction of all particles), the bed height and a
+    solid fraction profile along gravity (or z), the coordination number with and without
+    rattlers and the fabric tensor (serial runs), the nematic order of each body axis and
+    the cubatic order."""
+    g = np.asarray(gravity, dtype=float)
+    axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
+    out: dict = {"particles": int(len(packing.ids)),
+                 "box_solid_fraction": float(packing.volumes.sum() / np.prod(packing.hi - packing.lo))}  # fmt: skip
+    if not len(packing.ids):
+        return out
+    edges = np.linspace(packing.lo[axis], packing.hi[axis], 41)
+    centres, values, errors = solid_fraction_profile(packing, axis, edges, samples=samples)
+    out["profile_axis"] = "xyz"[axis]
+    out["profile"] = {"centre_m": centres.tolist(), "solid_fraction": values.tolist(), "error": errors.tolist()}
+    if len(packing.ids) >= 8:
+        try:
+            height = bed_height(packing, axis, samples)
+            out["bed_height_m"], out["bed_height_error_m"] = height.value, height.error
+        except ValueError:  # (one layer)
+            pass
+    if packing.contacts is not None:
+        with_r, without = coordination(packing, rattlers=True), coordination(packing)
+        frictional = coordination(packing, min_contacts=FRICTIONAL_RATTLER_CONTACTS)
+        out["coordination"] = {"z_all": with_r["z"], "contacts": with_r["contacts"],
+                               "wall_contacts": with_r["wall_contacts"],
+                               "z_without_rattlers": without["z"], "rattlers": without["rattlers"],
+                               "z_without_frictional_rattlers": frictional["z"],
+                               "frictional_rattlers": frictional["rattlers"]}  # fmt: skip
+        if with_r["contacts"]:
+            out["fabric"] = fabric(packing).tolist()
+    out["nematic_order"] = {"xyz"[k]: nematic_order(packing, k)[0] for k in range(3)}
+    out["cubatic_order"] = cubatic_order(packing)[0]
+    return out

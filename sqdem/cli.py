@@ -102,6 +102,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_convert.add_argument("--var", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
                            help="an index variable, as LIGGGHTS' -var (repeatable)")  # fmt: skip
 
+    p_analyze = sub.add_parser("analyze", help="measure a run's packing: solid fraction profile, bed height, "
+                               "coordination, order (docs/analysis.md)")  # fmt: skip
+    p_analyze.add_argument("dir", help="output folder of `sqdem run`")
+    p_analyze.add_argument("--step", type=int, help="the checkpoint's step (default: the latest)")
+    p_analyze.add_argument("--what", nargs="+", default=None, metavar="GROUP",
+                           help="profile, coordination, order (default: all)")  # fmt: skip
+
     p_render = sub.add_parser("render", help="render a frame of an output folder to PNG (offscreen)")
     p_render.add_argument("dir", help="output folder of `sqdem run`")
     p_render.add_argument("--step", type=int, help="step of the frame (default: the latest)")
@@ -173,6 +180,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return main_bench(args)
         elif args.command == "convert":
             return _convert(args)
+        elif args.command == "analyze":
+            from .io.analyze import WHAT, analyze
+
+            print(analyze(args.dir, args.step, tuple(args.what or WHAT)))
         elif args.command == "render":
             from .io.render import render_frame
 

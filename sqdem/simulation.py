@@ -615,6 +615,13 @@ class Simulation:
             if self.step % health.HEALTH_EVERY == 0:
                 self.check_health()
 
+    def refresh_contacts(self) -> None:
+        """Work this step's contacts out again (``contacts``, ``wall_contacts``, the forces),
+        springs not advanced: a simulation read from a checkpoint has its particles' forces
+        but not its contact table. For measuring (sqdem.analysis); a run goes on as well."""
+        self._forces_current = False
+        self.run(0)
+
     # -- health --------------------------------------------------------------------------------
     def check_health(self) -> None:
         """Run the health checks now (sqdem.health; the step loop does every HEALTH_EVERY

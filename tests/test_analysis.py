@@ -154,3 +154,86 @@ def test_orientational_order_of_aligned_and_random_particles():
     s2_random, _ = nematic_order(random)
     assert 0.0 < s2_random < 4.0 / math.sqrt(2000)
     assert cubatic_order(random)[0] < 0.1
+
+
+def test_profiles_bed_height_velocities_and_mass_flow():
+    """A simple cubic bed of 6 layers of spheres (d = 2.1 mm) in a 10-layer box: the solid
+    fraction of slabs of whole layers is V/d^3 in the bed and 0 above, the bed height 6 d
+    (1%); a sphere on a cylinder's axis gives annuli holding the volume of the sphere's
+    shells cut by coaxial cylinders, V(rho) = V - 4/3 pi (R^2 - rho^2)^(3/2); velocities of
+    two slabs give their means and granular temperatures; mass crossing a plane is counted
+    both ways and for a particle that left."""
+    from sqdem.analysis import bed_height, mass_flow, radial_profile, solid_fraction_profile, velocity_profile
+
+    r, d, n = 1e-3, 2.1e-3, 5
+    ball = sqdem.Superquadric.sphere(r)
+    k = np.arange(n) * d
+    x = np.stack(np.meshgrid(k, k, np.arange(6) * d, indexing="ij"), axis=-1).reshape(-1, 3) + 0.5 * d
+    packing = _packing(x, [ball], lo=(0, 0, 0), hi=(n * d, n * d, 10 * d), periodic=(1, 1, 0))
+    centres, values, errors = solid_fraction_profile(packing, 2, np.arange(11) * d)
+    exact = ball.volume / d**3
+    assert np.all(np.abs(values[:6] - exact) < 4 * errors[:6] + 1e-12) and np.all(values[6:] == 0.0)
+    assert bed_height(packing).value == pytest.approx(6 * d, rel=0.01)
+    one = _packing([[0, 0, 0]], [sqdem.Superquadric.sphere(2e-3)])
+    edges = np.array([0.0, 0.5e-3, 1e-3, 1.5e-3, 2e-3, 3e-3])
+    _, values, errors = radial_profile(one, (0, 0, 0), (0, 0, 1), 6e-3, edges, samples=40000)
+    big = sqdem.Superquadric.sphere(2e-3).volume
+    held = big - 4.0 / 3.0 * np.pi * np.clip(4e-6 - edges**2, 0, None) ** 1.5
+    ring = np.pi * np.diff(edges**2) * 6e-3
+    assert np.all(np.abs(values * ring - np.diff(held)) < 4 * errors * ring + 1e-15)
+    moving = _packing([[0, 0, 0.1], [0, 0, 0.2], [0, 0, 0.7]], [ball])
+    moving.masses = np.array([1.0, 3.0, 2.0])
+    moving.velocities = np.array([[1.0, 0, 0], [3.0, 0, 0], [0, 0, -1.0]])
+    prof = velocity_profile(moving, 2, [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(prof["velocity"][0], [2.5, 0, 0])
+    assert prof["temperature"][0] == pytest.approx((1 * 1.5**2 + 3 * 0.5**2) / 4 / 3)
+    assert prof["temperature"][1] == 0.0 and prof["count"].tolist() == [2, 1]
+    later = _packing([[0, 0, -0.1], [0, 0, 0.2]], [ball])
+    later.ids = np.array([0, 2])  # (particle 1 left the box; 2 went down through z = 0.5 ... and 0 crossed z = 0)
+    later.positions = np.array([[0, 0, -0.1], [0, 0, 0.3]])
+    assert mass_flow(moving, later, (0, 0, 0.0), (0, 0, 1)) == pytest.approx(1.0 + 3.0)
+    assert mass_flow(moving, later, (0, 0, 0.5), (0, 0, 1)) == pytest.approx(2.0)
+
+
+def test_sqdem_analyze_writes_json_csv_and_a_plot(tmp_path, capsys):
+    """`sqdem analyze RUN_DIR` on a small run (27 spheres settling on a floor): step_N.json with the
+    summary (particles, profile, bed height, coordination, order), the profile CSV and PNG;
+    --step of a missing checkpoint is a one-line error, status 2."""
+    import json
+
+    from sqdem.cli import main
+
+    case = tmp_path / "bed.toml"
+    rows = "\n".join(f"[[particles]]\ntemplate = \"ball\"\nposition = [{x:.6g}, {y:.6g}, {z:.6g}]\n"
+                     for x, y, z in _grid(3, 2.05e-3) + [1.05e-3, 1.05e-3, 1.1e-3])  # fmt: skip
+    case.write_text(f"""[simulation]
+dt = 1e-5
+steps = 2000
+[domain]
+box = [[0, 0, 0], [6.15e-3, 6.15e-3, 0.02]]
+periodic = [true, true, false]
+[materials.glass]
+density = 2500.0
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[templates.ball]
+semi_axes = [1e-3, 1e-3, 1e-3]
+material = "glass"
+[[walls]]
+point = [0, 0, 0]
+normal = [0, 0, 1]
+material = "glass"
+{rows}""")
+    out = tmp_path / "run"
+    assert main(["run", str(case), "--out", str(out), "--quiet"]) == 0
+    assert main(["analyze", str(out)]) == 0
+    result = json.loads((out / "analysis" / "step_2000.json").read_text())
+    assert result["particles"] == 27 and result["step"] == 2000
+    assert result["bed_height_m"] == pytest.approx(3 * 2e-3, rel=0.02)  # (three layers of touching 2 mm balls)
+    assert result["coordination"]["contacts"] > 0 and "cubatic_order" in result
+    for name in ("profile_step_2000.csv", "profile_step_2000.png"):
+        assert (out / "analysis" / name).exists()
+    assert main(["analyze", str(out), "--step", "7"]) == 2
+    assert "--step = 7: no checkpoint of that step" in capsys.readouterr().err

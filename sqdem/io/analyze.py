@@ -1,0 +1,85 @@
+"""``sqdem analyze RUN_DIR``: sqdem.analysis.summary of a run's checkpoint, written next to
+the run (docs/analysis.md): ``RUN_DIR/analysis/step_N.json``, ``profile_step_N.csv`` (the
+solid fraction along gravity) and, with matplotlib, ``profile_step_N.png``. The checkpoint
+is the latest, or the one of ``step``."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis import Packing, summary
+from . import checkpoint
+from .atomic import atomic_file
+
+#: the measurements ``--what`` may name (summary's keys, grouped)
+WHAT = ("profile", "coordination", "order")
+
+
+def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str, ...] = WHAT) -> Path:
+    """Write the summary of ``run_dir``'s checkpoint at ``step`` (default: the latest);
+    returns the JSON file's path. ``what``: the groups to keep (WHAT)."""
+    run_dir = Path(run_dir)
+    unknown = [w for w in what if w not in WHAT]
+    if unknown:
+        raise ValueError(f"--what {unknown[0]!r} is not one of {', '.join(WHAT)}")
+    folder = run_dir / "checkpoints"
+    if step is None:
+        path = checkpoint.latest_readable_checkpoint(folder)
+        if path is None:
+            raise ValueError(f"{run_dir}: no readable checkpoint in {folder}")
+    else:
+        path = checkpoint.checkpoint_path(folder, step)
+        if not path.exists():
+            kept = sorted(int(p.stem.split("_")[-1]) for p in folder.glob("checkpoint_*.npz")
+                          if checkpoint.is_main_file(p))  # fmt: skip
+            raise ValueError(f"--step = {step}: no checkpoint of that step in {folder} (kept: "
+                             f"{', '.join(map(str, kept))})")  # fmt: skip
+    sim = checkpoint.load_simulation(path)
+    sim.refresh_contacts()  # (a checkpoint does not hold the contact table)
+    result = summary(Packing.of(sim), gravity=sim.gravity)
+    result["step"], result["time_s"], result["checkpoint"] = sim.step, sim.time, path.name
+    keep = {"profile": ("profile_axis", "profile", "bed_height_m", "bed_height_error_m"),
+            "coordination": ("coordination", "fabric"), "order": ("nematic_order", "cubatic_order")}  # fmt: skip
+    for group, keys in keep.items():
+        if group not in what:
+            for key in keys:
+                result.pop(key, None)
+    out = run_dir / "analysis"
+    out.mkdir(exist_ok=True)
+    target = out / f"step_{sim.step}.json"
+    with atomic_file(target, "w") as fh:
+        json.dump(result, fh, indent=1)
+    if "profile" in result:
+        rows = np.column_stack([result["profile"]["centre_m"], result["profile"]["solid_fraction"],
+                                result["profile"]["error"]])  # fmt: skip
+        with atomic_file(out / f"profile_step_{sim.step}.csv", "w") as fh:
+            fh.write(f"{result['profile_axis']}_m,solid_fraction,error\n")
+            fh.write("".join(f"{a:.8g},{b:.8g},{c:.3g}\n" for a, b, c in rows))
+        _plot(out / f"profile_step_{sim.step}.png", rows, result)
+    return target
+
+
+def _plot(path: Path, rows: np.ndarray, result: dict) -> None:
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:  # (the plot needs the viz extra; the JSON and CSV do not)
+        return
+    fig = Figure(figsize=(4.0, 4.5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.errorbar(rows[:, 1], rows[:, 0], xerr=rows[:, 2], fmt="-", lw=1)
+    if "bed_height_m" in result:
+        ax.axhline(result["bed_height_m"], color="0.5", ls=":", lw=1, label="bed height")
+    ax.set_xlabel("solid fraction")
+    ax.set_ylabel(f"{result['profile_axis']} (m)")
+    ax.set_title(f"step {result['step']}")
+    if "bed_height_m" in result:
+        ax.legend()
+    fig.tight_layout()
+    with atomic_file(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=110)
