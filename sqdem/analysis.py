@@ -4,7 +4,7 @@
 Every function takes a :class:`Packing`: the particles' positions, orientations and
 shapes, the box, and (when it came from a simulation) that step's contacts. Build one
 with ``Packing.of(sim)`` (collective under MPI: every rank gets all particles; contacts
-in serial runs only) or ``Packing.of("RUN_DIR" or a checkpoint file)``.
+in serial runs only), or of a run's checkpoint with ``sqdem.io.analyze.load_packing(path)``.
 
 * :func:`solid_fraction`: the solid fraction of a region (sqdem.insert Box, Cylinder,
   Sphere). Particles wholly inside count their exact volume, particles wholly outside
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -82,15 +81,8 @@ class Packing:
     wall_contact_ids: np.ndarray | None = None  # the particle id of each wall contact
 
     @classmethod
-    def of(cls, source) -> Packing:
-        """The packing of a Simulation, a checkpoint file or a run's output folder (its
-        latest checkpoint)."""
-        if isinstance(source, str | Path):
-            from .io.checkpoint import load_simulation
-
-            source = load_simulation(source)
-            source.refresh_contacts()  # (a checkpoint does not hold the contact table)
-        sim = source
+    def of(cls, sim) -> Packing:
+        """The packing of a Simulation now (a checkpoint's: sqdem.io.analyze.load_packing)."""
         rows = sim._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("kinds", "type"),
                                ("masses", "mass"), ("velocities", "v"))  # fmt: skip
         rows = sim.comm.gather_by_id(rows)

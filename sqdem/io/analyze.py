@@ -19,6 +19,14 @@ from .atomic import atomic_file
 WHAT = ("profile", "coordination", "order")
 
 
+def load_packing(path: str | os.PathLike) -> Packing:
+    """The packing of a checkpoint file, or of a run folder's latest checkpoint, with its
+    contacts worked out again (a checkpoint does not hold the contact table)."""
+    sim = checkpoint.load_simulation(path)
+    sim.refresh_contacts()
+    return Packing.of(sim)
+
+
 def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str, ...] = WHAT) -> Path:
     """Write the summary of ``run_dir``'s checkpoint at ``step`` (default: the latest);
     returns the JSON file's path. ``what``: the groups to keep (WHAT)."""
