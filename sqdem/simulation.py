@@ -615,6 +615,34 @@ class Simulation:
             if self.step % health.HEALTH_EVERY == 0:
                 self.check_health()
 
+    def scale_particles(self, factor: float, hold_mass: bool = False) -> None:
+        """Scale every particle's semi-axes by ``factor`` (> 0) about its centre: particle
+        growth (sqdem.prepare). Bounding and volume-equivalent radii follow; masses go as
+        factor^3 and inertias as factor^5, or with ``hold_mass`` masses stay and inertias go
+        as factor^2. Velocities and angular velocities are kept (the angular momenta are
+        scaled with the inertias). The kinds' shapes are scaled alike, the pair list is
+        rebuilt before the next step and the energy check starts afresh (growth feeds the
+        contacts' energy). Collective under MPI (the same factor everywhere)."""
+        f = float(factor)
+        if not (math.isfinite(f) and f > 0.0):
+            raise ValueError(f"factor = {factor!r} is out of range: it must be finite and > 0")
+        s = self.store
+        s.clear_ghosts()
+        s.array("semi_axes")[:] *= f
+        s.array("bounding_radius")[:] *= f
+        inertia_power = 2 if hold_mass else 5
+        if hold_mass:
+            s.array("density")[:] /= f**3
+        else:
+            s.array("mass")[:] *= f**3
+        s.array("inertia")[:] *= f**inertia_power
+        s.array("angmom")[:] *= f**inertia_power
+        self.shapes = [Superquadric(tuple(f * a for a in sh.semi_axes), sh.blockiness) for sh in self.shapes]
+        self._smallest = (-1, math.inf)
+        self._energy_reference = None
+        self._ready = False
+        self._forces_current = False
+
     def refresh_contacts(self) -> None:
         """Work this step's contacts out again (``contacts``, ``wall_contacts``, the forces),
         springs not advanced: a simulation read from a checkpoint has its particles' forces

@@ -1,0 +1,209 @@
+"""Preparation protocols: packings grown to a solid fraction or to jamming (docs/analysis.md).
+
+``grow(sim, ...)`` scales every particle up (Simulation.scale_particles) by a constant
+relative rate while the simulation runs, in increments every ``every`` steps. It stops at
+a target solid fraction of the box, or when the packing is jammed by a
+:class:`JammingRule`, or after ``max_steps``. Between increments the dynamics relaxes the
+overlaps the growth made. Use a periodic box; the solid fraction is the particles' volume
+over the box's.
+
+Jammed (O'Hern et al., Phys. Rev. E 68, 011306, 2003: the onset of a finite pressure in a
+packing at rest). Once an increment leaves a pressure above the rule's, the growth pauses
+and the packing relaxes at constant size: it is jammed when the pressure stays while the
+motion dies out; if the pressure falls below a tenth of the rule's first, the growth
+resumes. The rule:
+- the reduced pressure p / E* exceeds ``pressure``, with p the trace of the contact
+  virial over 3 V and E* the particles' effective modulus (Hertz: the typical overlap over
+  the size goes as (p / E*)^(2/3));
+- and the kinetic energy per particle is below ``kinetic`` times p times the mean particle
+  volume (the packing is nearly at rest under that pressure).
+
+A faster growth overshoots φ_J by roughly the overlap it makes in one relaxation time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .analysis import Packing, stress
+from .materials import effective_modulus
+
+__all__ = ["JammingRule", "grow", "relax", "jamming_point"]
+
+#: relax: a packing is at rest when the mean net force on its particles is below this share of
+#: the mean contact force (force balance, the jamming literature's criterion)
+FORCE_BALANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class JammingRule:
+    """Jammed when the reduced pressure p / E* > ``pressure`` and the kinetic energy per
+    particle < ``kinetic`` x p x the mean particle volume (see the module docstring)."""
+
+    pressure: float = 1e-5
+    kinetic: float = 1e-3
+
+
+def _state(sim) -> dict:
+    """(solid fraction, reduced pressure, kinetic energy ratio) of the simulation now
+    (serial: the contacts are this process's)."""
+    packing = Packing.of(sim)
+    volumes = packing.volumes
+    box = float(np.prod(packing.hi - packing.lo))
+    p = float(np.trace(stress(packing))) / 3.0 if len(volumes) else 0.0
+    m = sim.materials[0]
+    e_star = effective_modulus(m.youngs_modulus, m.poisson_ratio, m.youngs_modulus, m.poisson_ratio)
+    kinetic = sum(sim.kinetic_energy()) / max(len(volumes), 1)
+    return {"solid_fraction": float(volumes.sum()) / box, "reduced_pressure": p / e_star,
+            "kinetic_ratio": kinetic / (p * float(volumes.mean())) if p > 0.0 else math.inf}  # fmt: skip
+
+
+def grow(sim, rate: float, every: int = 20, target_solid_fraction: float | None = None,
+         jammed: JammingRule | None = None, max_steps: int = 10_000_000, hold_mass: bool = False,
+         progress=None) -> dict:  # fmt: skip
+    """Grow the particles at the relative ``rate`` (1/s: d(ln size)/dt), scaling them every
+    ``every`` steps, until the solid fraction reaches ``target_solid_fraction``, or
+    ``jammed`` holds (checked every increment once the pressure is positive), or
+    ``max_steps`` steps. Returns the last state (solid_fraction, reduced_pressure,
+    kinetic_ratio), the steps run and why it stopped ("target", "jammed", "steps").
+    ``progress(state)`` is called after each increment. Serial runs (the pressure is from
+    this process's contacts)."""
+    rate, every = float(rate), int(every)
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise ValueError(f"rate = {rate!r} is out of range: it must be finite and > 0 (1/s)")
+    if every < 1:
+        raise ValueError(f"every = {every} is out of range: it must be >= 1 (steps)")
+    if target_solid_fraction is None and jammed is None:
+        raise ValueError("grow needs a target_solid_fraction or a jammed rule to stop at")
+    if sim.comm.parallel:
+        raise ValueError("grow runs serially (its pressure is the contact virial of one process)")
+    factor = math.exp(rate * every * sim.dt)
+    start = sim.step
+    sim.run(0)
+    state = _state(sim)
+    while sim.step - start < max_steps:
+        if target_solid_fraction is not None:
+            step_factor = min(factor, (target_solid_fraction / state["solid_fraction"]) ** (1.0 / 3.0))
+            if step_factor <= 1.0:
+                return state | {"steps": sim.step - start, "stopped": "target"}
+        else:
+            step_factor = factor
+        sim.scale_particles(step_factor, hold_mass=hold_mass)
+        sim.run(every)
+        state = _state(sim)
+        if progress is not None:
+            progress(state)
+        if jammed is None or state["reduced_pressure"] <= jammed.pressure:
+            continue
+        # a pressure: hold the size and let the packing relax; jammed if the pressure stays
+        # while the motion dies out, else (it was the growth's transient) grow on
+        while sim.step - start < max_steps and state["reduced_pressure"] > 0.1 * jammed.pressure:
+            if state["kinetic_ratio"] < jammed.kinetic:
+                return state | {"steps": sim.step - start, "stopped": "jammed"}
+            sim.run(every)
+            state = _state(sim)
+            if progress is not None:
+                progress(state)
+    return state | {"steps": sim.step - start, "stopped": "steps"}
+
+
+
+def _unbalance(sim) -> float:
+    """Mean |net force| over the particles with contacts / mean |contact force| (inf
+    without contacts)."""
+    c = sim.contacts
+    if not len(c["force"]):
+        return math.inf
+    rows = np.unique(np.concatenate([c["rows_i"], c["rows_j"]]))
+    rows = rows[rows < sim.store.n_local]
+    f = np.linalg.norm(sim.store.array("f")[rows], axis=1)
+    return float(f.mean() / np.abs(c["force"]).mean())
+
+
+def relax(sim, every: int = 20, keep: float = 0.8, balance: float = FORCE_BALANCE,
+          max_steps: int = 400_000) -> dict:  # fmt: skip
+    """Relax a packing at constant size by damped dynamics (every ``every`` steps the
+    velocities and angular momenta are scaled by ``keep``) until its forces balance (mean
+    net force below ``balance`` x the mean contact force: jammed) or it has no contacts
+    left (unjammed), or ``max_steps``. Returns the state with "steps" and "balanced"."""
+    s = sim.store
+    start = sim.step
+    while sim.step - start < max_steps:
+        sim.run(every)
+        for name in ("v", "angmom", "omega"):
+            s.array(name)[:] *= keep
+        unbalance = _unbalance(sim)
+        if unbalance < balance or not len(sim.contacts["force"]):
+            break
+    return _state(sim) | {"steps": sim.step - start, "balanced": bool(_unbalance(sim) < balance)}
+
+
+def _fit_jamming(states: list[tuple]) -> tuple[float, float]:
+    """(phi_J, its error) from the relaxed states (phi, p, ...): where the straight line
+    through (phi, p^(2/3)) of the three lowest pressures meets p = 0 (Hertz: exact near
+    phi_J); the error is how far the line through the two lowest puts it (the curvature
+    the fit leaves), NaN with fewer than three states."""
+
+    def intercept(rows) -> float:
+        phi, p = np.array([st[:2] for st in rows]).T
+        slope, cut = np.polyfit(phi, p ** (2.0 / 3.0), 1)
+        return float(-cut / slope)
+
+    lowest = sorted(states, key=lambda st: st[1])[:3]
+    phi_j = intercept(lowest)
+    return phi_j, abs(phi_j - intercept(lowest[:2])) if len(lowest) == 3 else math.nan
+
+
+def jamming_point(sim, rate: float = 20.0, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5, 2.6e-5), keep: float = 0.8,
+                  progress=None) -> dict:  # fmt: skip
+    """The jamming solid fraction of a packing, from above (Hertz contacts: the pressure
+    of a jammed packing goes as (phi - phi_J)^(3/2)). Grow it (at ``rate``, its velocities
+    damped by ``keep`` every increment) until, relaxed (:func:`relax`), its reduced pressure
+    exceeds ``pressures[0]``; then shrink it towards each lower pressure in turn (the
+    target solid fraction from the Hertz scaling through the states so far), relaxing each.
+    phi_J is where the straight line through (phi, p^(2/3)) of the three lowest pressures
+    meets p = 0, and the jammed contact number Z_c (rattlers excluded) the intercept of Z
+    against sqrt(phi - phi_J) (O'Hern et al. 2003). Returns {"solid_fraction" (phi_J),
+    "error" (its standard error from the fit), "coordination" (Z_c), "states" [(phi,
+    reduced pressure, Z)], "steps"}; the simulation ends at the lowest pressure's state.
+    Serial runs."""
+    if sim.comm.parallel:
+        raise ValueError("jamming_point runs serially (its pressure is the contact virial of one process)")
+    start = sim.step
+    s = sim.store
+
+    def damp(_state):
+        for name in ("v", "angmom", "omega"):
+            s.array(name)[:] *= keep
+
+    while True:
+        grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), progress=damp)
+        state = relax(sim, keep=keep)
+        if state["reduced_pressure"] > pressures[0]:
+            break
+    from .analysis import Packing, coordination
+
+    def relaxed(state) -> tuple[float, float, float]:
+        return state["solid_fraction"], state["reduced_pressure"], coordination(Packing.of(sim))["z"]
+
+    states = [relaxed(state)]
+    for target in pressures[1:]:
+        phi_now, p_now = states[-1][:2]
+        phi_j = _fit_jamming(states)[0] if len(states) >= 2 else phi_now - 0.01  # (a first guess)
+        goal = phi_j + (phi_now - phi_j) * (target / p_now) ** (2.0 / 3.0)
+        sim.scale_particles((goal / phi_now) ** (1.0 / 3.0))
+        state = relax(sim, keep=keep)
+        if progress is not None:
+            progress(state)
+        if state["reduced_pressure"] > 0.0:
+            states.append(relaxed(state))
+    phi_j, error = _fit_jamming(states)
+    above = [(phi, z) for phi, _, z in states if phi > phi_j]
+    z_c = math.nan
+    if len(above) >= 2:  # Z = Z_c + b sqrt(phi - phi_J) (O'Hern et al. 2003)
+        b, z_c = np.polyfit(np.sqrt([phi - phi_j for phi, _ in above]), [z for _, z in above], 1)
+    return {"solid_fraction": phi_j, "error": error, "coordination": float(z_c), "states": states,
+            "steps": sim.step - start}  # fmt: skip

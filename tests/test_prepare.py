@@ -1,0 +1,98 @@
+"""Preparation protocols (sqdem.prepare) and Simulation.scale_particles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sqdem
+from sqdem import insert
+from sqdem.prepare import grow, jamming_point, relax
+
+MAT = sqdem.Material(1000.0, 1e7, 0.3, 0.2, 0.0)
+
+
+def _gas(n=60, phi=0.2, seed=1, bidisperse=True):
+    """n frictionless spheres (1 and 1.4 mm, half each) at solid fraction phi in a periodic box."""
+    small, big = sqdem.Superquadric.sphere(1e-3), sqdem.Superquadric.sphere(1.4e-3)
+    shapes = [small, big] if bidisperse else [small]
+    volume = n / len(shapes) * sum(sh.volume for sh in shapes)
+    side = (volume / phi) ** (1.0 / 3.0)
+    sim = sqdem.Simulation(box=((0, 0, 0), (side,) * 3), periodic=(True, True, True), dt=1e-5, gravity=(0, 0, 0))
+    placed = insert.pack(insert.Box((0, 0, 0), (side,) * 3), shapes, n, np.random.default_rng(seed))
+    for k, sh in enumerate(shapes):
+        sim.add_particles(sh, MAT, placed.positions[placed.template == k], velocities=np.full(
+            (int((placed.template == k).sum()), 3), 0.01))  # fmt: skip
+    return sim
+
+
+def test_scaling_a_particle_scales_its_size_mass_and_inertia():
+    """An ellipsoid scaled by 1.1: semi-axes and bounding radius x 1.1, mass x 1.1^3,
+    inertia x 1.1^5 (the values of a new particle of that size, to round-off), velocities
+    and angular velocities kept; with hold_mass the mass stays and the inertia goes x 1.1^2."""
+    shape = sqdem.Superquadric((2e-3, 1e-3, 1e-3))
+    for hold in (False, True):
+        sim = sqdem.Simulation(box=((-1, -1, -1), (1, 1, 1)), dt=1e-5, gravity=(0, 0, 0))
+        sim.add_particles(shape, MAT, [[0, 0, 0]], velocities=[[0.1, 0, 0]], angular_velocities=[[0, 0, 3.0]])
+        mass, inertia = sim.store.array("mass").copy(), sim.store.array("inertia").copy()
+        sim.scale_particles(1.1, hold_mass=hold)
+        big = sqdem.Superquadric((2.2e-3, 1.1e-3, 1.1e-3))
+        np.testing.assert_allclose(sim.store.array("semi_axes")[0], big.semi_axes, rtol=1e-15)
+        assert sim.store.array("bounding_radius")[0] == pytest.approx(big.bounding_radius, rel=1e-15)
+        assert sim.shapes == [sqdem.Superquadric(tuple(1.1 * a for a in shape.semi_axes))]
+        np.testing.assert_allclose(sim.store.array("mass"), mass * (1.0 if hold else 1.1**3), rtol=1e-14)
+        np.testing.assert_allclose(sim.store.array("inertia"), inertia * 1.1 ** (2 if hold else 5), rtol=1e-14)
+        if not hold:
+            assert sim.store.array("mass")[0] == pytest.approx(MAT.density * big.volume, rel=1e-12)
+        sim.run(1)
+        np.testing.assert_allclose(sim.state()["angular_velocities"][0], [0, 0, 3.0], rtol=1e-12)
+        np.testing.assert_allclose(sim.state()["velocities"][0], [0.1, 0, 0], rtol=1e-12)
+    with pytest.raises(ValueError, match=r"factor = -1 is out of range"):
+        sim.scale_particles(-1)
+
+
+def test_growth_reaches_its_target_and_resumes_bit_identically(tmp_path):
+    """60 spheres grown from phi = 0.2 to 0.45 and on to 0.5: the targets reached to
+    round-off, nothing lost, orientations unit; grown to 0.45, checkpointed, read back and
+    grown on to 0.5 it ends where the uninterrupted run does, bit for bit."""
+    from sqdem.io.checkpoint import load_simulation, write_checkpoint
+
+    runs = []
+    for resume in (False, True):
+        sim = _gas()
+        first = grow(sim, rate=50.0, target_solid_fraction=0.45)
+        assert first["stopped"] == "target" and first["solid_fraction"] == pytest.approx(0.45, rel=1e-12)
+        if resume:
+            write_checkpoint(tmp_path / "mid.npz", sim)
+            sim = load_simulation(tmp_path / "mid.npz")
+        second = grow(sim, rate=50.0, target_solid_fraction=0.5)
+        assert second["solid_fraction"] == pytest.approx(0.5, rel=1e-12)
+        assert sim.n_particles == 60 and sim.lost_particles == 0
+        np.testing.assert_allclose(np.linalg.norm(sim.state()["orientations"], axis=1), 1.0, rtol=1e-12)
+        runs.append(sim.state())
+    for key in ("positions", "velocities", "orientations", "angular_velocities"):
+        np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
+
+
+def test_relaxing_a_compressed_packing_balances_its_forces():
+    """60 spheres grown past jamming (phi = 0.75) and relaxed by damped dynamics: the mean
+    net force falls below 1e-3 of the mean contact force, and the pressure stays (jammed)."""
+    sim = _gas()
+    grow(sim, rate=50.0, target_solid_fraction=0.75)
+    state = relax(sim)
+    assert state["balanced"] and state["reduced_pressure"] > 1e-4
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("bidisperse, phi_j, tolerance", [(False, 0.640, 0.005), (True, 0.64, 0.01)])
+def test_frictionless_spheres_jam_at_the_literatures_solid_fraction_and_isostatic_z(bidisperse, phi_j, tolerance):
+    """500 frictionless spheres (monodisperse, or 1 : 1.4 by size, half each), quenched from
+    phi = 0.2 by damped growth, then brought down through reduced pressures 1e-3 ... 2.6e-5
+    (sqdem.prepare.jamming_point): phi_J = 0.640 +- 0.005 and 0.64 +- 0.01, and the jammed
+    contact number Z_c (rattlers excluded) within 2% of the isostatic 6 (O'Hern et al.,
+    Phys. Rev. E 68, 011306, 2003). Measured 2026-12-24: monodisperse 0.6401, Z_c 5.894;
+    bidisperse 0.6474, Z_c 5.887 (about 100 s each on the AMD EPYC, 2 threads)."""
+    result = jamming_point(_gas(500, bidisperse=bidisperse))
+    assert result["solid_fraction"] == pytest.approx(phi_j, abs=tolerance)
+    assert result["error"] < tolerance
+    assert result["coordination"] == pytest.approx(6.0, rel=0.02)
