@@ -18,7 +18,11 @@ resumes. The rule:
 - and the kinetic energy per particle is below ``kinetic`` times p times the mean particle
   volume (the packing is nearly at rest under that pressure).
 
-A faster growth overshoots φ_J by roughly the overlap it makes in one relaxation time.
+A growth rule stops near jamming, not at it: a faster growth overshoots by the overlap it
+makes in one relaxation time, a slow one lets monodisperse spheres order. For the jamming
+point itself, :func:`jamming_point` quenches the packing past jamming and comes down to it
+through relaxed states (:func:`relax`: damped dynamics to force balance), as O'Hern et al.
+did by energy minimisation.
 """
 
 from __future__ import annotations
@@ -158,7 +162,7 @@ def _fit_jamming(states: list[tuple]) -> tuple[float, float]:
 
 
 def jamming_point(sim, rate: float = 20.0, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5, 2.6e-5), keep: float = 0.8,
-                  progress=None) -> dict:  # fmt: skip
+                  progress=None, rattler_contacts: int | None = None) -> dict:  # fmt: skip
     """The jamming solid fraction of a packing, from above (Hertz contacts: the pressure
     of a jammed packing goes as (phi - phi_J)^(3/2)). Grow it (at ``rate``, its velocities
     damped by ``keep`` every increment) until, relaxed (:func:`relax`), its reduced pressure
@@ -169,7 +173,9 @@ def jamming_point(sim, rate: float = 20.0, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5
     against sqrt(phi - phi_J) (O'Hern et al. 2003). Returns {"solid_fraction" (phi_J),
     "error" (its standard error from the fit), "coordination" (Z_c), "states" [(phi,
     reduced pressure, Z)], "steps"}; the simulation ends at the lowest pressure's state.
-    Serial runs."""
+    Rattlers: particles with fewer than ``rattler_contacts`` contacts (default: 4,
+    sqdem.analysis.RATTLER_CONTACTS, where every pair is frictionless, else 2,
+    FRICTIONAL_RATTLER_CONTACTS). Serial runs."""
     if sim.comm.parallel:
         raise ValueError("jamming_point runs serially (its pressure is the contact virial of one process)")
     start = sim.step
@@ -184,10 +190,16 @@ def jamming_point(sim, rate: float = 20.0, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5
         state = relax(sim, keep=keep)
         if state["reduced_pressure"] > pressures[0]:
             break
-    from .analysis import Packing, coordination
+    from .analysis import FRICTIONAL_RATTLER_CONTACTS, RATTLER_CONTACTS, Packing, coordination
+
+    if rattler_contacts is None:
+        frictional = any(sim.pair_property("friction", a, b) > 0.0 for a in range(len(sim.materials))
+                         for b in range(len(sim.materials)))  # fmt: skip
+        rattler_contacts = FRICTIONAL_RATTLER_CONTACTS if frictional else RATTLER_CONTACTS
 
     def relaxed(state) -> tuple[float, float, float]:
-        return state["solid_fraction"], state["reduced_pressure"], coordination(Packing.of(sim))["z"]
+        z = coordination(Packing.of(sim), min_contacts=rattler_contacts)["z"]
+        return state["solid_fraction"], state["reduced_pressure"], z
 
     states = [relaxed(state)]
     for target in pressures[1:]:
