@@ -562,6 +562,19 @@ class Simulation:
                         "at 1 m/s lasts %.3g s = %.0f steps", self.dt, 100 * g["dt_over_rayleigh"],
                         g["rayleigh_time"], 100 * self.RAYLEIGH_FRACTION, g["hertz_time"],
                         g["hertz_time"] / self.dt)  # fmt: skip
+        self._check_mesh_sizes()
+
+    def _check_mesh_sizes(self) -> None:
+        """Warn of a mesh wall smaller across than the largest particle: usually a wrong
+        scale (an STL in mm read as m, or one in m scaled by 0.001)."""
+        largest = 2.0 * max((sh.bounding_radius for sh in self.shapes), default=0.0)
+        for k, wall in enumerate(self.walls.walls):
+            if isinstance(wall, MeshWall):
+                size = float(np.linalg.norm(wall.vertices.max(axis=0) - wall.vertices.min(axis=0)))
+                if size < largest:
+                    log.warning("mesh wall %d ('%s') is %.3g m across, less than the largest particle (%.3g m): is "
+                                "its scale right? (an STL in mm needs scale 0.001, one in m scale 1)", k, wall.name,
+                                size, largest)  # fmt: skip
 
     # -- the step loop ---------------------------------------------------------------------
     def run(self, steps: int) -> None:

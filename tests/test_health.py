@@ -206,3 +206,18 @@ def test_paths_beside_along_and_with_a_mesh_are_not_tunnelling():
         sim.run(3 * HEALTH_EVERY + 1)
     assert runs[1].state()["positions"][0, 2] > 0.5e-3  # (resting on the sheet, not through it)
     assert -0.9 < runs[3].state()["positions"][0, 2] < -0.85  # (wrapped once: through the top face)
+
+
+def test_a_mesh_smaller_than_the_particles_is_warned_of(caplog):
+    """The 20 mm sheet scaled by 0.001 (an STL in metres read as millimetres) under a 2 mm
+    ball: one warning naming the mesh, its size and the scale; at scale 1, none."""
+    for scale, warned in ((1e-3, True), (1.0, False)):
+        sim = sqdem.Simulation(box=BOX, dt=1e-5, gravity=(0.0, 0.0, 0.0))
+        sim.add_mesh(SHEET, MAT, scale=scale)
+        sim.add_particles(BALL, MAT, [[0.0, 0.0, 0.5]])
+        caplog.clear()
+        sim.run(1)
+        found = [r.getMessage() for r in caplog.records if "is its scale right" in r.getMessage()]
+        assert bool(found) == warned
+        if warned:
+            assert found[0].startswith("mesh wall 0 ('arrays') is 2.83e-05 m across, less than the largest particle")
