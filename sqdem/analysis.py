@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .insert.regions import Region
+from .insert.regions import Box, Cylinder, Region
 from .rotation import rotation_matrix
 from .shape import Superquadric
 
@@ -111,6 +111,15 @@ class Packing:
             out[..., d] = self.lo[d] + np.mod(out[..., d] - self.lo[d], length[d])
         return out
 
+    def rows_of(self, ids) -> np.ndarray:
+        """The rows of particle ``ids`` (-1 for an id not in the packing), by binary search."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if not len(self.ids):
+            return np.full(len(ids), -1, dtype=np.int64)
+        order = np.argsort(self.ids, kind="stable")
+        rows = order[np.minimum(np.searchsorted(self.ids, ids, sorter=order), len(order) - 1)]
+        return np.where(self.ids[rows] == ids, rows, -1)
+
     def _contacts(self) -> dict:
         if self.contacts is None:
             raise ValueError("this packing has no contacts (made from an MPI run, or without a simulation): "
@@ -167,10 +176,7 @@ def _rattler_free(n: int, i: np.ndarray, j: np.ndarray, min_contacts: int, walls
 
 def _contact_pairs(packing: Packing) -> tuple[np.ndarray, np.ndarray]:
     c = packing._contacts()
-    row = {int(v): k for k, v in enumerate(packing.ids)}
-    i = np.array([row[int(v)] for v in c["ids_i"]], dtype=np.int64)
-    j = np.array([row[int(v)] for v in c["ids_j"]], dtype=np.int64)
-    return i, j
+    return packing.rows_of(c["ids_i"]), packing.rows_of(c["ids_j"])
 
 
 def coordination(packing: Packing, rattlers: bool = False, min_contacts: int = RATTLER_CONTACTS) -> dict:
@@ -183,8 +189,7 @@ def coordination(packing: Packing, rattlers: bool = False, min_contacts: int = R
     n = len(packing.ids)
     walls = np.zeros(n, dtype=np.int64)
     if packing.wall_contact_ids is not None and len(packing.wall_contact_ids):
-        row = {int(v): k for k, v in enumerate(packing.ids)}
-        walls = np.bincount([row[int(v)] for v in packing.wall_contact_ids], minlength=n)
+        walls = np.bincount(packing.rows_of(packing.wall_contact_ids), minlength=n)
     keep = np.ones(n, dtype=bool) if rattlers else _rattler_free(n, i, j, min_contacts, walls)
     live = keep[i] & keep[j]
     count = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
@@ -276,8 +281,6 @@ def solid_fraction_profile(packing: Packing, axis: int, edges, box: Region | Non
                            samples: int = SAMPLES_PER_CUT_PARTICLE) -> Profile:  # fmt: skip
     """The solid fraction of slabs along ``axis`` (0, 1, 2) between ``edges`` (m), each the
     slab of ``box`` (a Box; default the simulation box) there: (centres, values, errors)."""
-    from .insert.regions import Box
-
     edges = np.asarray(edges, dtype=float)
     lo, hi = (box.lo, box.hi) if box is not None else (packing.lo, packing.hi)
     values, errors = [], []
@@ -295,8 +298,6 @@ def radial_profile(packing: Packing, center, axis, length: float, edges,
     """The solid fraction of annuli of a cylinder (``center``, ``axis``, ``length``) between
     radii ``edges`` (m, increasing, the first >= 0): each the difference of the cylinders'
     solid volumes (centres, values, errors; the errors of the two added in quadrature)."""
-    from .insert.regions import Cylinder
-
     edges = np.asarray(edges, dtype=float)
     solid, error = [], []
     for r in edges:
@@ -342,8 +343,6 @@ def bed_height(packing: Packing, axis: int = 2, samples: int = 1024) -> Measurem
     the bulk measured in the slab between the 25th and 75th percentiles of the centres'
     heights. Exact for a lattice bed whose bulk slab is whole layers; the error is the bulk
     fraction's."""
-    from .insert.regions import Box
-
     heights = packing.positions[:, axis]
     z25, z75 = np.percentile(heights, [25.0, 75.0])
     if not z75 > z25:
@@ -366,17 +365,14 @@ def mass_flow(before: Packing, after: Packing, point, normal) -> float:
         raise ValueError("the packing has no masses")
     n = np.asarray(normal, dtype=float)
     n = n / np.linalg.norm(n)
-    side_before = (before.positions - np.asarray(point, dtype=float)) @ n
-    where = {int(v): k for k, v in enumerate(after.ids)}
-    total = 0.0
-    for k, pid in enumerate(before.ids.tolist()):
-        j = where.get(pid)
-        above_after = j is not None and (after.positions[j] - np.asarray(point, dtype=float)) @ n >= 0.0
-        if side_before[k] >= 0.0 and not above_after:
-            total += float(before.masses[k])
-        elif side_before[k] < 0.0 and above_after:
-            total -= float(before.masses[k])
-    return total
+    point = np.asarray(point, dtype=float)
+    above_before = (before.positions - point) @ n >= 0.0
+    rows = after.rows_of(before.ids)
+    above_after = np.zeros(len(rows), dtype=bool)
+    found = rows >= 0
+    above_after[found] = (after.positions[rows[found]] - point) @ n >= 0.0
+    down, up = above_before & ~above_after, ~above_before & above_after
+    return float(before.masses[down].sum() - before.masses[up].sum())
 
 
 def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) -> dict:

@@ -127,22 +127,29 @@ def _unbalance(sim) -> float:
     return float(f.mean() / np.abs(c["force"]).mean())
 
 
+def _damp(sim, keep: float) -> None:
+    """Scale every velocity and angular momentum (and so angular velocity) by ``keep``."""
+    for name in ("v", "angmom", "omega"):
+        sim.store.array(name)[:] *= keep
+
+
 def relax(sim, every: int = 20, keep: float = 0.8, balance: float = FORCE_BALANCE,
           max_steps: int = 400_000) -> dict:  # fmt: skip
     """Relax a packing at constant size by damped dynamics (every ``every`` steps the
     velocities and angular momenta are scaled by ``keep``) until its forces balance (mean
     net force below ``balance`` x the mean contact force: jammed) or it has no contacts
     left (unjammed), or ``max_steps``. Returns the state with "steps" and "balanced"."""
-    s = sim.store
     start = sim.step
+    unbalance = math.inf
     while sim.step - start < max_steps:
         sim.run(every)
-        for name in ("v", "angmom", "omega"):
-            s.array(name)[:] *= keep
+        _damp(sim, keep)
         unbalance = _unbalance(sim)
         if unbalance < balance or not len(sim.contacts["force"]):
             break
-    return _state(sim) | {"steps": sim.step - start, "balanced": bool(_unbalance(sim) < balance)}
+    if sim.step == start:  # (max_steps 0: the state as it is)
+        unbalance = _unbalance(sim)
+    return _state(sim) | {"steps": sim.step - start, "balanced": bool(unbalance < balance)}
 
 
 def _fit_jamming(states: list[tuple]) -> tuple[float, float]:
@@ -179,14 +186,8 @@ def jamming_point(sim, rate: float = 20.0, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5
     if sim.comm.parallel:
         raise ValueError("jamming_point runs serially (its pressure is the contact virial of one process)")
     start = sim.step
-    s = sim.store
-
-    def damp(_state):
-        for name in ("v", "angmom", "omega"):
-            s.array(name)[:] *= keep
-
     while True:
-        grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), progress=damp)
+        grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), progress=lambda _state: _damp(sim, keep))
         state = relax(sim, keep=keep)
         if state["reduced_pressure"] > pressures[0]:
             break

@@ -113,7 +113,6 @@ class Deck:
         self.line = 0
         self.command = ""
         self.atom_style: str | None = None
-        self.units: str | None = None
         self.periodic = [False, False, False]
         self.regions: dict[str, dict] = {}
         self.box: list[list[float]] | None = None
@@ -132,7 +131,6 @@ class Deck:
         self.checkpoint_every: int | None = None
         self.steps = 0
         self.run_line = 0
-        self.printed: list[str] = []
 
     # --- messages -------------------------------------------------------------------------
     def fail(self, what: str, supported: str = "") -> DeckError:
@@ -305,7 +303,6 @@ class Deck:
         self.need(words, 2, "units si")
         if words[1] != "si":
             raise self.fail(f"units {words[1]} is not supported", "units si")
-        self.units = "si"
 
     def do_atom_style(self, words):
         self.need(words, 2, "atom_style superquadric | sphere | granular")
@@ -410,10 +407,8 @@ class Deck:
     def do_print(self, words):
         from ..mpi import launched_rank
 
-        text = " ".join(words[1:])
-        self.printed.append(text)
         if launched_rank() == 0:  # (every rank reads the deck)
-            print(text)
+            print(" ".join(words[1:]))
 
     def do_group(self, words):
         self.need(words, 4, "group NAME type T... | id I...")

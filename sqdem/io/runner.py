@@ -61,6 +61,7 @@ class Runner:
         self.thermo_every = _every(out["thermo_every"], case.steps, 100)
         self.checkpoint_every = _every(out["checkpoint_every"], case.steps, 10)
         self.dumps = case.data["dumps"]
+        self._types: np.ndarray | None = None  # the dumps' atom type per material
         self.keep = out["keep_checkpoints"]
         self.progress = sys.stderr.isatty() if progress is None else progress
         self.quiet = quiet
@@ -196,15 +197,19 @@ class Runner:
 
     def _material_types(self) -> np.ndarray:
         """Per material of the simulation: its LIGGGHTS atom type (a deck's materials are
-        named typeT...), else its index plus 1."""
+        named typeT...), else its index plus 1; worked out again only when materials were
+        added."""
         import re
 
+        if self._types is not None and len(self._types) == len(self.sim.materials):
+            return self._types
         named = {Material(**m): n for n, m in self.case.data["materials"].items()}
         types = []
         for k, material in enumerate(self.sim.materials):
             found = re.match(r"type(\d+)", named.get(material, ""))
             types.append(int(found.group(1)) if found else k + 1)
-        return np.array(types, dtype=np.int64)
+        self._types = np.array(types, dtype=np.int64)
+        return self._types
 
     def _write_meshes(self) -> None:
         """Rank 0: the mesh walls where they are now, vtk/walls_STEP.vtp in walls.pvd."""
