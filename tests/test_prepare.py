@@ -51,6 +51,60 @@ def test_scaling_a_particle_scales_its_size_mass_and_inertia():
         sim.scale_particles(-1)
 
 
+def _spheroid_pairs(side, centres, quats):
+    """Oblate spheroids (1, 1, 0.5 mm) at rest in a periodic cube of ``side`` m."""
+    sim = sqdem.Simulation(box=((0, 0, 0), (side,) * 3), periodic=(True, True, True), dt=1e-6, gravity=(0, 0, 0))
+    sim.add_particles(sqdem.Superquadric((1e-3, 1e-3, 0.5e-3)), MAT, centres, quats)
+    return sim
+
+
+@pytest.mark.parametrize("change", ["grow", "compress"])
+def test_a_gap_closed_by_growth_or_compression_is_a_contact_at_once(change):
+    """Pairs of tilted oblate spheroids 20-60 um apart (one across the periodic boundary),
+    found apart by a step (whose motion bound then skips them while they do not move), then
+    grown by 5% or with the box compressed by 5%: every gap so closed is a contact at the
+    next force evaluation, with the overlap a fresh simulation of the new state finds (to
+    1e-9), not found later when it has become deep (the oblate spheroids grown to jamming
+    spun up to 1000 rad/s from such contacts)."""
+    from sqdem.rotation import random_quaternions
+
+    side = 0.02
+    q = random_quaternions(6, np.random.default_rng(3))
+    centres = np.array([[0.005, 0.005, 0.005], [0.0, 0.0, 0.0], [0.012, 0.01, 0.01], [0.0, 0.0, 0.0],
+                        [0.0185, 0.015, 0.008], [0.0, 0.0, 0.0]])  # fmt: skip
+    for k in (1, 3, 5):  # each partner along x, 20 (k + 1) / 2 um past touching (bisected)
+        touching, apart = 0.5e-3, 3e-3
+        while apart - touching > 1e-9:
+            gap = 0.5 * (touching + apart)
+            centres[k] = centres[k - 1] + [gap, 0.0, 0.0]
+            probe = _spheroid_pairs(side, centres[[k - 1, k]] % side, q[[k - 1, k]])
+            probe.run(0)
+            touching, apart = (gap, apart) if len(probe.contacts["overlap"]) else (touching, gap)
+        centres[k] = centres[k - 1] + [apart + 20e-6 * (k + 1) / 2, 0.0, 0.0]
+    centres %= side
+    assert centres[5, 0] < 0.002  # (the last pair across the boundary)
+    sim = _spheroid_pairs(side, centres, q)
+    sim.run(2)
+    assert not len(sim.contacts["overlap"])
+    if change == "grow":
+        sim.scale_particles(1.05)
+        fresh = _spheroid_pairs(side, centres, q)
+        fresh.scale_particles(1.05)
+    else:
+        sim.scale_box([0.95, 0.95, 0.95])
+        mapped = side / 2 + 0.95 * (centres - side / 2)
+        fresh = sqdem.Simulation(box=((0.0005,) * 3, (side - 0.0005,) * 3), periodic=(True, True, True), dt=1e-6,
+                                 gravity=(0, 0, 0))  # fmt: skip
+        fresh.add_particles(sqdem.Superquadric((1e-3, 1e-3, 0.5e-3)), MAT, mapped, q)
+    sim.run(0)
+    fresh.run(0)
+    expected = fresh.contacts
+    assert len(expected["overlap"]) == 3
+    got = sim.contacts
+    order = np.argsort(got["ids_i"] + 10 * got["ids_j"]), np.argsort(expected["ids_i"] + 10 * expected["ids_j"])
+    np.testing.assert_allclose(got["overlap"][order[0]], expected["overlap"][order[1]], rtol=1e-9)
+
+
 def test_growth_reaches_its_target_and_resumes_bit_identically(tmp_path):
     """60 spheres grown from phi = 0.2 to 0.45 and on to 0.5: the targets reached to
     round-off, nothing lost, orientations unit; grown to 0.45, checkpointed, read back and

@@ -66,6 +66,9 @@ _NO_FLAGS = np.empty(0, dtype=np.int8)
 # and the particles' ``travel`` (sqdem.integrate) bounds exactly that. So the pair keeps,
 # in its history's BUDGET column, travel_i + travel_j + m at that evaluation, and is apart
 # without any evaluation while travel_i + travel_j stays below it (PATH_BOUNDED_APART).
+# Travel counts the integrator's motion only: what moves the surfaces otherwise (growth,
+# Simulation.scale_particles; a box's strain, scale_box) drops every budget first
+# (ContactPipeline.forget_separations).
 #: the history column of the budget (m): a contact's held radius, unused while apart
 BUDGET = PairHistory.STATE + STATE_RADIUS
 #: relative round-off taken off the margin m, of the pair's size and coordinates (m): g is

@@ -15,7 +15,8 @@ import numpy as np
 
 from .history import PairHistory
 from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces, sphere_pairs
-from .pairloop import COUNT_NAMES, N_COUNTS, detect
+from .narrow import WARM_SEPARATING
+from .pairloop import BUDGET, COUNT_NAMES, N_COUNTS, detect
 from .slots import (
     DETECT_CHUNKS,
     LOAD_FORCE,
@@ -112,6 +113,14 @@ class ContactPipeline:
     def forget(self) -> None:
         """No contacts until the next detection (the particles' rows changed)."""
         self.slots.forget()
+
+    def forget_separations(self) -> None:
+        """Drop every pair's certificate of being apart (the motion bound's budget; the
+        separating direction stays, as a warm start): the bodies or the box changed in a way
+        the particles' travel does not count (Simulation.scale_particles, scale_box), so
+        each pair is evaluated afresh at the next detection."""
+        h = self.history
+        h.data[h.valid == WARM_SEPARATING, BUDGET] = 0.0
 
     def nbytes(self) -> int:
         """Bytes held per pair and per contact: the history and the contact table."""
