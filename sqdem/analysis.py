@@ -22,7 +22,8 @@ in serial runs only), or of a run's checkpoint with ``sqdem.io.analyze.load_pack
 * profiles: :func:`solid_fraction_profile` (slabs along an axis), :func:`radial_profile`
   (annuli of a cylinder), :func:`velocity_profile` (mean velocity and granular temperature
   per slab); :func:`bed_height` (from the solid volume and the bulk solid fraction);
-  :func:`mass_flow` through a plane between two packings; :func:`angle_of_repose` of a
+  :func:`mass_flow` through a plane between two packings, :func:`mass_on_side` of one (its
+  time series: :func:`discharge_rate`); :func:`angle_of_repose` of a
   heap or a slope (a straight line fitted to its free surface's tops).
 * :func:`summary`: what ``sqdem analyze`` writes.
 """
@@ -41,7 +42,8 @@ from .rotation import rotation_matrix
 from .shape import Superquadric
 
 __all__ = ["Packing", "Measurement", "solid_fraction", "solid_fraction_profile", "radial_profile",
-           "velocity_profile", "bed_height", "mass_flow", "angle_of_repose", "coordination", "fabric",
+           "velocity_profile", "bed_height", "mass_flow", "mass_on_side", "discharge_rate", "angle_of_repose",
+           "coordination", "fabric",
            "force_distribution", "stress", "nematic_order", "cubatic_order", "summary"]  # fmt: skip
 
 #: default number of uniform points drawn in each particle the region's boundary cuts
@@ -381,6 +383,49 @@ def mass_flow(before: Packing, after: Packing, point, normal) -> float:
     above_after[found] = (after.positions[rows[found]] - point) @ n >= 0.0
     down, up = above_before & ~above_after, ~above_before & above_after
     return float(before.masses[down].sum() - before.masses[up].sum())
+
+
+def mass_on_side(positions, masses, point, normal) -> float:
+    """The mass (kg) of the particles whose centre lies on the positive side of the plane
+    through ``point`` (m) with ``normal`` (positions (n, 3) m, masses (n,) kg: a packing's,
+    or one process's particles, summed over the ranks). Followed in time (a case's
+    [analysis] flow, flow.csv) its decrease is the mass that crossed the plane towards
+    -normal, exactly, where no particle reaches or leaves that side otherwise."""
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    above = (np.asarray(positions, dtype=float) - np.asarray(point, dtype=float)) @ n >= 0.0
+    return float(np.asarray(masses, dtype=float)[above].sum())
+
+
+#: a discharge's steady part: the rate is fitted while the mass that has left is between these
+#: fractions of all that left (the start-up as the outlet opens and the hopper's emptying left
+#: out, as hopper_discharge.py does for the particle count)
+DISCHARGE_FIT_RANGE = (0.2, 0.8)
+#: the fewest samples in that window (a line and its error: np.polyfit's covariance needs 4)
+DISCHARGE_MIN_SAMPLES = 4
+
+
+def discharge_rate(times, mass_on_side_kg, fit_range=DISCHARGE_FIT_RANGE) -> dict:
+    """The steady mass flow (kg/s) out of a side of a plane, from the time series of the
+    mass on it (``mass_on_side``): the slope of a least-squares line through the samples
+    whose mass gone (the first sample's less theirs) lies within ``fit_range`` of the total
+    gone, with its standard error. Returns {"rate_kg_s", "rate_error_kg_s", "mass_gone_kg",
+    "fit_window_s": [t0, t1], "samples"}; a ValueError where fewer than
+    DISCHARGE_MIN_SAMPLES fall in the window (nothing has flowed yet, or too few thermo
+    lines)."""
+    t = np.asarray(times, dtype=float)
+    m = np.asarray(mass_on_side_kg, dtype=float)
+    gone = m[0] - m
+    total = float(gone.max()) if len(gone) else 0.0
+    window = (gone >= fit_range[0] * total) & (gone <= fit_range[1] * total) & (total > 0.0)
+    if int(window.sum()) < DISCHARGE_MIN_SAMPLES:
+        raise ValueError(f"the flow has {int(window.sum())} samples between {fit_range[0]:.0%} and "
+                         f"{fit_range[1]:.0%} of the {total:.3g} kg gone: at least {DISCHARGE_MIN_SAMPLES} are needed "
+                         "(more thermo lines, or a longer run)")  # fmt: skip
+    (slope, _), cov = np.polyfit(t[window], m[window], 1, cov=True)
+    return {"rate_kg_s": float(-slope), "rate_error_kg_s": float(math.sqrt(max(cov[0, 0], 0.0))),
+            "mass_gone_kg": total, "fit_window_s": [float(t[window][0]), float(t[window][-1])],
+            "samples": int(window.sum())}  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")

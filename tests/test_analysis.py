@@ -239,6 +239,71 @@ material = "glass"
     assert "--step = 7: no checkpoint of that step" in capsys.readouterr().err
 
 
+def test_a_case_follows_the_mass_flow_through_a_plane_and_measures_its_rate(tmp_path):
+    """40 balls in a column falling at 2 m/s (no gravity, 3 mm apart) through the plane z =
+    0 of a case's [analysis] flow: flow.csv holds, at each thermo line, the mass above the
+    plane, which is m times the number of balls whose centre z_k - v t is still >= 0 (to
+    the 10 digits written; the balls that leave the box below are removed and change
+    nothing), and the end state's analysis reports the steady rate m v / spacing within 1%
+    (the series is a staircase); the run stopped at step 1500 and resumed writes the same
+    flow.csv as the uninterrupted one. A flow in `what` without a plane is an error naming
+    analysis.what."""
+    import json
+
+    from sqdem.io.case import CaseError, case_from_text
+    from sqdem.io.runner import Runner
+
+    speed, spacing, n = 2.0, 3e-3, 40
+    heights = 0.5e-3 + spacing * np.arange(n)
+    rows = "\n".join(f"[[particles]]\ntemplate = \"ball\"\nposition = [0.0, 0.0, {z:.9g}]\n"
+                     f"velocity = [0.0, 0.0, {-speed}]\n" for z in heights)  # fmt: skip
+    text = f"""[simulation]
+dt = 1e-5
+steps = 6400
+gravity = [0.0, 0.0, 0.0]
+[domain]
+box = [[-0.01, -0.01, -0.05], [0.01, 0.01, 0.13]]
+[materials.glass]
+density = 2500.0
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[templates.ball]
+semi_axes = [1e-3, 1e-3, 1e-3]
+material = "glass"
+[output]
+thermo_every = 50
+checkpoint_every = 500
+frame_every = 6400
+surfaces = false
+{rows}"""
+    analysis = """[analysis]
+what = ["flow", "profile"]
+flow_point = [0.0, 0.0, 0.0]
+flow_normal = [0.0, 0.0, 1.0]
+"""
+    case = case_from_text(text + analysis, tmp_path / "column.toml")
+    Runner(case, tmp_path / "whole", quiet=True, progress=False).run()
+    Runner(case, tmp_path / "parts", stop_step=1500, quiet=True, progress=False).run()
+    Runner(case, tmp_path / "parts", resume=True, quiet=True, progress=False).run()
+    whole = (tmp_path / "whole" / "flow.csv").read_text()
+    assert (tmp_path / "parts" / "flow.csv").read_text() == whole
+    series = np.loadtxt(tmp_path / "whole" / "flow.csv", delimiter=",", skiprows=1)
+    mass = 2500.0 * 4.0 / 3.0 * np.pi * 1e-9
+    above = np.array([(heights - speed * t >= 0.0).sum() for t in series[:, 0]])
+    assert len(series) == 129 and above[0] == n and above[-1] == 0
+    np.testing.assert_allclose(series[:, 2], mass * above, rtol=1e-9)  # (written to 10 digits)
+    result = json.loads((tmp_path / "whole" / "analysis" / "step_6400.json").read_text())
+    assert result["flow"]["rate_kg_s"] == pytest.approx(mass * speed / spacing, rel=0.01)
+    assert result["flow_plane"] == {"point_m": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}
+    assert "profile" in result and "coordination" not in result
+    with pytest.raises(CaseError, match=r"analysis.what.*names 'flow', which needs flow_point"):
+        case_from_text(text + '[analysis]\nwhat = ["flow"]\n', tmp_path / "bad.toml")
+    with pytest.raises(CaseError, match=r"analysis.what.*'heat', which is not one of"):
+        case_from_text(text + '[analysis]\nwhat = ["heat"]\n', tmp_path / "bad.toml")
+
+
 def _heap_sites(spacing, radius, degrees, top, cone=True):
     """Sites of a simple cubic lattice (spacing, m) whose particles (tops ``top`` m above
     their centres) lie under the surface z = H - tan(theta) r of a cone about the z axis

@@ -26,9 +26,8 @@ import numpy as np  # noqa: E402
 
 import sqdem  # noqa: E402
 from sqdem import insert  # noqa: E402
-from sqdem.analysis import Packing, coordination  # noqa: E402
 from sqdem.materials import rayleigh_time  # noqa: E402
-from sqdem.prepare import JammingRule, grow, relax  # noqa: E402
+from sqdem.prepare import jamming_point  # noqa: E402
 
 ASPECTS = (0.5, 0.67, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5)
 MATERIAL = sqdem.Material(1000.0, 1e7, 0.3, 0.2, 0.0)
@@ -48,12 +47,10 @@ def jam(alpha: float, n: int, seed: int) -> dict:
     placed = insert.pack(insert.Box((0, 0, 0), (side,) * 3), [shape], n, np.random.default_rng(seed))
     sim.add_particles(shape, MATERIAL, placed.positions, placed.orientations)
     start = time.perf_counter()
-    grow(sim, 20.0, jammed=JammingRule(1e-5, 1e-3), keep=0.8)
-    state = relax(sim)
-    z = coordination(Packing.of(sim))
-    return {"alpha": alpha, "solid_fraction": state["solid_fraction"], "reduced_pressure": state["reduced_pressure"],
-            "z": z["z"], "rattlers": z["rattlers"], "steps": sim.step, "seconds": time.perf_counter() - start}
-
+    found = jamming_point(sim, keep=0.8)
+    return {"alpha": alpha, "solid_fraction": found["solid_fraction"], "error": found["error"],
+            "z": found["coordination"], "states": found["states"], "steps": found["steps"],
+            "seconds": time.perf_counter() - start}  # fmt: skip
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -11,12 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis import Packing, summary
+from ..analysis import Packing, discharge_rate, summary
 from . import checkpoint
 from .atomic import atomic_file
 
-#: the measurements ``--what`` may name (summary's keys, grouped)
-WHAT = ("profile", "coordination", "order", "repose")
+#: the measurements ``--what`` may name (summary's keys, grouped; flow: the run's flow.csv)
+WHAT = ("profile", "coordination", "order", "repose", "flow")
+#: the flow series a case's [analysis] flow_point and flow_normal write (sqdem.io.runner)
+FLOW_FILE = "flow.csv"
 
 
 def load_packing(path: str | os.PathLike) -> Packing:
@@ -31,9 +33,7 @@ def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str
     """Write the summary of ``run_dir``'s checkpoint at ``step`` (default: the latest);
     returns the JSON file's path. ``what``: the groups to keep (WHAT)."""
     run_dir = Path(run_dir)
-    unknown = [w for w in what if w not in WHAT]
-    if unknown:
-        raise ValueError(f"--what {unknown[0]!r} is not one of {', '.join(WHAT)}")
+    _check_what(what)
     folder = run_dir / "checkpoints"
     if step is None:
         path = checkpoint.latest_readable_checkpoint(folder)
@@ -48,8 +48,27 @@ def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str
                              f"{', '.join(map(str, kept))})")  # fmt: skip
     sim = checkpoint.load_simulation(path)
     sim.refresh_contacts()  # (a checkpoint does not hold the contact table)
+    return analyze_simulation(sim, run_dir, what, {"checkpoint": path.name})
+
+
+def _check_what(what) -> None:
+    unknown = [w for w in what if w not in WHAT]
+    if unknown:
+        raise ValueError(f"--what {unknown[0]!r} is not one of {', '.join(WHAT)}")
+
+
+def analyze_simulation(sim, run_dir: str | os.PathLike, what: tuple[str, ...] = WHAT,
+                       extra: dict | None = None) -> Path:  # fmt: skip
+    """Write the summary of ``sim`` as it is (its contacts this step's) into ``run_dir``'s
+    analysis/ folder: step_N.json (with ``extra``'s keys), and with "profile" its CSV and
+    plot; "flow" adds the steady rate of ``run_dir``'s flow.csv (a case's [analysis] flow:
+    an error naming the file where it is missing and "flow" is asked for alone). Collective
+    under MPI (rank 0 writes; contacts are measured in serial runs). Returns the JSON path."""
+    run_dir = Path(run_dir)
+    _check_what(what)
     result = summary(Packing.of(sim), gravity=sim.gravity)
-    result["step"], result["time_s"], result["checkpoint"] = sim.step, sim.time, path.name
+    result["step"], result["time_s"] = sim.step, sim.time
+    result.update(extra or {})
     keep = {"profile": ("profile_axis", "profile", "bed_height_m", "bed_height_error_m"),
             "coordination": ("coordination", "fabric"), "order": ("nematic_order", "cubatic_order"),
             "repose": ("angle_of_repose_deg", "angle_of_repose_error_deg")}  # fmt: skip
@@ -57,19 +76,37 @@ def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str
         if group not in what:
             for key in keys:
                 result.pop(key, None)
-    out = run_dir / "analysis"
-    out.mkdir(exist_ok=True)
-    target = out / f"step_{sim.step}.json"
+    if "flow" in what:
+        flow = run_dir / FLOW_FILE
+        if flow.exists():
+            result["flow"] = _flow(flow)
+        elif what == ("flow",):
+            raise ValueError(f"--what flow: {flow} is missing (a case's [analysis] flow_point and flow_normal "
+                             "write it)")  # fmt: skip
+    target = run_dir / "analysis" / f"step_{sim.step}.json"
+    if sim.comm.rank != 0:
+        return target
+    target.parent.mkdir(exist_ok=True)
     with atomic_file(target, "w") as fh:
         json.dump(result, fh, indent=1)
     if "profile" in result:
         rows = np.column_stack([result["profile"]["centre_m"], result["profile"]["solid_fraction"],
                                 result["profile"]["error"]])  # fmt: skip
-        with atomic_file(out / f"profile_step_{sim.step}.csv", "w") as fh:
+        with atomic_file(target.parent / f"profile_step_{sim.step}.csv", "w") as fh:
             fh.write(f"{result['profile_axis']}_m,solid_fraction,error\n")
             fh.write("".join(f"{a:.8g},{b:.8g},{c:.3g}\n" for a, b, c in rows))
-        _plot(out / f"profile_step_{sim.step}.png", rows, result)
+        _plot(target.parent / f"profile_step_{sim.step}.png", rows, result)
     return target
+
+
+def _flow(path: Path) -> dict:
+    """The steady rate of a flow.csv (time, step, mass_on_side_kg: discharge_rate), or why
+    there is none."""
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        return discharge_rate(rows[:, 0], rows[:, 2])
+    except ValueError as err:
+        return {"rate_kg_s": None, "why": str(err)}
 
 
 def _plot(path: Path, rows: np.ndarray, result: dict) -> None:

@@ -22,6 +22,7 @@ from ..materials import Material
 from ..prepare import axis_indices
 from ..shape import Superquadric
 from ..simulation import Simulation
+from .analyze import WHAT
 from .schema import REQUIRED, CaseError, Checker, Key, markdown
 
 __all__ = ["CaseError", "Case", "load_case", "case_from_text", "build", "reference_markdown", "SCHEMA"]
@@ -220,6 +221,16 @@ SCHEMA: dict[str, Key] = {
         "hold_mass": Key("bool", "grow: keep the masses as the particles grow (the densities fall)", False),
         "max_steps": Key("int", "the protocol's most steps (grow, compress)", 2_000_000, lo=1),
     }),
+    "analysis": Key("table", "measurements of the run (sqdem.analysis, docs/analysis.md), written to the output "
+                    "folder: the end state's in analysis/, as `sqdem analyze` writes them", {}, keys={
+        "what": Key("names", "the end state's measurements: profile, coordination, order, repose, flow (sqdem "
+                    "analyze's --what groups); unset: none", []),
+        "flow_point": Key("vec3", "a point (m) of a plane whose mass flow is followed: the mass on the side "
+                          "flow_normal points to, at each thermo line (flow.csv); its steady rate in the end "
+                          "state's analysis", None, "m"),
+        "flow_normal": Key("vec3", "that plane's normal, towards the side whose mass is followed (a hopper's "
+                           "outlet: up)", None),
+    }),
     "output": Key("table", "output, thermo and checkpoints (intervals in steps)", {}, keys={
         "dir": Key("str", "output folder (relative to the current directory; `sqdem run --out` overrides)",
                    None),
@@ -319,6 +330,7 @@ def case_from_text(text: str, path: str | Path) -> Case:
     if sim["contact_model"] == "patch" and sim["normal_model"] != "hertz":
         chk.fail("simulation.contact_model", f"= 'patch' needs normal_model = 'hertz' (it is {sim['normal_model']!r})")
     _check_prepare(chk, data)
+    _check_analysis(chk, data["analysis"])
     steps = sim["steps"] if sim["steps"] is not None else max(1, round(sim["duration"] / sim["dt"]))
     return Case(path, data, int(steps))
 
@@ -355,6 +367,18 @@ def _check_prepare(chk: Checker, data: dict) -> None:
             if not data["domain"]["periodic"][k]:
                 chk.fail("prepare.axes", f"= {axes!r} moves {'xyz'[k]}, along which the box is not periodic "
                          "(domain.periodic)")  # fmt: skip
+
+
+def _check_analysis(chk: Checker, a: dict) -> None:
+    for name in a["what"]:
+        if name not in WHAT:
+            chk.fail("analysis.what", f"names {name!r}, which is not one of {', '.join(WHAT)}")
+    if (a["flow_point"] is None) != (a["flow_normal"] is None):
+        chk.fail("analysis", "flow_point and flow_normal go together (the plane of the mass flow)")
+    if a["flow_normal"] is not None and not math.hypot(*a["flow_normal"]) > 0.0:
+        chk.fail("analysis.flow_normal", f"= {a['flow_normal']!r} must not be zero")
+    if "flow" in a["what"] and a["flow_point"] is None:
+        chk.fail("analysis.what", "names 'flow', which needs flow_point and flow_normal (the plane)")
 
 
 def _defined(names) -> str:

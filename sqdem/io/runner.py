@@ -9,6 +9,8 @@ Output folder layout::
     DIR/centres.pvd,   DIR/vtk/*.vtu   particle centres
     DIR/checkpoints/checkpoint_*.npz   the latest checkpoints (sqdem.io.checkpoint)
     DIR/prepare.json                   the [prepare] protocol's result (when the case has one)
+    DIR/flow.csv                       the mass on one side of the [analysis] flow plane, per thermo line
+    DIR/analysis/step_N.json, ...      the end state's [analysis] measurements (sqdem.io.analyze)
 
 All events fall on whole steps counted from the case's start (step 0), so a resumed run
 writes the same lines, frames and checkpoints as an uninterrupted one. A case's [prepare]
@@ -34,10 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis import mass_on_side
 from ..health import HealthError
 from ..materials import Material
 from ..mpi import launched_rank
 from . import checkpoint, textdump
+from .analyze import FLOW_FILE, analyze_simulation
 from .atomic import atomic_file
 from .case import Case, build
 from .plot import THERMO_COLUMNS
@@ -67,6 +71,7 @@ class Runner:
         self.thermo_every = _every(out["thermo_every"], case.steps, 100)
         self.checkpoint_every = _every(out["checkpoint_every"], case.steps, 10)
         self.dumps = case.data["dumps"]
+        self.analysis = case.data["analysis"]
         self._types: np.ndarray | None = None  # the dumps' atom type per material
         self.keep = out["keep_checkpoints"]
         self.progress = sys.stderr.isatty() if progress is None else progress
@@ -107,9 +112,9 @@ class Runner:
     def _clear_outputs(self) -> None:
         """A fresh run replaces the files an earlier run left in the folder."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        for name in ("thermo.csv", "walls.csv", "particles.pvd", "centres.pvd", "prepare.json"):
+        for name in ("thermo.csv", "walls.csv", "particles.pvd", "centres.pvd", "prepare.json", FLOW_FILE):
             (self.out_dir / name).unlink(missing_ok=True)
-        for sub in ("vtk", "checkpoints"):
+        for sub in ("vtk", "checkpoints", "analysis"):
             shutil.rmtree(self.out_dir / sub, ignore_errors=True)
         for spec in self.case.data["dumps"]:
             textdump.truncate_after(self.out_dir, spec, -1)
@@ -117,7 +122,7 @@ class Runner:
     def _truncate_outputs(self) -> None:
         """On resume: drop thermo lines and frames written after the checkpoint."""
         step = self.sim.step
-        for path in (self.out_dir / "thermo.csv", self.out_dir / "walls.csv"):
+        for path in (self.out_dir / "thermo.csv", self.out_dir / "walls.csv", self.out_dir / FLOW_FILE):
             if not path.exists():
                 continue
             rows = list(csv.reader(io.StringIO(path.read_text())))
@@ -154,10 +159,16 @@ class Runner:
         values = (sim.time, sim.step, totals["particles"], trans, rot, totals["contacts"], sim.max_overlap_ratio(),
                   totals["fallbacks"], totals["lost"], per_step, totals["rank_min"], totals["rank_max"])  # fmt: skip
         loads = sim.wall_loads() if len(sim.walls) else None
+        flow = self._flow()
         if self.rank != 0:
             return ""
         if loads is not None:
             self._wall_loads(loads)
+        if flow is not None:
+            path = self.out_dir / FLOW_FILE
+            new = not path.exists()
+            with open(path, "a") as fh:
+                fh.write(("time,step,mass_on_side_kg\n" if new else "") + f"{sim.time:.10g},{sim.step},{flow:.10g}\n")
         line = ",".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in values)
         path = self.out_dir / "thermo.csv"
         new = not path.exists()
@@ -169,6 +180,16 @@ class Runner:
         return (f"step {sim.step:>9d}  t {sim.time:.5g} s  N {totals['particles']}{ranks}  KE {trans:.4g} + "
                 f"{rot:.4g} J  contacts {values[5]}  max overlap {values[6]:.3g}  fallbacks {values[7]}  lost "
                 f"{values[8]}  {per_step * 1e3:.3g} ms/step")  # fmt: skip
+
+    def _flow(self) -> float | None:
+        """The mass (kg) on the [analysis] flow plane's normal side now (collective), or None
+        without a flow plane."""
+        a = self.analysis
+        if a["flow_point"] is None:
+            return None
+        s = self.sim.store
+        return float(self.sim.comm.sum(mass_on_side(s.array("x"), s.array("mass"), a["flow_point"],
+                                                     a["flow_normal"])))  # fmt: skip
 
     def _wall_loads(self, loads) -> None:
         """One line of walls.csv: time, step, then each wall's force on it (N) and torque
@@ -330,3 +351,9 @@ class Runner:
                 self._checkpoint()
         if bar is not None:
             bar.close()
+        if self.analysis["what"]:
+            a = self.analysis
+            plane = {} if a["flow_point"] is None else {"flow_plane": {"point_m": a["flow_point"],
+                                                                       "normal": a["flow_normal"]}}  # fmt: skip
+            target = analyze_simulation(sim, self.out_dir, tuple(a["what"]), plane)
+            say(f"analysis: {target}")
