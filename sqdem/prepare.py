@@ -108,7 +108,7 @@ def axis_indices(axes: str) -> tuple[int, ...]:
 
 def grow(sim, rate: float, every: int = 20, target_solid_fraction: float | None = None,
          jammed: JammingRule | None = None, max_steps: int = 10_000_000, hold_mass: bool = False,
-         progress=None, keep: float = 1.0) -> dict:  # fmt: skip
+         progress=None, keep: float = 1.0, pause=None, resume: dict | None = None) -> dict:  # fmt: skip
     """Grow the particles at the relative ``rate`` (1/s: d(ln size)/dt), scaling them every
     ``every`` steps, until the solid fraction reaches ``target_solid_fraction``, or
     ``jammed`` holds (checked every increment once the pressure is positive), or
@@ -116,7 +116,10 @@ def grow(sim, rate: float, every: int = 20, target_solid_fraction: float | None 
     kinetic_ratio), the steps run and why it stopped ("target", "jammed", "steps").
     ``progress(state)`` is called after each increment; ``keep`` < 1 damps the velocities
     and angular momenta by that factor after each increment's state is measured (a quench:
-    jamming_point's).
+    jamming_point's). ``pause(counters)`` is called after each increment with what the
+    protocol needs to go on (JSON-compatible): a checkpoint of the simulation then, read
+    back, continues it bit for bit with ``grow(..., resume=counters)`` and the same
+    arguments (a case's [prepare] checkpoints so).
     Serial runs (the pressure is from this process's contacts)."""
     rate, every = _checked_pace(rate, every, keep)
     if target_solid_fraction is None and jammed is None:
@@ -124,38 +127,39 @@ def grow(sim, rate: float, every: int = 20, target_solid_fraction: float | None 
     if sim.comm.parallel:
         raise ValueError("grow runs serially (its pressure is the contact virial of one process)")
     factor = math.exp(rate * every * sim.dt)
-    start = sim.step
-    sim.run(0)
-    state = _state(sim)
+    if resume is None:
+        start, holding = sim.step, False
+        sim.run(0)
+        state = _state(sim)
+    else:
+        start, holding, state = int(resume["start"]), bool(resume["holding"]), dict(resume["state"])
     while sim.step - start < max_steps:
-        if target_solid_fraction is not None:
-            step_factor = min(factor, (target_solid_fraction / state["solid_fraction"]) ** (1.0 / 3.0))
-            if step_factor <= 1.0:
-                return state | {"steps": sim.step - start, "stopped": "target"}
+        if holding:
+            # jammed by the pressure: the size held while the packing relaxes; jammed if the
+            # pressure stays while the motion dies out, else (the growth's transient) grow on
+            if state["reduced_pressure"] <= 0.1 * jammed.pressure:
+                holding = False
+                continue
+            if state["kinetic_ratio"] < jammed.kinetic:
+                return state | {"steps": sim.step - start, "stopped": "jammed"}
         else:
             step_factor = factor
-        sim.scale_particles(step_factor, hold_mass=hold_mass)
+            if target_solid_fraction is not None:
+                step_factor = min(factor, (target_solid_fraction / state["solid_fraction"]) ** (1.0 / 3.0))
+                if step_factor <= 1.0:
+                    return state | {"steps": sim.step - start, "stopped": "target"}
+            sim.scale_particles(step_factor, hold_mass=hold_mass)
         sim.run(every)
         state = _state(sim)
         if keep != 1.0:  # (after the state: its pressure's kinetic part is the run's)
             _damp(sim, keep)
         if progress is not None:
             progress(state)
-        if jammed is None or state["reduced_pressure"] <= jammed.pressure:
-            continue
-        # a pressure: hold the size and let the packing relax; jammed if the pressure stays
-        # while the motion dies out, else (it was the growth's transient) grow on
-        while sim.step - start < max_steps and state["reduced_pressure"] > 0.1 * jammed.pressure:
-            if state["kinetic_ratio"] < jammed.kinetic:
-                return state | {"steps": sim.step - start, "stopped": "jammed"}
-            sim.run(every)
-            state = _state(sim)
-            if keep != 1.0:
-                _damp(sim, keep)
-            if progress is not None:
-                progress(state)
+        if not holding:
+            holding = jammed is not None and state["reduced_pressure"] > jammed.pressure
+        if pause is not None:
+            pause({"start": start, "holding": holding, "state": state})
     return state | {"steps": sim.step - start, "stopped": "steps"}
-
 
 
 #: compress's servo: a check's strain of the box is SERVO_GAIN times the Newton step of ln p
@@ -168,7 +172,8 @@ SERVO_GAIN = 0.5
 
 
 def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: int = 20, keep: float = 0.9,
-             rule: PressureRule = PressureRule(), max_steps: int = 2_000_000, progress=None) -> dict:  # fmt: skip
+             rule: PressureRule = PressureRule(), max_steps: int = 2_000_000, progress=None, pause=None,
+             resume: dict | None = None) -> dict:  # fmt: skip
     """Compress (or expand) a periodic box to the reduced ``pressure`` p / E* along ``axes``
     ("xyz": isotropic, the pressure the trace of the stress over 3; one or two axes, e.g.
     "z": those lengths alone move, the pressure their mean normal stress). Every ``every``
@@ -178,7 +183,7 @@ def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: 
     ``rate`` (1/s) times the check's time; every check the velocities are damped by
     ``keep`` (as grow's). Stops when ``rule`` holds, or after ``max_steps``. Returns the last state (solid_fraction,
     reduced_pressure, kinetic_ratio, box lengths), the steps run and why it stopped
-    ("pressure", "steps"). Serial runs."""
+    ("pressure", "steps"). ``pause`` and ``resume``: as grow's. Serial runs."""
     pressure = float(pressure)
     if not (math.isfinite(pressure) and pressure > 0.0):
         raise ValueError(f"pressure = {pressure!r} is out of range: it must be finite and > 0 (p / E*)")
@@ -190,10 +195,12 @@ def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: 
         raise ValueError(f"axes = {axes!r}: the box is not periodic along {axis} (compress moves periodic axes)")
     if sim.comm.parallel:
         raise ValueError("compress runs serially (its pressure is the contact virial of one process)")
-    start = sim.step
-    sim.run(0)
-    state = _state(sim, moving)
-    held = 0
+    if resume is None:
+        start, held = sim.step, 0
+        sim.run(0)
+        state = _state(sim, moving)
+    else:
+        start, held, state = int(resume["start"]), int(resume["held"]), dict(resume["state"])
     while sim.step - start < max_steps:
         p = state["reduced_pressure"]
         if abs(p - pressure) <= rule.tolerance * pressure and state["kinetic_ratio"] < rule.kinetic:
@@ -216,6 +223,8 @@ def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: 
         state = _state(sim, moving)
         if progress is not None:
             progress(state)
+        if pause is not None:
+            pause({"start": start, "held": held, "state": state})
     return _compressed(sim, state, start, "steps")
 
 

@@ -306,6 +306,46 @@ def test_a_case_grows_its_packing_first_then_runs_its_steps_and_resumes(tmp_path
         np.testing.assert_array_equal(a[k], b[k])
 
 
+@pytest.mark.parametrize("prepare", [
+    'protocol = "grow"\nrate = 20.0\ntarget_solid_fraction = 0.3\n',
+    'protocol = "compress"\nrate = 5.0\npressure = 1e-5\nmax_steps = 1500\n',
+], ids=["grow", "compress"])  # fmt: skip
+def test_a_case_stopped_during_its_protocol_resumes_it_bit_identically(tmp_path, prepare):
+    """A case's grow (to phi = 0.3) and compress (1500 steps of the servo) write checkpoints
+    during the protocol, with its counters; resumed from one halfway through (the later ones
+    removed, as after a crash), the run ends bit-identical to the uninterrupted one, with the
+    same prepare.json."""
+    import json
+    import shutil
+
+    from sqdem.io.checkpoint import checkpoint_path
+    from sqdem.io.runner import Runner
+
+    case = _prepared(tmp_path, "[prepare]\n" + prepare)
+    case.data["output"]["keep_checkpoints"] = 100
+    whole = Runner(case, tmp_path / "whole", quiet=True)
+    whole.run()
+    ended = json.loads((tmp_path / "whole" / "prepare.json").read_text())["step"]
+    during = sorted(int(p.stem.split("_")[-1]) for p in (tmp_path / "whole" / "checkpoints").glob("*.npz"))
+    during = [k for k in during if 0 < k < ended]
+    assert len(during) >= 5, during
+    cut = during[len(during) // 2]
+    shutil.copytree(tmp_path / "whole", tmp_path / "cut")
+    for p in (tmp_path / "cut").glob("prepare.json"):
+        p.unlink()
+    for p in (tmp_path / "cut" / "checkpoints").glob("*.npz"):
+        if int(p.stem.split("_")[-1]) > cut:
+            p.unlink()
+    assert checkpoint_path(tmp_path / "cut" / "checkpoints", cut).exists()
+    resumed = Runner(case, tmp_path / "cut", resume=True, quiet=True)
+    resumed.run()
+    assert (tmp_path / "cut" / "prepare.json").read_text() == (tmp_path / "whole" / "prepare.json").read_text()
+    a, b = resumed.sim.state(), whole.sim.state()
+    assert a.step == b.step == ended + 200
+    for k in ("positions", "velocities", "orientations", "angular_velocities"):
+        np.testing.assert_array_equal(a[k], b[k])
+
+
 @pytest.mark.parametrize("prepare, message", [
     ('protocol = "compress"\n', r"prepare.pressure is required for protocol = 'compress'"),
     ('protocol = "grow"\nrate = 5.0\n', r"protocol = 'grow' needs target_solid_fraction or pressure"),

@@ -577,13 +577,15 @@ def simulation_from_case(path) -> Simulation:
     return build(load_case(path))
 
 
-def build(case: Case, insert: bool = True):
+def build(case: Case, insert: bool = True, box=None):
     """The Simulation a validated case describes, not run. ``insert=False`` skips the
-    initial (lattice and random) insertions, for a run that continues from a checkpoint."""
+    initial (lattice and random) insertions, for a run that continues from a checkpoint;
+    ``box`` ((lo, hi), m) replaces the case's, for one whose box a [prepare] compress moved."""
 
     d = case.data
     s = d["simulation"]
-    sim = Simulation(box=d["domain"]["box"], periodic=d["domain"]["periodic"], dt=s["dt"], gravity=s["gravity"],
+    sim = Simulation(box=d["domain"]["box"] if box is None else box, periodic=d["domain"]["periodic"], dt=s["dt"],
+                     gravity=s["gravity"],
                      rotation_integrator=s["rotation_integrator"], neighbor_skin=s["neighbor_skin"],
                      contact_radius=s["contact_radius"], damping=s["damping"], normal_model=s["normal_model"],
                      hooke_velocity=s["hooke_velocity"], contact_model=s["contact_model"],

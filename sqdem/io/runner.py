@@ -15,8 +15,10 @@ Output folder layout::
 All events fall on whole steps counted from the case's start (step 0), so a resumed run
 writes the same lines, frames and checkpoints as an uninterrupted one. A case's [prepare]
 protocol (sqdem.prepare) runs first, in a fresh run; the case's steps follow it (the run
-ends at the protocol's steps plus the case's). A run stopped during the protocol has no
-checkpoint to resume from: run it again.
+ends at the protocol's steps plus the case's). During grow and compress a checkpoint is
+written at the first increment on or after each checkpoint step, holding the protocol's
+counters (its extra array PREPARE_EXTRA), so that --resume continues the protocol bit for
+bit; jamming_point has none (a run stopped in it is run again).
 
 Under ``mpiexec -n P`` every rank runs the Runner: rank 0 writes the thermo and the .pvd
 series; each rank writes its own particles' VTK piece (``vtk/centres_{step}_p{rank}.vtu``,
@@ -47,6 +49,9 @@ from .case import Case, build
 from .plot import THERMO_COLUMNS
 
 __all__ = ["Runner", "THERMO_COLUMNS"]
+
+#: the extra array of a checkpoint written during a [prepare] protocol: its counters (JSON)
+PREPARE_EXTRA = "prepare"
 
 
 def _every(value: int | None, steps: int, count: int) -> int:
@@ -80,17 +85,20 @@ class Runner:
         self._walls_series = None  # walls.pvd: the mesh walls
         self._wall_mark = (time.perf_counter(), 0)
         self.rank = 0
+        self._resume_prepare: dict | None = None  # the protocol's counters, resumed mid-protocol
         if resume:
             found = checkpoint.latest_readable_checkpoint(self.out_dir)
             if found is None:
                 raise ValueError(f"--resume: no readable checkpoint in {self.out_dir / 'checkpoints'}")
-            self.sim = build(case, insert=False)
             config = checkpoint.read_config(found)
+            self.sim = build(case, insert=False, box=config["box"] if self.protocol == "compress" else None)
             if config != self.sim.config():
                 diff = sorted(k for k in config if config[k] != self.sim.config().get(k))
                 raise ValueError(f"--resume: {found} was written by a different case (differs in {', '.join(diff)})")
-            checkpoint.restore(self.sim, found)
-            if self.protocol != "none":  # the steps follow the protocol's
+            extra = checkpoint.restore(self.sim, found)
+            if PREPARE_EXTRA in extra:  # stopped during the protocol: it goes on from there
+                self._resume_prepare = json.loads(str(extra[PREPARE_EXTRA]))
+            elif self.protocol != "none":  # the steps follow the protocol's
                 try:
                     self.end_step += int(json.loads((self.out_dir / "prepare.json").read_text())["step"])
                 except (OSError, ValueError, KeyError):
@@ -259,9 +267,9 @@ class Runner:
             self._walls_series = PvdSeries(self.out_dir / "walls.pvd", existing=(self.out_dir / "walls.pvd").exists())
         self._walls_series.add(sim.time, [path.relative_to(self.out_dir)])
 
-    def _checkpoint(self) -> None:
+    def _checkpoint(self, extra: dict | None = None) -> None:
         folder = self.out_dir / "checkpoints"
-        checkpoint.write_checkpoint(checkpoint.checkpoint_path(folder, self.sim.step), self.sim)
+        checkpoint.write_checkpoint(checkpoint.checkpoint_path(folder, self.sim.step), self.sim, extra)
         if self.rank != 0:
             return
         old = sorted(p for p in folder.glob("checkpoint_*.npz") if checkpoint.is_main_file(p))
@@ -277,15 +285,23 @@ class Runner:
 
         p, sim = self.case.data["prepare"], self.sim
         given = {k: p[k] for k in ("rate", "keep") if p[k] is not None}  # (else the protocol's own defaults)
+        done = [sim.step // self.checkpoint_every]  # the checkpoint steps passed
+
+        def pause(counters: dict) -> None:  # a checkpoint at the first increment on or after each checkpoint step
+            if sim.step // self.checkpoint_every > done[0]:
+                done[0] = sim.step // self.checkpoint_every
+                self._checkpoint({PREPARE_EXTRA: np.array(json.dumps(counters))})
+
+        resumable = {"pause": pause, "resume": self._resume_prepare}
         kinetic = {} if p["kinetic"] is None else {"kinetic": p["kinetic"]}
         if p["protocol"] == "grow":
             rule = None if p["pressure"] is None else prepare.JammingRule(p["pressure"], **kinetic)
             result = prepare.grow(sim, given.get("rate", prepare.GROWTH_RATE), p["every"], p["target_solid_fraction"],
-                                  rule, p["max_steps"], p["hold_mass"])  # fmt: skip
+                                  rule, p["max_steps"], p["hold_mass"], **resumable)  # fmt: skip
         elif p["protocol"] == "compress":
             rule = prepare.PressureRule(p["tolerance"], **kinetic)
             result = prepare.compress(sim, p["pressure"], p["axes"], every=p["every"], rule=rule,
-                                      max_steps=p["max_steps"], **given)  # fmt: skip
+                                      max_steps=p["max_steps"], **given, **resumable)  # fmt: skip
         else:
             result = prepare.jamming_point(sim, **given)
         result = {"protocol": p["protocol"], "step": sim.step, "time_s": sim.time} | result
@@ -308,7 +324,7 @@ class Runner:
             def say(_line: str) -> None:
                 pass
 
-        fresh = sim.step == 0
+        fresh = sim.step == 0 or self._resume_prepare is not None  # (the case's steps not begun)
         if fresh and self.protocol != "none":
             result = self._prepare()
             self.end_step += sim.step
