@@ -1,20 +1,25 @@
 """docs/img/shape_scan.png and its table: frictionless spheroids (semi-axes a, a, alpha a,
-volume-equivalent radius 1 mm) of aspect ratio alpha from 0.5 to 2.5, grown from random
-placements at a solid fraction of 0.2 to jamming in a periodic box and relaxed, against
-alpha: the solid fraction and the contact number Z (rattlers, fewer than 4 contacts,
-excluded), with the jamming literature's curve beside (docs/validation.md, "Jamming").
+volume-equivalent radius 1 mm) of aspect ratio alpha from 0.5 to 2.5, from random
+placements at a solid fraction of 0.2 in a periodic box, against alpha: the jamming solid
+fraction phi_J and the jammed contact number Z_c (rattlers, fewer than 4 contacts,
+excluded), with the jamming literature's values beside (docs/validation.md, "Packings and
+jamming").
 
-The protocol is sqdem.prepare's: grow at 20 /s with the velocities damped (x 0.8 every 20
-steps, as jamming_point's quench) until a JammingRule(p / E* = 1e-5) holds, then relax to
-force balance. The solid fraction so reached is that at p / E* of about 1e-5, above the
-jamming point by about (p / E*)^(2/3), a few thousandths.
+The protocol is sqdem.prepare.jamming_point's, as for the spheres of tests/test_prepare.py:
+grown at 20 /s with the velocities damped (x 0.8 every 20 steps) past jamming (a relaxed
+p / E* > 1e-3), then shrunk and relaxed to force balance at four lower pressures down to
+p / E* ~ 2.6e-5; phi_J and Z_c are the intercepts of (phi, p^(2/3)) and (Z, sqrt(phi -
+phi_J)). Delta t is 10% of the Rayleigh time of the short semi-axis. Each aspect takes
+about 10 minutes on one core (100 particles, ~1e6 steps), the spheres a minute.
 
-    python docs/scripts/shape_scan.py [--particles 200] [--seed 1]
+    python docs/scripts/shape_scan.py run [--aspects 0.5 1.5 ...] [--particles 100] >> results.jsonl
+    python docs/scripts/shape_scan.py plot results.jsonl      # the table and docs/img/shape_scan.png
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -48,42 +53,55 @@ def jam(alpha: float, n: int, seed: int) -> dict:
     sim.add_particles(shape, MATERIAL, placed.positions, placed.orientations)
     start = time.perf_counter()
     found = jamming_point(sim, keep=0.8)
-    return {"alpha": alpha, "solid_fraction": found["solid_fraction"], "error": found["error"],
+    return {"alpha": alpha, "particles": n, "solid_fraction": found["solid_fraction"], "error": found["error"],
             "z": found["coordination"], "states": found["states"], "steps": found["steps"],
             "seconds": time.perf_counter() - start}  # fmt: skip
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--particles", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "img" / "shape_scan.png"))
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="jam each aspect; one JSON line per aspect on stdout")
+    run.add_argument("--aspects", type=float, nargs="+", default=list(ASPECTS))
+    run.add_argument("--particles", type=int, default=100)
+    run.add_argument("--seed", type=int, default=1)
+    plot = sub.add_parser("plot", help="the table and the figure of run's JSON lines")
+    plot.add_argument("results", nargs="+")
+    plot.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "img" / "shape_scan.png"))
     args = parser.parse_args()
-    rows = []
-    print("| alpha | solid fraction | p / E* | Z (rattlers excluded) | rattlers | steps | time (s) |")
+    if args.command == "run":
+        for alpha in args.aspects:
+            print(json.dumps(jam(alpha, args.particles, args.seed)), flush=True)
+        return
+    rows = sorted((json.loads(line) for path in args.results for line in Path(path).read_text().splitlines()
+                   if line.strip()), key=lambda r: r["alpha"])  # fmt: skip
+    print("| alpha | phi_J | its error | Z_c (rattlers excluded) | lowest state (phi, p / E*, Z) | steps | time (s) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for alpha in ASPECTS:
-        r = jam(alpha, args.particles, args.seed)
-        rows.append(r)
-        print(f"| {alpha:g} | {r['solid_fraction']:.4f} | {r['reduced_pressure']:.2e} | {r['z']:.2f} | "
-              f"{r['rattlers']} | {r['steps']} | {r['seconds']:.0f} |", flush=True)  # fmt: skip
+    for r in rows:
+        phi, p, z = min(r["states"], key=lambda st: st[1])
+        print(f"| {r['alpha']:g} | {r['solid_fraction']:.4f} | {r['error']:.1e} | {r['z']:.2f} | "
+              f"({phi:.4f}, {p:.1e}, {z:.2f}) | {r['steps']} | {r['seconds']:.0f} |")  # fmt: skip
+    best = max(rows, key=lambda r: r["solid_fraction"])
+    print(f"maximum: phi_J = {best['solid_fraction']:.4f} at alpha = {best['alpha']:g}")
     alpha = np.array([r["alpha"] for r in rows])
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9.0, 3.6))
-    ax1.semilogx(alpha, [r["solid_fraction"] for r in rows], "C0o-", label=f"sqdem, {args.particles} spheroids")
+    ax1.semilogx(alpha, [r["solid_fraction"] for r in rows], "C0o-", label=f"sqdem, {rows[0]['particles']} spheroids")
     ax1.axhline(0.64, color="0.6", ls=":", lw=1, label="spheres' random close packing, 0.64")
     for a in LITERATURE["alpha_max"]:
-        ax1.plot(a, LITERATURE["phi_max"], "kx", label="Donev et al. 2004: maximum" if a < 1 else None)
+        ax1.plot(a, LITERATURE["phi_max"], "kx", label="Donev et al. 2004: maximum (about)" if a < 1 else None)
     ax1.set_xlabel("aspect ratio alpha (c / a)")
-    ax1.set_ylabel("solid fraction at p / E* ~ 1e-5")
+    ax1.set_ylabel("jamming solid fraction phi_J")
     ax1.legend(fontsize=7)
     ax2.semilogx(alpha, [r["z"] for r in rows], "C1o-", label="sqdem")
     ax2.axhline(6, color="0.6", ls=":", lw=1, label="isostatic: spheres 6")
     ax2.axhline(LITERATURE["z_isostatic"], color="0.3", ls="--", lw=1, label="spheroids 10")
     ax2.set_xlabel("aspect ratio alpha (c / a)")
-    ax2.set_ylabel("Z (rattlers excluded)")
+    ax2.set_ylabel("Z_c (rattlers excluded)")
     ax2.legend(fontsize=7)
+    ticks = sorted({0.5, 0.67, 1.0, 1.5, 2.5} | {float(a) for a in alpha[[0, -1]]})
     for ax in (ax1, ax2):
-        ax.set_xticks(ASPECTS[::2] + (2.5,))
-        ax.set_xticklabels([f"{a:g}" for a in ASPECTS[::2] + (2.5,)])
+        ax.set_xticks(ticks)
+        ax.set_xticklabels([f"{a:g}" for a in ticks])
+        ax.minorticks_off()
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
     print("wrote", args.out)
