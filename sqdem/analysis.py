@@ -75,7 +75,9 @@ class Packing:
     quaternions w, x, y, z), ``kinds`` (index into ``shapes``), ``masses`` (kg),
     ``velocities`` (m/s); the box ``lo``, ``hi`` (m) and ``periodic``; ``contacts`` (the
     simulation's contact dict, or None), ``wall_contact_ids`` (each wall contact's particle
-    id, or None)."""
+    id, or None); ``contact_virial`` (N m, 3 x 3: the sum over the particle contacts of f
+    (x_j - x_i), f the force on j, or None: worked out from ``contacts``), which
+    ``Packing.of`` sums over the MPI ranks, so that stress() needs no contact table."""
 
     ids: np.ndarray
     positions: np.ndarray
@@ -89,6 +91,7 @@ class Packing:
     velocities: np.ndarray | None = None
     contacts: dict | None = None
     wall_contact_ids: np.ndarray | None = None  # the particle id of each wall contact
+    contact_virial: np.ndarray | None = None
 
     @classmethod
     def of(cls, sim) -> Packing:
@@ -103,7 +106,7 @@ class Packing:
         dom = sim.domain
         return cls(rows["ids"], rows["positions"], rows["orientations"], rows["kinds"].astype(np.int64),
                    list(sim.shapes), dom.lo.copy(), dom.hi.copy(), np.asarray(dom.periodic, dtype=bool),
-                   rows["masses"], rows["velocities"], contacts, walls)  # fmt: skip
+                   rows["masses"], rows["velocities"], contacts, walls, _contact_virial(sim))  # fmt: skip
 
     @property
     def volumes(self) -> np.ndarray:
@@ -229,17 +232,32 @@ def force_distribution(packing: Packing, bins: int = 40, top: float = 5.0) -> tu
     return 0.5 * (edges[1:] + edges[:-1]), counts / (len(f) * np.diff(edges))
 
 
+def _contact_virial(sim) -> np.ndarray:
+    """Sum over the simulation's particle contacts of f (x_j - x_i) (N m, 3 x 3), f the
+    force on j and x_j the position of the row it was computed with (a ghost: the periodic
+    image or the other rank's copy), summed over the ranks (collective): each pair is one
+    rank's (the pair list's rule), so the sum is the whole box's."""
+    c = sim.contacts
+    x = sim.store.array("x", ghosts=True)
+    branch = x[c["rows_j"]] - x[c["rows_i"]]
+    return np.asarray(sim.comm.sum(c["force_vector"].T @ branch), dtype=float).reshape(3, 3)
+
+
 def stress(packing: Packing) -> np.ndarray:
     """The stress tensor (3 x 3, Pa, positive in compression) of the whole box:
     (sum over contacts of f (x_j - x_i), f the force on j, the branch vector the minimum
-    image; plus sum of m v v) / V. Walls' forces are not in it: use it for periodic boxes."""
-    c = packing._contacts()
-    i, j = _contact_pairs(packing)
-    branch = packing.positions[j] - packing.positions[i]
+    image; plus sum of m v v) / V. Walls' forces are not in it: use it for periodic boxes.
+    Under MPI too (Packing.of sums the contacts' part over the ranks)."""
     length = packing.hi - packing.lo
-    for d in np.flatnonzero(packing.periodic):
-        branch[:, d] -= length[d] * np.round(branch[:, d] / length[d])
-    contact = c["force_vector"].T @ branch  # (a repulsive f on j points along the branch: compression > 0)
+    if packing.contact_virial is not None:
+        contact = packing.contact_virial
+    else:
+        c = packing._contacts()
+        i, j = _contact_pairs(packing)
+        branch = packing.positions[j] - packing.positions[i]
+        for d in np.flatnonzero(packing.periodic):
+            branch[:, d] -= length[d] * np.round(branch[:, d] / length[d])
+        contact = c["force_vector"].T @ branch  # (a repulsive f on j points along the branch: compression > 0)
     kinetic = np.zeros((3, 3))
     if packing.velocities is not None and packing.masses is not None:
         v = packing.velocities - np.average(packing.velocities, axis=0, weights=packing.masses)

@@ -72,8 +72,8 @@ class PressureRule:
 
 def _state(sim, axes=(0, 1, 2)) -> dict:
     """(solid fraction, reduced pressure, kinetic energy ratio) of the simulation now, the
-    pressure the mean normal stress over ``axes`` (serial: the contacts are this
-    process's)."""
+    pressure the mean normal stress over ``axes`` (collective under MPI: every rank's
+    contacts)."""
     packing = Packing.of(sim)
     volumes = packing.volumes
     box = float(np.prod(packing.hi - packing.lo))
@@ -119,13 +119,11 @@ def grow(sim, rate: float, every: int = 20, target_solid_fraction: float | None 
     jamming_point's). ``pause(counters)`` is called after each increment with what the
     protocol needs to go on (JSON-compatible): a checkpoint of the simulation then, read
     back, continues it bit for bit with ``grow(..., resume=counters)`` and the same
-    arguments (a case's [prepare] checkpoints so).
-    Serial runs (the pressure is from this process's contacts)."""
+    arguments (a case's [prepare] checkpoints so). Collective under MPI (the same decisions
+    on every rank)."""
     rate, every = _checked_pace(rate, every, keep)
     if target_solid_fraction is None and jammed is None:
         raise ValueError("grow needs a target_solid_fraction or a jammed rule to stop at")
-    if sim.comm.parallel:
-        raise ValueError("grow runs serially (its pressure is the contact virial of one process)")
     factor = math.exp(rate * every * sim.dt)
     if resume is None:
         start, holding = sim.step, False
@@ -183,7 +181,7 @@ def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: 
     ``rate`` (1/s) times the check's time; every check the velocities are damped by
     ``keep`` (as grow's). Stops when ``rule`` holds, or after ``max_steps``. Returns the last state (solid_fraction,
     reduced_pressure, kinetic_ratio, box lengths), the steps run and why it stopped
-    ("pressure", "steps"). ``pause`` and ``resume``: as grow's. Serial runs."""
+    ("pressure", "steps"). ``pause`` and ``resume``: as grow's. Collective under MPI."""
     pressure = float(pressure)
     if not (math.isfinite(pressure) and pressure > 0.0):
         raise ValueError(f"pressure = {pressure!r} is out of range: it must be finite and > 0 (p / E*)")
@@ -193,8 +191,6 @@ def compress(sim, pressure: float, axes: str = "xyz", rate: float = 1.0, every: 
     if not periodic[list(moving)].all():
         axis = next(a for a in axes if not periodic["xyz".index(a)])
         raise ValueError(f"axes = {axes!r}: the box is not periodic along {axis} (compress moves periodic axes)")
-    if sim.comm.parallel:
-        raise ValueError("compress runs serially (its pressure is the contact virial of one process)")
     if resume is None:
         start, held = sim.step, 0
         sim.run(0)
@@ -235,14 +231,16 @@ def _compressed(sim, state: dict, start: int, why: str) -> dict:
 
 def _unbalance(sim) -> float:
     """Mean |net force| over the particles with contacts / mean |contact force| (inf
-    without contacts)."""
+    without contacts; collective under MPI: each rank's locals and contacts)."""
     c = sim.contacts
-    if not len(c["force"]):
-        return math.inf
     rows = np.unique(np.concatenate([c["rows_i"], c["rows_j"]]))
     rows = rows[rows < sim.store.n_local]
     f = np.linalg.norm(sim.store.array("f")[rows], axis=1)
-    return float(f.mean() / np.abs(c["force"]).mean())
+    net, touching, force, contacts = sim.comm.sum(np.array([f.sum(), len(rows), np.abs(c["force"]).sum(),
+                                                            len(c["force"])], dtype=float))  # fmt: skip
+    if not contacts:
+        return math.inf
+    return float((net / touching) / (force / contacts))
 
 
 def _damp(sim, keep: float) -> None:
@@ -256,14 +254,15 @@ def relax(sim, every: int = 20, keep: float = 0.8, balance: float = FORCE_BALANC
     """Relax a packing at constant size by damped dynamics (every ``every`` steps the
     velocities and angular momenta are scaled by ``keep``) until its forces balance (mean
     net force below ``balance`` x the mean contact force: jammed) or it has no contacts
-    left (unjammed), or ``max_steps``. Returns the state with "steps" and "balanced"."""
+    left (unjammed), or ``max_steps``. Returns the state with "steps" and "balanced".
+    Collective under MPI."""
     start = sim.step
     unbalance = math.inf
     while sim.step - start < max_steps:
         sim.run(every)
         _damp(sim, keep)
         unbalance = _unbalance(sim)
-        if unbalance < balance or not len(sim.contacts["force"]):
+        if unbalance < balance or unbalance == math.inf:  # (inf: no contact left on any rank)
             break
     if sim.step == start:  # (max_steps 0: the state as it is)
         unbalance = _unbalance(sim)
@@ -302,7 +301,7 @@ def jamming_point(sim, rate: float = GROWTH_RATE, pressures=(1e-3, 4e-4, 1.6e-4,
     sqdem.analysis.RATTLER_CONTACTS, where every pair is frictionless, else 2,
     FRICTIONAL_RATTLER_CONTACTS). Serial runs."""
     if sim.comm.parallel:
-        raise ValueError("jamming_point runs serially (its pressure is the contact virial of one process)")
+        raise ValueError("jamming_point runs serially (its contact numbers need the contact table of one process)")
     start = sim.step
     while True:
         grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), keep=keep)

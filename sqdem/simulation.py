@@ -653,6 +653,7 @@ class Simulation:
         s.array("angmom")[:] *= f**inertia_power
         self.shapes = [Superquadric(tuple(f * a for a in sh.semi_axes), sh.blockiness) for sh in self.shapes]
         self.pipeline.forget_separations()  # (the gaps changed without any travel)
+        self.pipeline.forget()  # (no contacts until the next detection: the ghosts' rows are gone)
         self._smallest = (-1, math.inf)
         self._energy_reference = None
         self._ready = False
@@ -687,6 +688,7 @@ class Simulation:
         edges = [centre[d] + f[d] * (dec.edges[d] - centre[d]) for d in range(3)]
         self.comm.dec = Decomposition(lo, hi, dec.periodic, dec.grid, dec.rank, edges)
         self.pipeline.forget_separations()  # (the gaps changed without any travel)
+        self.pipeline.forget()  # (no contacts until the next detection: the ghosts' rows are gone)
         self._ready = False
         self._forces_current = False
         self._energy_reference = None

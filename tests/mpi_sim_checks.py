@@ -130,11 +130,27 @@ def build(comm, **extra):
         v = np.column_stack([rng.uniform(-3, 3, (len(x), 2)), rng.uniform(0, 1, len(x))])
         sim.add_particles(Superquadric((0.004, 0.004, 0.004), (4.0, 4.0)), grain, x, velocities=v)
         return sim
+    if case in ("grow", "compress"):  # a periodic gas of cubes and ellipsoids (compress's denser)
+        sim = Simulation(((0.0, 0.0, 0.0), (0.06, 0.06, 0.06)), periodic=(True, True, True), dt=1.5e-5,
+                         gravity=(0, 0, 0), comm=comm, debug_checks=True, **extra)  # fmt: skip
+        grid = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(5), indexing="ij"), -1).reshape(-1, 3)
+        x = 0.006 + grid * 0.012 + rng.uniform(-5e-4, 5e-4, (len(grid), 3))
+        q = rng.standard_normal((len(x), 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        v = rng.uniform(-0.2, 0.2, (len(x), 3))
+        size_factor = 1.0 if case == "grow" else 1.35
+        half = np.arange(len(x)) % 2 == 0
+        cube = Superquadric(tuple(size_factor * a for a in (0.003, 0.003, 0.003)), (4.0, 4.0))
+        ellipsoid = Superquadric(tuple(size_factor * a for a in (0.004, 0.003, 0.0025)), (2.0, 2.0))
+        sim.add_particles(cube, grain, x[half], q[half], v[half])
+        sim.add_particles(ellipsoid, grain, x[~half], q[~half], v[~half])
+        return sim
     raise SystemExit(f"unknown case {case!r}")
 
 
 steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4), "slide": (4000, 500, 1e-9),
-                           "lost": (1000, 100, 1e-5), "mesh": (4000, 250, 1e-8)}[case]  # fmt: skip
+                           "lost": (1000, 100, 1e-5), "mesh": (4000, 250, 1e-8), "grow": (0, 1, 1e-9),
+                           "compress": (0, 1, 3e-5)}[case]  # fmt: skip
 parallel, serial, perturbed = build(world), build(MPI.COMM_SELF), build(MPI.COMM_SELF)
 assert serial.comm.size == 1 and parallel.comm.size == size
 x = perturbed.store.array("x")  # the envelope of round-off growth: one ulp in every position
@@ -153,6 +169,40 @@ def difference(a, b) -> float:
         worst = max(worst, float(np.max(np.abs(d))) / s) if len(d) else worst
     return worst
 
+
+if case in ("grow", "compress"):
+    # the protocols (sqdem.prepare), collective: the same increments, the same stop, and states
+    # as close as round-off growth lets them be; a protocol whose pressure or stop came from one
+    # rank's contacts would differ at once (its servo strains, its increments) or hang. grow
+    # (to phi = 0.45): 1.7e-11 against a one-ulp run's 6.4e-10. compress's servo feeds each
+    # check's pressure, summed over the ranks in another order, back into the box: the parallel
+    # run's difference is re-seeded at every check and grows past the one-ulp run's (1e-17 at
+    # step 1220 to 1.3e-6 at 2820, the ulp run 5e-13 to 8e-8, the contact counts equal
+    # throughout), hence a floor of 3e-5, as settle's; a pressure from one rank's contacts
+    # would put the servo off: the contact counts differ (244 against 233 at the end)
+    from sqdem.prepare import compress, grow
+
+    def protocol(sim):
+        if case == "grow":
+            return grow(sim, 20.0, target_solid_fraction=0.45, keep=0.9)
+        return compress(sim, 1e-4, rate=10.0, max_steps=3000)
+
+    results = [protocol(sim) for sim in (parallel, serial, perturbed)]
+    assert results[0]["stopped"] == results[1]["stopped"] and results[0]["steps"] == results[1]["steps"], results
+    assert parallel.step == serial.step and serial.totals()["contacts"] > 0, serial.totals()
+    assert parallel.totals()["contacts"] == serial.totals()["contacts"], (parallel.totals(), serial.totals())
+    a, b, c = parallel.state(), serial.state(), perturbed.state()
+    assert np.array_equal(a.ids, b.ids)
+    worst, envelope = difference(a, b), difference(c, b) if np.array_equal(c.ids, b.ids) else 0.0
+    p_par, p_ser = results[0]["reduced_pressure"], results[1]["reduced_pressure"]
+    assert worst < max(tolerance, envelope), f"{case}: parallel and serial differ by {worst:.3g} (ulp {envelope:.3g})"
+    # (the pressure the protocol measured: every rank's contacts; one rank's would be off by 20%)
+    assert abs(p_par - p_ser) <= (1e-6 if case == "grow" else 1e-3) * p_ser, (p_par, p_ser)
+    if rank == 0:
+        print(f"ALL OK {case} {size} ranks: {results[1]['stopped']} after {results[1]['steps']} steps, phi "
+              f"{results[1]['solid_fraction']:.4f}, p/E* {p_ser:.3g} (parallel {p_par:.3g}), difference {worst:.2g} "
+              f"(one ulp: {envelope:.2g})")  # fmt: skip
+    sys.exit(0)
 
 worst, envelope = 0.0, 0.0
 # (the one-ulp run is one sample of round-off growth; where it grows fast (mesh: particles tumbling in a
