@@ -107,7 +107,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_analyze.add_argument("dir", help="output folder of `sqdem run`")
     p_analyze.add_argument("--step", type=int, help="the checkpoint's step (default: the latest)")
     p_analyze.add_argument("--what", nargs="+", default=None, metavar="GROUP",
-                           help="profile, coordination, order, repose (default: all)")  # fmt: skip
+                           help="profile, coordination, order, repose, flow (default: all)")  # fmt: skip
+    p_analyze.add_argument("--series", action="store_true",
+                           help="measure every frame of the output series instead: DIR/analysis/series.csv")
 
     p_render = sub.add_parser("render", help="render a frame of an output folder to PNG (offscreen)")
     p_render.add_argument("dir", help="output folder of `sqdem run`")
@@ -181,9 +183,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "convert":
             return _convert(args)
         elif args.command == "analyze":
-            from .io.analyze import WHAT, analyze
+            from .io.analyze import WHAT, analyze, analyze_series
 
-            print(analyze(args.dir, args.step, tuple(args.what or WHAT)))
+            if args.series:
+                if args.step is not None or args.what:
+                    raise ValueError("--series measures every frame: it takes neither --step nor --what")
+                print(analyze_series(args.dir))
+            else:
+                print(analyze(args.dir, args.step, tuple(args.what or WHAT)))
         elif args.command == "render":
             from .io.render import render_frame
 

@@ -1104,11 +1104,13 @@ class Simulation:
     def frame(self, local: bool = False) -> dict[str, np.ndarray]:
         """Per-particle data for output, rows ordered by id: ids, types (shape index),
         positions (m), orientations, velocities (m/s), angular_velocities (rad/s, world),
-        forces (N, of the last step), semi_axes (m), blockiness. All particles (collective
-        under MPI), or this process's only with ``local`` (each rank writes its own piece)."""
+        forces (N, of the last step), semi_axes (m), blockiness, masses (kg). All particles
+        (collective under MPI), or this process's only with ``local`` (each rank writes its
+        own piece)."""
         out = self._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("velocities", "v"),
                                ("angular_velocities", "omega"), ("types", "type"), ("forces", "f"),
-                               ("semi_axes", "semi_axes"), ("blockiness", "blockiness"))  # fmt: skip
+                               ("semi_axes", "semi_axes"), ("blockiness", "blockiness"),
+                               ("masses", "mass"))  # fmt: skip
         return out if local else self.comm.gather_by_id(out)
 
     def global_stats(self) -> dict[str, int]:

@@ -237,6 +237,22 @@ material = "glass"
         assert (out / "analysis" / name).exists()
     assert main(["analyze", str(out), "--step", "7"]) == 2
     assert "--step = 7: no checkpoint of that step" in capsys.readouterr().err
+    # the output series, frame by frame: the last frame is the final state (read back from VTK)
+    from sqdem.io.analyze import load_series
+    from sqdem.io.checkpoint import load_simulation
+
+    assert main(["analyze", str(out), "--series"]) == 0
+    series = np.genfromtxt(out / "analysis" / "series.csv", delimiter=",", names=True)
+    frames = list(load_series(out))
+    assert len(series) == len(frames) == 51 and series["step"][-1] == 2000 and frames[-1][1] == 2000
+    final = load_simulation(out)
+    assert series["kinetic_energy_j"][-1] == pytest.approx(final.kinetic_energy()[0], rel=1e-9)
+    assert series["kinetic_energy_j"][0] == 0.0 and series["kinetic_energy_j"].max() > 1e-7  # (at rest, fell, settled)
+    assert series["box_solid_fraction"][-1] == pytest.approx(27 * 4 / 3 * np.pi * 1e-9 / (6.15e-3**2 * 0.02),
+                                                             rel=1e-9)  # fmt: skip
+    assert series["bed_height_m"][-1] == pytest.approx(result["bed_height_m"], rel=1e-9)
+    np.testing.assert_allclose(frames[-1][2].positions, final.state().positions, rtol=0, atol=1e-15)
+    assert main(["analyze", str(out), "--series", "--step", "7"]) == 2
 
 
 def test_a_case_follows_the_mass_flow_through_a_plane_and_measures_its_rate(tmp_path):

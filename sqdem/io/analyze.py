@@ -6,12 +6,14 @@ is the latest, or the one of ``step``."""
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
 import numpy as np
 
-from ..analysis import Packing, discharge_rate, summary
+from ..analysis import Packing, bed_height, discharge_rate, nematic_order, summary
+from ..shape import Superquadric
 from . import checkpoint
 from .atomic import atomic_file
 
@@ -49,6 +51,82 @@ def analyze(run_dir: str | os.PathLike, step: int | None = None, what: tuple[str
     sim = checkpoint.load_simulation(path)
     sim.refresh_contacts()  # (a checkpoint does not hold the contact table)
     return analyze_simulation(sim, run_dir, what, {"checkpoint": path.name})
+
+
+def load_series(run_dir: str | os.PathLike):
+    """The run's output series as packings: (time s, step, Packing) per frame of
+    centres.pvd (an MPI run's pieces joined), in time order, without contacts (a frame has
+    none); the box (lo, hi, periodic) is the run's latest checkpoint's (a [prepare]
+    compress moves it before the first frame). Needs the viz extra (VTK) to read them."""
+    from .vtk import CENTRES_PVD, read_centres_vtu, read_pvd
+
+    run_dir = Path(run_dir)
+    pvd = run_dir / CENTRES_PVD
+    if not pvd.exists():
+        raise ValueError(f"{run_dir}: no output series ({pvd} is missing)")
+    found = checkpoint.latest_readable_checkpoint(run_dir / "checkpoints")
+    if found is None:
+        raise ValueError(f"{run_dir}: no readable checkpoint in {run_dir / 'checkpoints'} (for the box)")
+    config = checkpoint.read_config(found)
+    lo, hi = (np.asarray(v, dtype=float) for v in config["box"])
+    periodic = np.asarray(config["periodic"], dtype=bool)
+    times: dict[float, list[str]] = {}
+    for t, file in read_pvd(pvd):
+        times.setdefault(t, []).append(file)
+    for t in sorted(times):
+        pieces = [read_centres_vtu(run_dir / f) for f in times[t]]
+        frame = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+        order = np.argsort(frame["ids"], kind="stable")
+        frame = {k: v[order] for k, v in frame.items()}
+        keys = np.column_stack([frame["semi_axes"], frame["blockiness"]]).reshape(len(order), 5)
+        unique, kinds = np.unique(keys, axis=0, return_inverse=True)
+        shapes = [Superquadric(tuple(u[:3]), tuple(u[3:])) for u in unique]
+        step = _frame_step(times[t][0])
+        yield t, step, Packing(frame["ids"].astype(np.int64), frame["positions"], frame["orientations"],
+                               kinds.ravel().astype(np.int64), shapes,
+                               lo, hi, periodic, frame.get("masses"), frame["velocities"])  # fmt: skip
+
+
+def _frame_step(file: str) -> int:
+    """The step of a frame's file name (vtk/centres_00001000[_pN].vtu)."""
+    stem = Path(file).stem.split("_")
+    return int(stem[1])
+
+
+#: the columns of analysis/series.csv (analyze_series)
+SERIES_COLUMNS = ("time", "step", "particles", "box_solid_fraction", "bed_height_m", "kinetic_energy_j",
+                  "nematic_order_x", "nematic_order_y", "nematic_order_z")  # fmt: skip
+
+
+def analyze_series(run_dir: str | os.PathLike) -> Path:
+    """Measure every frame of the run's output series (load_series) and write
+    ``analysis/series.csv`` (SERIES_COLUMNS: the box's solid fraction, the bed height along
+    the run's gravity, or z (NaN where it cannot be measured: fewer than 8 particles, one
+    layer), the translational kinetic energy (NaN without masses: frames of an older sqdem)
+    and the nematic order of each body axis); returns its path."""
+    run_dir = Path(run_dir)
+    found = checkpoint.latest_readable_checkpoint(run_dir / "checkpoints")
+    g = np.asarray(checkpoint.read_config(found)["gravity"] if found is not None else (0.0, 0.0, 0.0), dtype=float)
+    axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
+    lines = [",".join(SERIES_COLUMNS)]
+    for t, step, packing in load_series(run_dir):
+        n = len(packing.ids)
+        phi = float(packing.volumes.sum() / np.prod(packing.hi - packing.lo)) if n else 0.0
+        height = math.nan
+        if n >= 8:
+            try:
+                height = bed_height(packing, axis).value
+            except ValueError:
+                pass
+        ke = math.nan if packing.masses is None else 0.5 * float(packing.masses @ np.sum(packing.velocities**2, axis=1))
+        order = [nematic_order(packing, k)[0] if n else math.nan for k in range(3)]
+        values = (t, step, n, phi, height, ke, *order)
+        lines.append(",".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in values))
+    target = run_dir / "analysis" / "series.csv"
+    target.parent.mkdir(exist_ok=True)
+    with atomic_file(target, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return target
 
 
 def _check_what(what) -> None:

@@ -195,9 +195,9 @@ class Runner:
         a = self.analysis
         if a["flow_point"] is None:
             return None
-        s = self.sim.store
-        return float(self.sim.comm.sum(mass_on_side(s.array("x"), s.array("mass"), a["flow_point"],
-                                                     a["flow_normal"])))  # fmt: skip
+        s, sim = self.sim.store, self.sim
+        x = sim.domain.wrapped(s.array("x"))  # (between re-neighbourings a centre may be past a periodic face)
+        return float(sim.comm.sum(mass_on_side(x, s.array("mass"), a["flow_point"], a["flow_normal"])))
 
     def _wall_loads(self, loads) -> None:
         """One line of walls.csv: time, step, then each wall's force on it (N) and torque

@@ -42,6 +42,7 @@ __all__ = [
     "VTK_SUBDIR",
     "centres_path",
     "open_series",
+    "read_centres_vtu",
     "read_pvd",
     "surface_mesh",
     "surfaces_path",
@@ -389,6 +390,29 @@ def read_pvd(path: str | os.PathLike) -> list[tuple[float, str]]:
     except ET.ParseError as exc:
         raise ValueError(f"{path} is not a valid .pvd file: {exc}") from exc
     return [(float(ds.get("timestep", "0")), ds.get("file", "")) for ds in root.iter("DataSet")]
+
+
+def read_centres_vtu(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """A centres file's frame back (write_centres_vtu's): ids, types, positions,
+    orientations, velocities, angular_velocities, forces, semi_axes, blockiness, and its
+    extra fields under their names (e.g. masses); float64 as written. Needs the viz extra."""
+    _, _, vtkIOXML, numpy_support = _vtk()
+    reader = vtkIOXML.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    if grid is None or grid.GetPoints() is None and grid.GetNumberOfPoints():
+        raise ValueError(f"{path}: not a readable centres file")
+    n = grid.GetNumberOfPoints()
+    out = {"positions": numpy_support.vtk_to_numpy(grid.GetPoints().GetData()).reshape(n, 3).astype(float)
+           if n else np.empty((0, 3))}  # fmt: skip
+    names = {name: key for key, (name, _) in _FIELDS.items()} | {"orientation": "orientations"}
+    data = grid.GetPointData()
+    for k in range(data.GetNumberOfArrays()):
+        name = data.GetArrayName(k)
+        values = numpy_support.vtk_to_numpy(data.GetArray(k)).copy()
+        out[names.get(name, name)] = values
+    return out
 
 
 def open_series(out_dir: str | os.PathLike, existing: bool = True) -> dict[str, PvdSeries]:
