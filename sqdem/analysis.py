@@ -3,8 +3,9 @@
 
 Every function takes a :class:`Packing`: the particles' positions, orientations and
 shapes, the box, and (when it came from a simulation) that step's contacts. Build one
-with ``Packing.of(sim)`` (collective under MPI: every rank gets all particles; contacts
-in serial runs only), or of a run's checkpoint with ``sqdem.io.analyze.load_packing(path)``.
+with ``Packing.of(sim)`` (collective under MPI: every rank gets all particles and
+contacts), of a run's checkpoint with ``sqdem.io.analyze.load_packing(path)``, or of its
+output frames with ``sqdem.io.analyze.load_series(run_dir)`` (no contacts).
 
 * :func:`solid_fraction`: the solid fraction of a region (sqdem.insert Box, Cylinder,
   Sphere). Particles wholly inside count their exact volume, particles wholly outside
@@ -69,15 +70,20 @@ class Measurement:
     error: float
 
 
+#: the contact table's columns a Packing of an MPI run holds (gathered from every rank: its
+#: rows and pair indices are one rank's, the ids everyone's)
+GATHERED_CONTACT_KEYS = ("ids_i", "ids_j", "overlap", "normal", "point", "force", "force_vector")
+
+
 @dataclass
 class Packing:
     """Particles (rows ordered by id): ``ids``, ``positions`` (m), ``orientations`` (unit
     quaternions w, x, y, z), ``kinds`` (index into ``shapes``), ``masses`` (kg),
     ``velocities`` (m/s); the box ``lo``, ``hi`` (m) and ``periodic``; ``contacts`` (the
-    simulation's contact dict, or None), ``wall_contact_ids`` (each wall contact's particle
-    id, or None); ``contact_virial`` (N m, 3 x 3: the sum over the particle contacts of f
-    (x_j - x_i), f the force on j, or None: worked out from ``contacts``), which
-    ``Packing.of`` sums over the MPI ranks, so that stress() needs no contact table."""
+    simulation's contact dict, or None; of an MPI run, every rank's, GATHERED_CONTACT_KEYS),
+    ``wall_contact_ids`` (each wall contact's particle id, or None); ``contact_virial``
+    (N m, 3 x 3: the sum over the particle contacts of f (x_j - x_i), f the force on j, or
+    None: worked out from ``contacts``), summed over the MPI ranks by ``Packing.of``."""
 
     ids: np.ndarray
     positions: np.ndarray
@@ -95,14 +101,17 @@ class Packing:
 
     @classmethod
     def of(cls, sim) -> Packing:
-        """The packing of a Simulation now (a checkpoint's: sqdem.io.analyze.load_packing)."""
+        """The packing of a Simulation now (a checkpoint's: sqdem.io.analyze.load_packing);
+        collective under MPI (every rank gets every particle and contact)."""
         rows = sim._local_rows(("ids", "id"), ("positions", "x"), ("orientations", "q"), ("kinds", "type"),
                                ("masses", "mass"), ("velocities", "v"))  # fmt: skip
         rows = sim.comm.gather_by_id(rows)
         order = np.argsort(rows["ids"], kind="stable")
         rows = {k: v[order] for k, v in rows.items()}
-        contacts = None if sim.comm.parallel else sim.contacts
-        walls = None if sim.comm.parallel else np.asarray(sim.wall_contacts["ids"], dtype=np.int64)
+        contacts, walls = sim.contacts, np.asarray(sim.wall_contacts["ids"], dtype=np.int64)
+        if sim.comm.parallel:  # every rank's contacts (each pair is one rank's), by the ids
+            contacts = sim.comm.allgather({k: np.asarray(contacts[k]) for k in GATHERED_CONTACT_KEYS})
+            walls = sim.comm.allgather({"ids": walls})["ids"]
         dom = sim.domain
         return cls(rows["ids"], rows["positions"], rows["orientations"], rows["kinds"].astype(np.int64),
                    list(sim.shapes), dom.lo.copy(), dom.hi.copy(), np.asarray(dom.periodic, dtype=bool),
@@ -135,8 +144,8 @@ class Packing:
 
     def _contacts(self) -> dict:
         if self.contacts is None:
-            raise ValueError("this packing has no contacts (made from an MPI run, or without a simulation): "
-                             "measure contacts in a serial run")  # fmt: skip
+            raise ValueError("this packing has no contacts (made without a simulation, or from an output frame): "
+                             "measure contacts on a simulation or a checkpoint")  # fmt: skip
         return self.contacts
 
 
@@ -522,7 +531,7 @@ def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) ->
     """What ``sqdem analyze`` reports of a packing (JSON-compatible): the particles, the
     solid fraction of the box (the volume fraction of all particles), the bed height and a
     solid fraction profile along gravity (or z), the coordination number with and without
-    rattlers and the fabric tensor (serial runs), the nematic order of each body axis and
+    rattlers and the fabric tensor, the nematic order of each body axis and
     the cubatic order, and the angle of repose of the free surface, against gravity (0 for
     a flat bed; left out where the surface has too few bins to fit)."""
     g = np.asarray(gravity, dtype=float)

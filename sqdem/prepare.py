@@ -299,9 +299,7 @@ def jamming_point(sim, rate: float = GROWTH_RATE, pressures=(1e-3, 4e-4, 1.6e-4,
     reduced pressure, Z)], "steps"}; the simulation ends at the lowest pressure's state.
     Rattlers: particles with fewer than ``rattler_contacts`` contacts (default: 4,
     sqdem.analysis.RATTLER_CONTACTS, where every pair is frictionless, else 2,
-    FRICTIONAL_RATTLER_CONTACTS). Serial runs."""
-    if sim.comm.parallel:
-        raise ValueError("jamming_point runs serially (its contact numbers need the contact table of one process)")
+    FRICTIONAL_RATTLER_CONTACTS). Collective under MPI."""
     start = sim.step
     while True:
         grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), keep=keep)

@@ -198,6 +198,14 @@ if case in ("grow", "compress"):
     assert worst < max(tolerance, envelope), f"{case}: parallel and serial differ by {worst:.3g} (ulp {envelope:.3g})"
     # (the pressure the protocol measured: every rank's contacts; one rank's would be off by 20%)
     assert abs(p_par - p_ser) <= (1e-6 if case == "grow" else 1e-3) * p_ser, (p_par, p_ser)
+    # the contact measurements of a parallel run: every rank's contacts gathered by id
+    from sqdem.analysis import Packing, coordination, fabric
+
+    z_par, z_ser = coordination(Packing.of(parallel)), coordination(Packing.of(serial))
+    assert (z_par["z"], z_par["contacts"], z_par["rattlers"]) == (z_ser["z"], z_ser["contacts"], z_ser["rattlers"]), (
+        z_par, z_ser)  # fmt: skip
+    np.testing.assert_allclose(fabric(Packing.of(parallel)), fabric(Packing.of(serial)), rtol=0,
+                               atol=max(1e-9, 10.0 * worst))  # (the states differ by worst)
     if rank == 0:
         print(f"ALL OK {case} {size} ranks: {results[1]['stopped']} after {results[1]['steps']} steps, phi "
               f"{results[1]['solid_fraction']:.4f}, p/E* {p_ser:.3g} (parallel {p_par:.3g}), difference {worst:.2g} "

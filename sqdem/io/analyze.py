@@ -141,7 +141,7 @@ def analyze_simulation(sim, run_dir: str | os.PathLike, what: tuple[str, ...] = 
     analysis/ folder: step_N.json (with ``extra``'s keys), and with "profile" its CSV and
     plot; "flow" adds the steady rate of ``run_dir``'s flow.csv (a case's [analysis] flow:
     an error naming the file where it is missing and "flow" is asked for alone). Collective
-    under MPI (rank 0 writes; contacts are measured in serial runs). Returns the JSON path."""
+    under MPI (rank 0 writes). Returns the JSON path."""
     run_dir = Path(run_dir)
     _check_what(what)
     result = summary(Packing.of(sim), gravity=sim.gravity)

@@ -198,9 +198,8 @@ SCHEMA: dict[str, Key] = {
                                    "most loaded process holds more than this times the mean (0 = never)", 1.2,
                                    lo=0.0),
     }),
-    "prepare": Key("table", "a preparation protocol run before the steps, in a fresh run (sqdem.prepare; grow and "
-                   "compress also under MPI, jamming_point in serial runs; its result in the output folder's "
-                   "prepare.json)", {}, keys={
+    "prepare": Key("table", "a preparation protocol run before the steps, in a fresh run (sqdem.prepare; its result "
+                   "in the output folder's prepare.json)", {}, keys={
         "protocol": Key("str", "none; grow (the particles scaled up to a solid fraction or to jamming); compress "
                         "(a servo on the periodic box's lengths to a pressure); jamming_point (grown past jamming, "
                         "then relaxed down to it: phi_J and Z_c)", "none",
