@@ -231,7 +231,8 @@ def _compressed(sim, state: dict, start: int, why: str) -> dict:
 
 def _unbalance(sim) -> float:
     """Mean |net force| over the particles with contacts / mean |contact force| (inf
-    without contacts; collective under MPI: each rank's locals and contacts)."""
+    without contacts, NaN where none carries a force; collective under MPI: each rank's
+    locals and contacts)."""
     c = sim.contacts
     rows = np.unique(np.concatenate([c["rows_i"], c["rows_j"]]))
     rows = rows[rows < sim.store.n_local]
@@ -240,6 +241,8 @@ def _unbalance(sim) -> float:
                                                             len(c["force"])], dtype=float))  # fmt: skip
     if not contacts:
         return math.inf
+    if not force > 0.0:  # (touching, but no contact carries a force yet: neither balanced nor empty)
+        return math.nan
     return float((net / touching) / (force / contacts))
 
 
@@ -250,13 +253,13 @@ def _damp(sim, keep: float) -> None:
 
 
 def relax(sim, every: int = 20, keep: float = 0.8, balance: float = FORCE_BALANCE,
-          max_steps: int = 400_000) -> dict:  # fmt: skip
+          max_steps: int = 400_000, pause=None, resume: dict | None = None) -> dict:  # fmt: skip
     """Relax a packing at constant size by damped dynamics (every ``every`` steps the
     velocities and angular momenta are scaled by ``keep``) until its forces balance (mean
     net force below ``balance`` x the mean contact force: jammed) or it has no contacts
     left (unjammed), or ``max_steps``. Returns the state with "steps" and "balanced".
-    Collective under MPI."""
-    start = sim.step
+    ``pause`` and ``resume``: as grow's. Collective under MPI."""
+    start = sim.step if resume is None else int(resume["start"])
     unbalance = math.inf
     while sim.step - start < max_steps:
         sim.run(every)
@@ -264,6 +267,8 @@ def relax(sim, every: int = 20, keep: float = 0.8, balance: float = FORCE_BALANC
         unbalance = _unbalance(sim)
         if unbalance < balance or unbalance == math.inf:  # (inf: no contact left on any rank)
             break
+        if pause is not None:
+            pause({"start": start})
     if sim.step == start:  # (max_steps 0: the state as it is)
         unbalance = _unbalance(sim)
     return _state(sim) | {"steps": sim.step - start, "balanced": bool(unbalance < balance)}
@@ -286,7 +291,8 @@ def _fit_jamming(states: list[tuple]) -> tuple[float, float]:
 
 
 def jamming_point(sim, rate: float = GROWTH_RATE, pressures=(1e-3, 4e-4, 1.6e-4, 6.4e-5, 2.6e-5), keep: float = 0.8,
-                  progress=None, rattler_contacts: int | None = None) -> dict:  # fmt: skip
+                  progress=None, rattler_contacts: int | None = None, pause=None,
+                  resume: dict | None = None) -> dict:  # fmt: skip
     """The jamming solid fraction of a packing, from above (Hertz contacts: the pressure
     of a jammed packing goes as (phi - phi_J)^(3/2)). Grow it (at ``rate``, its velocities
     damped by ``keep`` every increment) until, relaxed (:func:`relax`), its reduced pressure
@@ -299,13 +305,8 @@ def jamming_point(sim, rate: float = GROWTH_RATE, pressures=(1e-3, 4e-4, 1.6e-4,
     reduced pressure, Z)], "steps"}; the simulation ends at the lowest pressure's state.
     Rattlers: particles with fewer than ``rattler_contacts`` contacts (default: 4,
     sqdem.analysis.RATTLER_CONTACTS, where every pair is frictionless, else 2,
-    FRICTIONAL_RATTLER_CONTACTS). Collective under MPI."""
-    start = sim.step
-    while True:
-        grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), keep=keep)
-        state = relax(sim, keep=keep)
-        if state["reduced_pressure"] > pressures[0]:
-            break
+    FRICTIONAL_RATTLER_CONTACTS). ``pause`` and ``resume``: as grow's (the counters say
+    where in the quench or the descent it is). Collective under MPI."""
     from .analysis import FRICTIONAL_RATTLER_CONTACTS, RATTLER_CONTACTS, Packing, coordination
 
     if rattler_contacts is None:
@@ -317,17 +318,43 @@ def jamming_point(sim, rate: float = GROWTH_RATE, pressures=(1e-3, 4e-4, 1.6e-4,
         z = coordination(Packing.of(sim), min_contacts=rattler_contacts)["z"]
         return state["solid_fraction"], state["reduced_pressure"], z
 
-    states = [relaxed(state)]
-    for target in pressures[1:]:
-        phi_now, p_now = states[-1][:2]
-        phi_j = _fit_jamming(states)[0] if len(states) >= 2 else phi_now - 0.01  # (a first guess)
-        goal = phi_j + (phi_now - phi_j) * (target / p_now) ** (2.0 / 3.0)
-        sim.scale_particles((goal / phi_now) ** (1.0 / 3.0))
-        state = relax(sim, keep=keep)
+    # where it is: the quench (grow, relax, again while the relaxed pressure is low) or the
+    # descent to pressures[k]; the states so far; inner: the grow's or relax's own counters
+    r = resume or {}
+    start, stage, k = int(r.get("start", sim.step)), r.get("stage", "quench"), int(r.get("k", 1))
+    states = [tuple(st) for st in r.get("states", [])]
+    inner = r.get("inner")
+
+    def paused(kind: str):
+        if pause is None:
+            return None
+        return lambda counters: pause({"start": start, "stage": stage, "k": k, "states": states,
+                                       "inner": counters | {"kind": kind}})  # fmt: skip
+
+    if stage == "quench":
+        while True:
+            if inner is None or inner["kind"] == "grow":
+                grow(sim, rate, jammed=JammingRule(pressures[0], math.inf), keep=keep, pause=paused("grow"),
+                     resume=inner)  # fmt: skip
+                inner = None
+            state = relax(sim, keep=keep, pause=paused("relax"), resume=inner)
+            inner = None
+            if state["reduced_pressure"] > pressures[0]:
+                break
+        states, stage = [relaxed(state)], "descend"
+    while k < len(pressures):
+        if inner is None:  # (resumed inside this target's relaxation: its size is set)
+            phi_now, p_now = states[-1][:2]
+            phi_j = _fit_jamming(states)[0] if len(states) >= 2 else phi_now - 0.01  # (a first guess)
+            goal = phi_j + (phi_now - phi_j) * (pressures[k] / p_now) ** (2.0 / 3.0)
+            sim.scale_particles((goal / phi_now) ** (1.0 / 3.0))
+        state = relax(sim, keep=keep, pause=paused("relax"), resume=inner)
+        inner = None
         if progress is not None:
             progress(state)
         if state["reduced_pressure"] > 0.0:
             states.append(relaxed(state))
+        k += 1
     phi_j, error = _fit_jamming(states)
     above = [(phi, z) for phi, _, z in states if phi > phi_j]
     z_c = math.nan

@@ -309,12 +309,13 @@ def test_a_case_grows_its_packing_first_then_runs_its_steps_and_resumes(tmp_path
 @pytest.mark.parametrize("prepare", [
     'protocol = "grow"\nrate = 20.0\ntarget_solid_fraction = 0.3\n',
     'protocol = "compress"\nrate = 5.0\npressure = 1e-5\nmax_steps = 1500\n',
-], ids=["grow", "compress"])  # fmt: skip
+    pytest.param('protocol = "jamming_point"\n', marks=pytest.mark.long),  # (100-220 s; the API's below is quick)
+], ids=["grow", "compress", "jamming_point"])  # fmt: skip
 def test_a_case_stopped_during_its_protocol_resumes_it_bit_identically(tmp_path, prepare):
-    """A case's grow (to phi = 0.3) and compress (1500 steps of the servo) write checkpoints
-    during the protocol, with its counters; resumed from one halfway through (the later ones
-    removed, as after a crash), the run ends bit-identical to the uninterrupted one, with the
-    same prepare.json."""
+    """A case's grow (to phi = 0.3), compress (1500 steps of the servo) and jamming_point
+    (-m long) write checkpoints during the protocol, with its counters; resumed from one
+    halfway through (the later ones removed, as after a crash), the run ends bit-identical
+    to the uninterrupted one, with the same prepare.json."""
     import json
     import shutil
 
@@ -344,6 +345,39 @@ def test_a_case_stopped_during_its_protocol_resumes_it_bit_identically(tmp_path,
     assert a.step == b.step == ended + 200
     for k in ("positions", "velocities", "orientations", "angular_velocities"):
         np.testing.assert_array_equal(a[k], b[k])
+
+
+@pytest.mark.slow  # (15 s)
+def test_jamming_point_resumed_from_its_quench_or_its_descent_ends_bit_identically(tmp_path):
+    """jamming_point (40 spheres, pressures 1e-3, 4e-4, 1.6e-4) checkpointed at a pause in
+    its quench's growth, in its quench's relaxation and in its descent's, each read back and
+    resumed with the pause's counters: the same phi_J, states and steps, and the same final
+    state, bit for bit."""
+    import json
+
+    from sqdem.io.checkpoint import load_simulation, read_checkpoint, write_checkpoint
+
+    pressures = (1e-3, 4e-4, 1.6e-4)
+    sim = _gas(40)
+    wanted, taken = {("quench", "grow"): 10, ("quench", "relax"): 100, ("descend", "relax"): 3}, {}
+    seen: dict = {}
+
+    def pause(counters):
+        where = (counters["stage"], counters["inner"]["kind"])
+        seen[where] = seen.get(where, 0) + 1
+        if seen[where] == wanted.get(where):
+            taken[where] = write_checkpoint(tmp_path / f"{where[0]}_{where[1]}.npz", sim,
+                                            {"counters": np.array(json.dumps(counters))})  # fmt: skip
+
+    whole = jamming_point(sim, pressures=pressures, pause=pause)
+    assert set(taken) == set(wanted), seen
+    for where, path in taken.items():
+        again = load_simulation(path)
+        counters = json.loads(str(read_checkpoint(path)[2]["counters"]))
+        resumed = jamming_point(again, pressures=pressures, resume=counters)
+        assert resumed == whole, where
+        for key in ("positions", "velocities", "orientations"):
+            np.testing.assert_array_equal(again.state()[key], sim.state()[key], err_msg=f"{where} {key}")
 
 
 @pytest.mark.parametrize("prepare, message", [

@@ -15,10 +15,9 @@ Output folder layout::
 All events fall on whole steps counted from the case's start (step 0), so a resumed run
 writes the same lines, frames and checkpoints as an uninterrupted one. A case's [prepare]
 protocol (sqdem.prepare) runs first, in a fresh run; the case's steps follow it (the run
-ends at the protocol's steps plus the case's). During grow and compress a checkpoint is
-written at the first increment on or after each checkpoint step, holding the protocol's
-counters (its extra array PREPARE_EXTRA), so that --resume continues the protocol bit for
-bit; jamming_point has none (a run stopped in it is run again).
+ends at the protocol's steps plus the case's). During the protocol a checkpoint is written
+at the first increment on or after each checkpoint step, holding the protocol's counters
+(its extra array PREPARE_EXTRA), so that --resume continues the protocol bit for bit.
 
 Under ``mpiexec -n P`` every rank runs the Runner: rank 0 writes the thermo and the .pvd
 series; each rank writes its own particles' VTK piece (``vtk/centres_{step}_p{rank}.vtu``,
@@ -303,7 +302,7 @@ class Runner:
             result = prepare.compress(sim, p["pressure"], p["axes"], every=p["every"], rule=rule,
                                       max_steps=p["max_steps"], **given, **resumable)  # fmt: skip
         else:
-            result = prepare.jamming_point(sim, **given)
+            result = prepare.jamming_point(sim, **given, **resumable)
         result = {"protocol": p["protocol"], "step": sim.step, "time_s": sim.time} | result
         if self.rank == 0:
             with atomic_file(self.out_dir / "prepare.json", "w") as fh:
