@@ -1,6 +1,6 @@
 """docs/img/shape_scan.png and its table: frictionless spheroids (semi-axes a, a, alpha a,
 volume-equivalent radius 1 mm) of aspect ratio alpha from 0.5 to 2.5, from random
-placements at a solid fraction of 0.2 (0.1 for alpha = 2.5) in a periodic box, against alpha: the jamming solid
+placements at a solid fraction of 0.2 (0.1 for alpha = 2 and 2.5) in a periodic box, against alpha: the jamming solid
 fraction phi_J and the jammed contact number Z_c (rattlers, fewer than 4 contacts,
 excluded), with the jamming literature's values beside (docs/validation.md, "Packings and
 jamming").
@@ -36,7 +36,7 @@ from sqdem.prepare import jamming_point  # noqa: E402
 
 ASPECTS = (0.5, 0.67, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5)
 MATERIAL = sqdem.Material(1000.0, 1e7, 0.3, 0.2, 0.0)
-#: the random placement's solid fraction (0.1 for alpha 2.5, whose random insertion stops short of 0.2)
+#: the random placement's solid fraction (0.1 from alpha = 2, whose random insertion stops short of 0.2)
 START_SOLID_FRACTION = 0.2
 #: Donev et al., Science 303, 990 (2004), Fig. 2 (spheroids, read from the figure): the
 #: jammed solid fraction rises with a cusp from the spheres' 0.64 to about 0.71 near alpha
@@ -47,7 +47,7 @@ LITERATURE = {"phi_max": 0.71, "alpha_max": (1 / 1.5, 1.5), "z_isostatic": 10.0}
 def jam(alpha: float, n: int, seed: int) -> dict:
     a = 1e-3 / alpha ** (1.0 / 3.0)  # a^2 (alpha a) = (1 mm)^3
     shape = sqdem.Superquadric((a, a, alpha * a))
-    start_phi = START_SOLID_FRACTION if alpha <= 2.0 else 0.1  # (random insertion of 100 rods stops near 0.18)
+    start_phi = START_SOLID_FRACTION if alpha < 2.0 else 0.1  # (random insertion of 100 rods stops short of 0.2)
     side = (n * shape.volume / start_phi) ** (1.0 / 3.0)
     # dt: 10% of the Rayleigh time of the smallest semi-axis (the health checks stop a run at 27%)
     dt = 0.1 * rayleigh_time(min(shape.semi_axes), MATERIAL.density, MATERIAL.youngs_modulus, MATERIAL.poisson_ratio)
