@@ -1,19 +1,21 @@
 """docs/img/shape_scan.png and its table: frictionless spheroids (semi-axes a, a, alpha a,
 volume-equivalent radius 1 mm) of aspect ratio alpha from 0.5 to 2.5, from random
-placements at a solid fraction of 0.2 (0.1 for alpha = 2 and 2.5) in a periodic box, against alpha: the jamming solid
-fraction phi_J and the jammed contact number Z_c (rattlers, fewer than 4 contacts,
-excluded), with the jamming literature's values beside (docs/validation.md, "Packings and
-jamming").
+placements at a solid fraction of 0.2 (0.1 for alpha = 2 and 2.5) in a periodic box,
+against alpha: the jamming solid fraction phi_J and the jammed contact number Z_c
+(rattlers, fewer than 4 contacts, excluded), with the jamming literature's values beside
+(docs/validation.md, "Packings and jamming").
 
 The protocol is sqdem.prepare.jamming_point's, as for the spheres of tests/test_prepare.py:
 grown at 20 /s with the velocities damped (x 0.8 every 20 steps) past jamming (a relaxed
 p / E* > 1e-3), then shrunk and relaxed to force balance at four lower pressures down to
 p / E* ~ 2.6e-5; phi_J and Z_c are the intercepts of (phi, p^(2/3)) and (Z, sqrt(phi -
 phi_J)). Delta t is 10% of the Rayleigh time of the short semi-axis. Each aspect takes
-about 10 minutes on one core (100 particles, ~1e6 steps), the spheres a minute.
+9-19 minutes on one core beside another run (100 particles, ~1e6 steps), the spheres 3.
 
     python docs/scripts/shape_scan.py run [--aspects 0.5 1.5 ...] [--particles 100] >> results.jsonl
     python docs/scripts/shape_scan.py plot results.jsonl      # the table and docs/img/shape_scan.png
+
+(docs/scripts/shape_scan_results.jsonl: the run of 2026-12-24/25 plotted in docs/img/shape_scan.png.)
 """
 
 from __future__ import annotations
@@ -94,13 +96,14 @@ def main() -> None:
         ax1.plot(a, LITERATURE["phi_max"], "kx", label="Donev et al. 2004: maximum (about)" if a < 1 else None)
     ax1.set_xlabel("aspect ratio alpha (c / a)")
     ax1.set_ylabel("jamming solid fraction phi_J")
-    ax1.legend(fontsize=7)
+    ax1.set_ylim(0.59, 0.72)  # (room for the legend under the curve)
+    ax1.legend(fontsize=7, loc="lower left")
     ax2.semilogx(alpha, [r["z"] for r in rows], "C1o-", label="sqdem")
     ax2.axhline(6, color="0.6", ls=":", lw=1, label="isostatic: spheres 6")
     ax2.axhline(LITERATURE["z_isostatic"], color="0.3", ls="--", lw=1, label="spheroids 10")
     ax2.set_xlabel("aspect ratio alpha (c / a)")
     ax2.set_ylabel("Z_c (rattlers excluded)")
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=7, loc="lower left")
     ticks = sorted({0.5, 0.67, 1.0, 1.5, 2.5} | {float(a) for a in alpha[[0, -1]]})
     for ax in (ax1, ax2):
         ax.set_xticks(ticks)
