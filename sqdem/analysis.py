@@ -19,7 +19,8 @@ output frames with ``sqdem.io.analyze.load_series(run_dir)`` (no contacts).
 * :func:`force_distribution`: P(f / <f>) of the normal forces.
 * :func:`stress`: the stress tensor of the box from the contact virial and the kinetic
   part, positive in compression.
-* :func:`nematic_order`: S2 and its director for a body axis; :func:`cubatic_order`: P4.
+* :func:`nematic_order`: S2 and its director for a body axis; :func:`cubatic_order`: P4;
+  :func:`orientation_histogram`: the distribution of a body axis's angle to a direction.
 * profiles: :func:`solid_fraction_profile` (slabs along an axis), :func:`radial_profile`
   (annuli of a cylinder), :func:`velocity_profile` (mean velocity and granular temperature
   per slab); :func:`bed_height` (from the solid volume and the bulk solid fraction);
@@ -44,7 +45,7 @@ from .shape import Superquadric
 
 __all__ = ["Packing", "Measurement", "solid_fraction", "solid_fraction_profile", "radial_profile",
            "velocity_profile", "bed_height", "mass_flow", "mass_on_side", "discharge_rate", "angle_of_repose",
-           "coordination", "fabric",
+           "coordination", "fabric", "orientation_histogram",
            "force_distribution", "stress", "nematic_order", "cubatic_order", "summary"]  # fmt: skip
 
 #: default number of uniform points drawn in each particle the region's boundary cuts
@@ -289,6 +290,25 @@ def nematic_order(packing: Packing, axis: int = 2) -> tuple[float, np.ndarray]:
     return float(values[-1]), vectors[:, -1]
 
 
+def orientation_histogram(packing: Packing, axis: int = 2, direction=(0.0, 0.0, 1.0),
+                          bins: int = 18) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The distribution of the angle theta between each particle's body ``axis`` (0, 1, 2:
+    x, y, z) and ``direction``, as |cos theta| (a body axis has no sign) in ``bins`` equal
+    bins of [0, 1]: (edges, density, counts), the density normalised to a mean of 1, which
+    is what uniformly random orientations give (|cos theta| is then uniform); axes along
+    the direction fall in the last bin, across it in the first."""
+    d = np.asarray(direction, dtype=float)
+    if d.shape != (3,) or not np.linalg.norm(d) > 0.0:
+        raise ValueError(f"direction = {np.asarray(direction).tolist()!r} must not be zero (three numbers)")
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis = {axis!r} must be 0, 1 or 2 (the body x, y or z axis)")
+    cosine = np.abs(_body_axes(packing)[:, :, axis] @ (d / np.linalg.norm(d)))
+    edges = np.linspace(0.0, 1.0, int(bins) + 1)
+    counts = np.histogram(np.minimum(cosine, 1.0), edges)[0]
+    density = counts / max(len(cosine), 1) * int(bins)
+    return edges, density, counts
+
+
 def cubatic_order(packing: Packing, seed: int = 0) -> tuple[float, np.ndarray]:
     """(P4, direction): the cubatic order max over unit n of 1/(14 N) sum_i sum_k
     (35 (u_ik.n)^4 - 30 (u_ik.n)^2 + 3) over each particle's three body axes u_ik: 1 for
@@ -531,7 +551,8 @@ def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) ->
     """What ``sqdem analyze`` reports of a packing (JSON-compatible): the particles, the
     solid fraction of the box (the volume fraction of all particles), the bed height and a
     solid fraction profile along gravity (or z), the coordination number with and without
-    rattlers and the fabric tensor, the nematic order of each body axis and
+    rattlers and the fabric tensor, the nematic order of each body axis,
+    the distribution of the body z axis's angle to the vertical (against gravity, or z) and
     the cubatic order, and the angle of repose of the free surface, against gravity (0 for
     a flat bed; left out where the surface has too few bins to fit)."""
     g = np.asarray(gravity, dtype=float)
@@ -561,6 +582,10 @@ def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) ->
         if with_r["contacts"]:
             out["fabric"] = fabric(packing).tolist()
     out["nematic_order"] = {"xyz"[k]: nematic_order(packing, k)[0] for k in range(3)}
+    up = -g if np.any(g) else np.array([0.0, 0.0, 1.0])
+    edges, density, _ = orientation_histogram(packing, 2, up, bins=10)
+    out["orientation_histogram"] = {"axis": "z", "direction": up.tolist(), "abs_cos_edges": edges.tolist(),
+                                    "density": density.tolist()}  # fmt: skip
     out["cubatic_order"] = cubatic_order(packing)[0]
     try:
         repose = angle_of_repose(packing, up=-g if np.any(g) else (0.0, 0.0, 1.0))

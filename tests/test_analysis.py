@@ -156,6 +156,32 @@ def test_orientational_order_of_aligned_and_random_particles():
     assert cubatic_order(random)[0] < 0.1
 
 
+def test_orientation_histograms_of_random_and_tilted_particles():
+    """The density of |cos theta| between a body axis and a direction: flat (1) for
+    uniformly random orientations (20 000 of them: every one of 10 bins within 5 standard
+    errors of 1); for particles whose z axis is turned by 40 degrees from the direction,
+    every one in the bin of cos 40 degrees; the x axis of those, turned about x, lies at 90
+    degrees (|cos| = 0: the first bin)."""
+    from sqdem.analysis import orientation_histogram
+
+    rng = np.random.default_rng(8)
+    cube = sqdem.Superquadric((1e-3, 1e-3, 1.5e-3), (8.0, 8.0))
+    n = 20000
+    random = _packing(rng.uniform(-0.5, 0.5, (n, 3)), [cube], orientations=random_quaternions(n, rng))
+    edges, density, counts = orientation_histogram(random, axis=2, direction=(0.0, 0.0, 1.0), bins=10)
+    assert counts.sum() == n and np.allclose(np.diff(edges), 0.1) and edges[0] == 0.0 and edges[-1] == 1.0
+    p = 0.1  # each bin's share for a flat density; its count is binomial
+    np.testing.assert_array_less(np.abs(density - 1.0), 5.0 * math.sqrt(p * (1 - p) / n) / p)
+    half = math.radians(20.0)  # turned by 40 degrees about x
+    q = np.tile([math.cos(half), math.sin(half), 0.0, 0.0], (300, 1))
+    tilted = _packing(rng.uniform(-0.5, 0.5, (300, 3)), [cube], orientations=q)
+    _, density, counts = orientation_histogram(tilted, axis=2, bins=10)
+    assert counts[int(math.cos(math.radians(40.0)) * 10)] == 300 and density.max() == pytest.approx(10.0)
+    assert orientation_histogram(tilted, axis=0, direction=(0.0, 1.0, 0.0), bins=10)[2][0] == 300
+    with pytest.raises(ValueError, match=r"direction = \[0.0, 0.0, 0.0\] must not be zero"):
+        orientation_histogram(tilted, direction=(0.0, 0.0, 0.0))
+
+
 def test_profiles_bed_height_velocities_and_mass_flow():
     """A simple cubic bed of 6 layers of spheres (d = 2.1 mm) in a 10-layer box: the solid
     fraction of slabs of whole layers is V/d^3 in the bed and 0 above, the bed height 6 d
@@ -233,6 +259,7 @@ material = "glass"
     assert result["particles"] == 27 and result["step"] == 2000
     assert result["bed_height_m"] == pytest.approx(3 * 2e-3, rel=0.02)  # (three layers of touching 2 mm balls)
     assert result["coordination"]["contacts"] > 0 and "cubatic_order" in result
+    assert sum(result["orientation_histogram"]["density"]) == pytest.approx(10.0)  # (10 bins, mean 1)
     for name in ("profile_step_2000.csv", "profile_step_2000.png"):
         assert (out / "analysis" / name).exists()
     assert main(["analyze", str(out), "--step", "7"]) == 2

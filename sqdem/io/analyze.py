@@ -148,7 +148,8 @@ def analyze_simulation(sim, run_dir: str | os.PathLike, what: tuple[str, ...] = 
     result["step"], result["time_s"] = sim.step, sim.time
     result.update(extra or {})
     keep = {"profile": ("profile_axis", "profile", "bed_height_m", "bed_height_error_m"),
-            "coordination": ("coordination", "fabric"), "order": ("nematic_order", "cubatic_order"),
+            "coordination": ("coordination", "fabric"),
+            "order": ("nematic_order", "cubatic_order", "orientation_histogram"),
             "repose": ("angle_of_repose_deg", "angle_of_repose_error_deg")}  # fmt: skip
     for group, keys in keep.items():
         if group not in what:
