@@ -4,8 +4,9 @@
 Every function takes a :class:`Packing`: the particles' positions, orientations and
 shapes, the box, and (when it came from a simulation) that step's contacts. Build one
 with ``Packing.of(sim)`` (collective under MPI: every rank gets all particles and
-contacts), of a run's checkpoint with ``sqdem.io.analyze.load_packing(path)``, or of its
-output frames with ``sqdem.io.analyze.load_series(run_dir)`` (no contacts).
+contacts), of a ``State`` with ``Packing.of_state(state, sim)`` (no contacts), of a run's
+checkpoint with ``sqdem.io.analyze.load_packing(path)``, or of its output frames with
+``sqdem.io.analyze.load_series(run_dir)`` (no contacts).
 
 * :func:`solid_fraction`: the solid fraction of a region (sqdem.insert Box, Cylinder,
   Sphere). Particles wholly inside count their exact volume, particles wholly outside
@@ -117,6 +118,27 @@ class Packing:
         return cls(rows["ids"], rows["positions"], rows["orientations"], rows["kinds"].astype(np.int64),
                    list(sim.shapes), dom.lo.copy(), dom.hi.copy(), np.asarray(dom.periodic, dtype=bool),
                    rows["masses"], rows["velocities"], contacts, walls, _contact_virial(sim))  # fmt: skip
+
+    @classmethod
+    def of_state(cls, state, sim) -> Packing:
+        """The packing of a ``State`` (sim.state(), sqdem.load_state: poses and velocities
+        only), its particles' shapes, masses and box taken from ``sim`` (the simulation it
+        came from, now or later: a particle of the state that ``sim`` no longer holds is an
+        error naming it); no contacts. Collective under MPI."""
+        rows = sim.comm.gather_by_id(sim._local_rows(("ids", "id"), ("kinds", "type"), ("masses", "mass")))
+        known = cls(rows["ids"], np.zeros((len(rows["ids"]), 3)), np.zeros((len(rows["ids"]), 4)),
+                    rows["kinds"].astype(np.int64), list(sim.shapes), sim.domain.lo, sim.domain.hi,
+                    np.asarray(sim.domain.periodic, dtype=bool))  # fmt: skip
+        found = known.rows_of(state.ids)
+        if np.any(found < 0):
+            missing = np.asarray(state.ids)[found < 0]
+            raise ValueError(f"state particle id {int(missing[0])} is not in the simulation ({len(missing)} of "
+                             f"{len(found)} are not): give the simulation the state came from")  # fmt: skip
+        dom = sim.domain
+        return cls(np.asarray(state.ids, dtype=np.int64), np.asarray(state.positions, dtype=float),
+                   np.asarray(state.orientations, dtype=float), known.kinds[found], list(sim.shapes), dom.lo.copy(),
+                   dom.hi.copy(), np.asarray(dom.periodic, dtype=bool), rows["masses"][found],
+                   np.asarray(state.velocities, dtype=float))  # fmt: skip
 
     @property
     def volumes(self) -> np.ndarray:

@@ -182,6 +182,37 @@ def test_orientation_histograms_of_random_and_tilted_particles():
         orientation_histogram(tilted, direction=(0.0, 0.0, 0.0))
 
 
+def test_a_packing_of_a_state_taken_earlier_measures_that_state():
+    """States taken during a run (sim.state()) measured afterwards with the simulation's
+    shapes and masses: the state at the start and at the end give the solid fraction, the
+    bed height and the velocity profile that a Packing of the simulation gave at those
+    moments (to round-off); a state with an id the simulation lacks is an error naming it."""
+    from sqdem.analysis import bed_height, velocity_profile
+
+    sim = sqdem.Simulation(box=((0, 0, 0), (7.8e-3, 7.8e-3, 0.02)), periodic=(True, True, False), dt=1e-5)
+    glass = sqdem.Material(2500.0, 1e7, 0.3, 0.5, 0.5)
+    sim.add_wall((0, 0, 0), (0, 0, 1), glass)
+    sim.add_particles(sqdem.Superquadric((1e-3, 1e-3, 1.2e-3), (4.0, 4.0)), glass,
+                      np.array(_grid(3, 2.6e-3)) + [1.3e-3, 1.3e-3, 1.7e-3], random_quaternions(27,
+                      np.random.default_rng(2)))  # fmt: skip
+    taken, live = [], []
+    for steps in (0, 600):
+        sim.run(steps)
+        taken.append(sim.state())
+        live.append(Packing.of(sim))
+    for state, packing in zip(taken, live, strict=True):
+        again = Packing.of_state(state, sim)
+        assert bed_height(again).value == pytest.approx(bed_height(packing).value, rel=1e-12)
+        edges = np.linspace(0.0, 0.008, 5)
+        np.testing.assert_allclose(velocity_profile(again, 2, edges)["velocity"],
+                                   velocity_profile(packing, 2, edges)["velocity"], rtol=1e-12, atol=1e-15)  # fmt: skip
+    assert not np.allclose(taken[0].positions, taken[1].positions)  # (the bed settled in between)
+    wrong = sqdem.Simulation(box=((0, 0, 0), (1, 1, 1)), dt=1e-5)
+    wrong.add_particles(sqdem.Superquadric.sphere(1e-3), glass, [[0.5, 0.5, 0.5]])
+    with pytest.raises(ValueError, match=r"state particle id 1 is not in the simulation \(26 of 27"):
+        Packing.of_state(taken[0], wrong)
+
+
 def test_profiles_bed_height_velocities_and_mass_flow():
     """A simple cubic bed of 6 layers of spheres (d = 2.1 mm) in a 10-layer box: the solid
     fraction of slabs of whole layers is V/d^3 in the bed and 0 above, the bed height 6 d
