@@ -314,7 +314,7 @@ material = "glass"
 
 
 def test_a_case_follows_the_mass_flow_through_a_plane_and_measures_its_rate(tmp_path):
-    """40 balls in a column falling at 2 m/s (no gravity, 3 mm apart) through the plane z =
+    """20 balls in a column falling at 2 m/s (no gravity, 3 mm apart) through the plane z =
     0 of a case's [analysis] flow: flow.csv holds, at each thermo line, the mass above the
     plane, which is m times the number of balls whose centre z_k - v t is still >= 0 (to
     the 10 digits written; the balls that leave the box below are removed and change
@@ -327,13 +327,13 @@ def test_a_case_follows_the_mass_flow_through_a_plane_and_measures_its_rate(tmp_
     from sqdem.io.case import CaseError, case_from_text
     from sqdem.io.runner import Runner
 
-    speed, spacing, n = 2.0, 3e-3, 40
+    speed, spacing, n = 2.0, 3e-3, 20
     heights = 0.5e-3 + spacing * np.arange(n)
     rows = "\n".join(f"[[particles]]\ntemplate = \"ball\"\nposition = [0.0, 0.0, {z:.9g}]\n"
                      f"velocity = [0.0, 0.0, {-speed}]\n" for z in heights)  # fmt: skip
     text = f"""[simulation]
 dt = 1e-5
-steps = 6400
+steps = 3200
 gravity = [0.0, 0.0, 0.0]
 [domain]
 box = [[-0.01, -0.01, -0.05], [0.01, 0.01, 0.13]]
@@ -349,7 +349,7 @@ material = "glass"
 [output]
 thermo_every = 50
 checkpoint_every = 500
-frame_every = 6400
+frame_every = 3200
 surfaces = false
 {rows}"""
     analysis = """[analysis]
@@ -366,9 +366,9 @@ flow_normal = [0.0, 0.0, 1.0]
     series = np.loadtxt(tmp_path / "whole" / "flow.csv", delimiter=",", skiprows=1)
     mass = 2500.0 * 4.0 / 3.0 * np.pi * 1e-9
     above = np.array([(heights - speed * t >= 0.0).sum() for t in series[:, 0]])
-    assert len(series) == 129 and above[0] == n and above[-1] == 0
+    assert len(series) == 65 and above[0] == n and above[-1] == 0
     np.testing.assert_allclose(series[:, 2], mass * above, rtol=1e-9)  # (written to 10 digits)
-    result = json.loads((tmp_path / "whole" / "analysis" / "step_6400.json").read_text())
+    result = json.loads((tmp_path / "whole" / "analysis" / "step_3200.json").read_text())
     assert result["flow"]["rate_kg_s"] == pytest.approx(mass * speed / spacing, rel=0.01)
     assert result["flow_plane"] == {"point_m": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}
     assert "profile" in result and "coordination" not in result

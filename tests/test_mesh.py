@@ -150,9 +150,9 @@ def brute_force_depth(shape, q, x, corners):
 
 @pytest.mark.parametrize(
     "shape",
-    # the brute force costs 15-20 s a shape: the blocky shapes in the default suite, the smooth ones with
-    # -m long (outside CI's budget since the patch model's tests came in)
-    [pytest.param(s, marks=pytest.mark.long) if s[1] == (2.0, 2.0) else s for s in SHAPES],
+    # the brute force costs 10-20 s a shape: the e = 8 x 3 shape in the default suite, the others with
+    # -m long (outside CI's budget since the patch model's and the protocols' tests came in)
+    [s if s[1] == (8.0, 3.0) else pytest.param(s, marks=pytest.mark.long) for s in SHAPES],
     ids=[f"{s[0][0]}-{s[1][0]}-{s[1][1]}" for s in SHAPES],
 )
 def test_closed_box_gives_the_brute_force_penetration_depth(shape):

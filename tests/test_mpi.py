@@ -79,8 +79,11 @@ def test_make_comm_in_one_process_is_the_whole_box_with_the_local_transport():
 
 
 @pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
-@pytest.mark.parametrize("ranks", [1, 2, 4, 6])
-@pytest.mark.parametrize("periodic", ["xyz", "xy", "none"])
+@pytest.mark.parametrize(("ranks", "periodic"), [
+    (r, p) for r in (1, 2, 4) for p in ("xyz", "xy", "none")
+] + [(6, "xyz")] + [pytest.param(6, p, marks=pytest.mark.long) for p in ("xy", "none")])  # fmt: skip
+# (six ranks oversubscribe two cores, 6-7 s each: the fully periodic grid in the default suite, the others
+# with -m long, to keep CI within its 20 minutes)
 def test_ghosts_forward_reverse_exchange_under_mpiexec(ranks, periodic):
     out = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(CHECKS), periodic], capture_output=True,
                          text=True, timeout=600)  # fmt: skip
