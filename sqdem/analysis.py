@@ -72,6 +72,16 @@ class Measurement:
     error: float
 
 
+def _rows_of(ids, wanted) -> np.ndarray:
+    """The index in ``ids`` of each of the ``wanted`` ids (-1 where absent), by binary search."""
+    ids, wanted = np.asarray(ids, dtype=np.int64), np.asarray(wanted, dtype=np.int64)
+    if not len(ids):
+        return np.full(len(wanted), -1, dtype=np.int64)
+    order = np.argsort(ids, kind="stable")
+    rows = order[np.minimum(np.searchsorted(ids, wanted, sorter=order), len(order) - 1)]
+    return np.where(ids[rows] == wanted, rows, -1)
+
+
 #: the contact table's columns a Packing of an MPI run holds (gathered from every rank: its
 #: rows and pair indices are one rank's, the ids everyone's)
 GATHERED_CONTACT_KEYS = ("ids_i", "ids_j", "overlap", "normal", "point", "force", "force_vector")
@@ -126,17 +136,15 @@ class Packing:
         came from, now or later: a particle of the state that ``sim`` no longer holds is an
         error naming it); no contacts. Collective under MPI."""
         rows = sim.comm.gather_by_id(sim._local_rows(("ids", "id"), ("kinds", "type"), ("masses", "mass")))
-        known = cls(rows["ids"], np.zeros((len(rows["ids"]), 3)), np.zeros((len(rows["ids"]), 4)),
-                    rows["kinds"].astype(np.int64), list(sim.shapes), sim.domain.lo, sim.domain.hi,
-                    np.asarray(sim.domain.periodic, dtype=bool))  # fmt: skip
-        found = known.rows_of(state.ids)
+        found = _rows_of(rows["ids"], state.ids)
         if np.any(found < 0):
             missing = np.asarray(state.ids)[found < 0]
             raise ValueError(f"state particle id {int(missing[0])} is not in the simulation ({len(missing)} of "
                              f"{len(found)} are not): give the simulation the state came from")  # fmt: skip
         dom = sim.domain
         return cls(np.asarray(state.ids, dtype=np.int64), np.asarray(state.positions, dtype=float),
-                   np.asarray(state.orientations, dtype=float), known.kinds[found], list(sim.shapes), dom.lo.copy(),
+                   np.asarray(state.orientations, dtype=float), rows["kinds"][found].astype(np.int64),
+                   list(sim.shapes), dom.lo.copy(),
                    dom.hi.copy(), np.asarray(dom.periodic, dtype=bool), rows["masses"][found],
                    np.asarray(state.velocities, dtype=float))  # fmt: skip
 
@@ -158,12 +166,7 @@ class Packing:
 
     def rows_of(self, ids) -> np.ndarray:
         """The rows of particle ``ids`` (-1 for an id not in the packing), by binary search."""
-        ids = np.asarray(ids, dtype=np.int64)
-        if not len(self.ids):
-            return np.full(len(ids), -1, dtype=np.int64)
-        order = np.argsort(self.ids, kind="stable")
-        rows = order[np.minimum(np.searchsorted(self.ids, ids, sorter=order), len(order) - 1)]
-        return np.where(self.ids[rows] == ids, rows, -1)
+        return _rows_of(self.ids, ids)
 
     def _contacts(self) -> dict:
         if self.contacts is None:
@@ -442,14 +445,11 @@ def mass_flow(before: Packing, after: Packing, point, normal) -> float:
     Divide by the time between the two for the rate."""
     if before.masses is None:
         raise ValueError("the packing has no masses")
-    n = np.asarray(normal, dtype=float)
-    n = n / np.linalg.norm(n)
-    point = np.asarray(point, dtype=float)
-    above_before = (before.positions - point) @ n >= 0.0
+    above_before = _on_positive_side(before.positions, point, normal)
     rows = after.rows_of(before.ids)
     above_after = np.zeros(len(rows), dtype=bool)
     found = rows >= 0
-    above_after[found] = (after.positions[rows[found]] - point) @ n >= 0.0
+    above_after[found] = _on_positive_side(after.positions[rows[found]], point, normal)
     down, up = above_before & ~above_after, ~above_before & above_after
     return float(before.masses[down].sum() - before.masses[up].sum())
 
@@ -460,10 +460,14 @@ def mass_on_side(positions, masses, point, normal) -> float:
     or one process's particles, summed over the ranks). Followed in time (a case's
     [analysis] flow, flow.csv) its decrease is the mass that crossed the plane towards
     -normal, exactly, where no particle reaches or leaves that side otherwise."""
+    return float(np.asarray(masses, dtype=float)[_on_positive_side(positions, point, normal)].sum())
+
+
+def _on_positive_side(positions, point, normal) -> np.ndarray:
+    """Whether each centre (n, 3) lies on the side of the plane through ``point`` that
+    ``normal`` points to (on the plane: yes)."""
     n = np.asarray(normal, dtype=float)
-    n = n / np.linalg.norm(n)
-    above = (np.asarray(positions, dtype=float) - np.asarray(point, dtype=float)) @ n >= 0.0
-    return float(np.asarray(masses, dtype=float)[above].sum())
+    return (np.asarray(positions, dtype=float) - np.asarray(point, dtype=float)) @ (n / np.linalg.norm(n)) >= 0.0
 
 
 #: a discharge's steady part: the rate is fitted while the mass that has left is between these
@@ -579,6 +583,7 @@ def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) ->
     a flat bed; left out where the surface has too few bins to fit)."""
     g = np.asarray(gravity, dtype=float)
     axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
+    up = -g if np.any(g) else np.array([0.0, 0.0, 1.0])  # (the orientation histogram's and the heap's)
     out: dict = {"particles": int(len(packing.ids)),
                  "box_solid_fraction": float(packing.volumes.sum() / np.prod(packing.hi - packing.lo))}  # fmt: skip
     if not len(packing.ids):
@@ -604,13 +609,12 @@ def summary(packing: Packing, gravity=(0.0, 0.0, -9.81), samples: int = 1024) ->
         if with_r["contacts"]:
             out["fabric"] = fabric(packing).tolist()
     out["nematic_order"] = {"xyz"[k]: nematic_order(packing, k)[0] for k in range(3)}
-    up = -g if np.any(g) else np.array([0.0, 0.0, 1.0])
     edges, density, _ = orientation_histogram(packing, 2, up, bins=10)
     out["orientation_histogram"] = {"axis": "z", "direction": up.tolist(), "abs_cos_edges": edges.tolist(),
                                     "density": density.tolist()}  # fmt: skip
     out["cubatic_order"] = cubatic_order(packing)[0]
     try:
-        repose = angle_of_repose(packing, up=-g if np.any(g) else (0.0, 0.0, 1.0))
+        repose = angle_of_repose(packing, up=up)
         out["angle_of_repose_deg"], out["angle_of_repose_error_deg"] = repose.value, repose.error
     except ValueError:  # (too few bins: a handful of particles)
         pass

@@ -652,12 +652,8 @@ class Simulation:
         s.array("inertia")[:] *= f**inertia_power
         s.array("angmom")[:] *= f**inertia_power
         self.shapes = [Superquadric(tuple(f * a for a in sh.semi_axes), sh.blockiness) for sh in self.shapes]
-        self.pipeline.forget_separations()  # (the gaps changed without any travel)
-        self.pipeline.forget()  # (no contacts until the next detection: the ghosts' rows are gone)
         self._smallest = (-1, math.inf)
-        self._energy_reference = None
-        self._ready = False
-        self._forces_current = False
+        self._geometry_changed()
 
     def scale_box(self, factors) -> None:
         """Scale the box's periodic axes by ``factors`` (three numbers > 0, 1 along the open
@@ -687,8 +683,15 @@ class Simulation:
         dec = self.comm.dec
         edges = [centre[d] + f[d] * (dec.edges[d] - centre[d]) for d in range(3)]
         self.comm.dec = Decomposition(lo, hi, dec.periodic, dec.grid, dec.rank, edges)
-        self.pipeline.forget_separations()  # (the gaps changed without any travel)
-        self.pipeline.forget()  # (no contacts until the next detection: the ghosts' rows are gone)
+        self._geometry_changed()
+
+    def _geometry_changed(self) -> None:
+        """After scale_particles or scale_box: every gap changed without any travel, so no
+        pair's separation certificate holds; no contacts until the next detection (the
+        ghosts' rows are gone); the pair list and the forces are stale; the energy check
+        starts afresh (the change fed the contacts' energy)."""
+        self.pipeline.forget_separations()
+        self.pipeline.forget()
         self._ready = False
         self._forces_current = False
         self._energy_reference = None

@@ -23,6 +23,19 @@ def _packing(positions, shapes, kinds=None, orientations=None, lo=(-1, -1, -1), 
                    np.asarray(hi, dtype=float), np.asarray(periodic, dtype=bool))  # fmt: skip
 
 
+#: the case-file tables of the run tests: a glass material and a 1 mm ball of it
+GLASS_BALL = """[materials.glass]
+density = 2500.0
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+[templates.ball]
+semi_axes = [1e-3, 1e-3, 1e-3]
+material = "glass"
+"""
+
+
 def _grid(n: int, spacing: float) -> np.ndarray:
     k = np.arange(n) * spacing
     return np.stack(np.meshgrid(k, k, k, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -269,16 +282,7 @@ steps = 2000
 [domain]
 box = [[0, 0, 0], [6.15e-3, 6.15e-3, 0.02]]
 periodic = [true, true, false]
-[materials.glass]
-density = 2500.0
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-restitution = 0.5
-friction = 0.5
-[templates.ball]
-semi_axes = [1e-3, 1e-3, 1e-3]
-material = "glass"
-[[walls]]
+{GLASS_BALL}[[walls]]
 point = [0, 0, 0]
 normal = [0, 0, 1]
 material = "glass"
@@ -337,16 +341,7 @@ steps = 3200
 gravity = [0.0, 0.0, 0.0]
 [domain]
 box = [[-0.01, -0.01, -0.05], [0.01, 0.01, 0.13]]
-[materials.glass]
-density = 2500.0
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-restitution = 0.5
-friction = 0.5
-[templates.ball]
-semi_axes = [1e-3, 1e-3, 1e-3]
-material = "glass"
-[output]
+{GLASS_BALL}[output]
 thermo_every = 50
 checkpoint_every = 500
 frame_every = 3200

@@ -64,10 +64,7 @@ def load_series(run_dir: str | os.PathLike):
     pvd = run_dir / CENTRES_PVD
     if not pvd.exists():
         raise ValueError(f"{run_dir}: no output series ({pvd} is missing)")
-    found = checkpoint.latest_readable_checkpoint(run_dir / "checkpoints")
-    if found is None:
-        raise ValueError(f"{run_dir}: no readable checkpoint in {run_dir / 'checkpoints'} (for the box)")
-    config = checkpoint.read_config(found)
+    config = _latest_config(run_dir)
     lo, hi = (np.asarray(v, dtype=float) for v in config["box"])
     periodic = np.asarray(config["periodic"], dtype=bool)
     times: dict[float, list[str]] = {}
@@ -85,6 +82,15 @@ def load_series(run_dir: str | os.PathLike):
         yield t, step, Packing(frame["ids"].astype(np.int64), frame["positions"], frame["orientations"],
                                kinds.ravel().astype(np.int64), shapes,
                                lo, hi, periodic, frame.get("masses"), frame["velocities"])  # fmt: skip
+
+
+def _latest_config(run_dir: Path) -> dict:
+    """The simulation's configuration (box, periodic, gravity, ...) of the run's latest
+    readable checkpoint; a ValueError naming the folder where there is none."""
+    found = checkpoint.latest_readable_checkpoint(run_dir / "checkpoints")
+    if found is None:
+        raise ValueError(f"{run_dir}: no readable checkpoint in {run_dir / 'checkpoints'} (for the box and gravity)")
+    return checkpoint.read_config(found)
 
 
 def _frame_step(file: str) -> int:
@@ -105,8 +111,7 @@ def analyze_series(run_dir: str | os.PathLike) -> Path:
     layer), the translational kinetic energy (NaN without masses: frames of an older sqdem)
     and the nematic order of each body axis); returns its path."""
     run_dir = Path(run_dir)
-    found = checkpoint.latest_readable_checkpoint(run_dir / "checkpoints")
-    g = np.asarray(checkpoint.read_config(found)["gravity"] if found is not None else (0.0, 0.0, 0.0), dtype=float)
+    g = np.asarray(_latest_config(run_dir)["gravity"], dtype=float)
     axis = int(np.argmax(np.abs(g))) if np.any(g) else 2
     lines = [",".join(SERIES_COLUMNS)]
     for t, step, packing in load_series(run_dir):
