@@ -71,15 +71,14 @@ def load_series(run_dir: str | os.PathLike):
     for t, file in read_pvd(pvd):
         times.setdefault(t, []).append(file)
     for t in sorted(times):
-        pieces = [read_centres_vtu(run_dir / f) for f in times[t]]
+        pieces, metas = zip(*(read_centres_vtu(run_dir / f) for f in times[t]), strict=True)
         frame = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
         order = np.argsort(frame["ids"], kind="stable")
         frame = {k: v[order] for k, v in frame.items()}
         keys = np.column_stack([frame["semi_axes"], frame["blockiness"]]).reshape(len(order), 5)
         unique, kinds = np.unique(keys, axis=0, return_inverse=True)
         shapes = [Superquadric(tuple(u[:3]), tuple(u[3:])) for u in unique]
-        step = _frame_step(times[t][0])
-        yield t, step, Packing(frame["ids"].astype(np.int64), frame["positions"], frame["orientations"],
+        yield t, metas[0]["step"], Packing(frame["ids"].astype(np.int64), frame["positions"], frame["orientations"],
                                kinds.ravel().astype(np.int64), shapes,
                                lo, hi, periodic, frame.get("masses"), frame["velocities"])  # fmt: skip
 
@@ -91,12 +90,6 @@ def _latest_config(run_dir: Path) -> dict:
     if found is None:
         raise ValueError(f"{run_dir}: no readable checkpoint in {run_dir / 'checkpoints'} (for the box and gravity)")
     return checkpoint.read_config(found)
-
-
-def _frame_step(file: str) -> int:
-    """The step of a frame's file name (vtk/centres_00001000[_pN].vtu)."""
-    stem = Path(file).stem.split("_")
-    return int(stem[1])
 
 
 #: the columns of analysis/series.csv (analyze_series)

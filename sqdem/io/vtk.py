@@ -392,10 +392,11 @@ def read_pvd(path: str | os.PathLike) -> list[tuple[float, str]]:
     return [(float(ds.get("timestep", "0")), ds.get("file", "")) for ds in root.iter("DataSet")]
 
 
-def read_centres_vtu(path: str | os.PathLike) -> dict[str, np.ndarray]:
+def read_centres_vtu(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, float | int | None]]:
     """A centres file's frame back (write_centres_vtu's): ids, types, positions,
     orientations, velocities, angular_velocities, forces, semi_axes, blockiness, and its
-    extra fields under their names (e.g. masses); float64 as written. Needs the viz extra."""
+    extra fields under their names (e.g. masses); float64 as written. Also its field data:
+    {"time": s, "step"} (None where not written). Needs the viz extra."""
     _, _, vtkIOXML, numpy_support = _vtk()
     reader = vtkIOXML.vtkXMLUnstructuredGridReader()
     reader.SetFileName(str(path))
@@ -412,7 +413,12 @@ def read_centres_vtu(path: str | os.PathLike) -> dict[str, np.ndarray]:
         name = data.GetArrayName(k)
         values = numpy_support.vtk_to_numpy(data.GetArray(k)).copy()
         out[names.get(name, name)] = values
-    return out
+    fields = grid.GetFieldData()
+    meta: dict[str, float | int | None] = {}
+    for key, name, kind in (("time", "TimeValue", float), ("step", "step", int)):
+        array = fields.GetArray(name)
+        meta[key] = kind(numpy_support.vtk_to_numpy(array)[0]) if array is not None else None
+    return out, meta
 
 
 def open_series(out_dir: str | os.PathLike, existing: bool = True) -> dict[str, PvdSeries]:
