@@ -173,8 +173,11 @@ def test_a_cube_in_a_drum_rests_on_its_two_rims():
 def test_a_face_in_a_huge_drum_is_a_face_on_a_plane():
     """The cylinder's depth is exact: a cube dropped 1 degree off face-down at 0.05 m/s into
     a drum of radius 1000 m bounces and settles as on the plane tangent to it: the heights
-    over 0.04 s agree to 20 nm (measured 13 nm; the drum lies a^2 / 2R = 12.5 nm above the
-    plane at the face's rims, where the tilted face touches), the spins to 1%."""
+    agree to 20 nm through the fall, the bounces and the first rocking (to 0.02 s; measured
+    15 nm: the drum lies a^2 / 2R = 12.5 nm above the plane at the face's rims, where the
+    tilted face touches) and at rest (from 0.035 s; 1.4 nm), the spins to 1% to 0.02 s.
+    Between, as the rocking dies, the motion is sensitive to nanometres (measured 108 nm
+    apart at 0.03 s; the plane's own run dropped from 5 nm higher moves 16-93 nm there)."""
     runs = []
     for wall in ("drum", "plane"):
         sim, _ = _cube_in_drum("patch", 1000.0, wall, tilt=math.radians(1.0), drop=2e-7, speed=0.05)
@@ -185,7 +188,8 @@ def test_a_face_in_a_huge_drum_is_a_face_on_a_plane():
             spins.append(_spin(sim))
         runs.append((np.array(heights), np.array(spins)))
     (h_drum, w_drum), (h_plane, w_plane) = runs
-    np.testing.assert_allclose(h_drum, h_plane, rtol=0, atol=2e-8)
+    compared = [0, 1, 2, 3, 6, 7]
+    np.testing.assert_allclose(h_drum[compared], h_plane[compared], rtol=0, atol=2e-8)
     np.testing.assert_allclose(w_drum[:4], w_plane[:4], rtol=1e-2)
 
 
@@ -454,6 +458,27 @@ def test_a_cube_on_a_cube_comes_to_rest():
 
 
 @pytest.mark.long
+def test_a_tower_of_ten_cubes_comes_to_rest_within_one_second():
+    """A tower of ten e = 8 cubes (each 1 mrad and 0.1 mm off, mu = 0.5) stands and comes to
+    rest within 1 s: the largest |w| of its cubes below 1e-3 rad/s from 0.9 to 1 s
+    (measured 4.6e-4; the point model chatters at 0.13 rad/s, and the patch's rocking
+    dashpot fixed at each pair's own rate left the tower's sway, 80 times slower, at 1.7e-2:
+    docs/validation.md), and its tilts do not grow (the largest in the second half-second
+    below the largest in the first)."""
+    sim = _stack("patch", 10)
+    peaks, tilts = [], []
+    for _ in range(100):  # 1 s in 0.01 s, |w| sampled every millisecond
+        peak = 0.0
+        for _ in range(10):
+            sim.run(200)
+            peak = max(peak, _spin(sim))
+        peaks.append(peak)
+        tilts.append(_tilts(sim).max())
+    assert max(peaks[90:]) < 1e-3
+    assert max(tilts[50:]) < max(tilts[:50])
+
+
+@pytest.mark.long
 def test_a_tower_pushed_at_its_foot_slides_as_one():
     """A tower of ten e = 8 cubes (each 1 mrad and 0.1 mm off), friction 0.1, settled for
     0.1 s, pushed at its bottom cube by a plane moving at 1 mm/s: the tower slides on the
@@ -499,11 +524,13 @@ def test_a_patch_run_resumes_bit_identically_from_a_checkpoint(tmp_path):
         np.testing.assert_array_equal(whole.state()[key], resumed.state()[key])
 
 
-def test_a_checkpoint_from_before_the_twist_spring_resumes(tmp_path):
-    """A checkpoint written before the contact state had its twist column (four columns per
-    contact, the pair history seven) resumes: the contacts read as having no twist stored,
-    and the run goes on as one whose twist springs were reset at that step. A history wider
-    than today's is refused with a message naming it."""
+def test_a_checkpoint_from_before_the_newest_contact_state_resumes(tmp_path):
+    """A checkpoint written before the contact state had its last columns (the patch's
+    rocking record, added after the twist spring: eight columns per contact, the pair
+    history eleven) resumes: the contacts read as having no record stored, and the run goes
+    on as one whose records were reset at that step. A history wider than today's is
+    refused with a message naming it."""
+    from sqdem.contact.laws.records import ROCKING_WIDTH, STATE_WIDTH
     from sqdem.io.checkpoint import load_simulation, write_checkpoint
 
     first = _stack("patch", 2)
@@ -511,21 +538,23 @@ def test_a_checkpoint_from_before_the_twist_spring_resumes(tmp_path):
     write_checkpoint(tmp_path / "now.npz", first)
     with np.load(tmp_path / "now.npz") as data:
         arrays = {k: data[k] for k in data.files if k != "checksum"}  # (files of then had none)
-    old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-1],
-                          "sim/walls.state": arrays["sim/walls.state"][:, :-1]})  # fmt: skip
+    old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-ROCKING_WIDTH],
+                          "sim/walls.state": arrays["sim/walls.state"][:, :-ROCKING_WIDTH]})  # fmt: skip
     np.savez(tmp_path / "old.npz", **old)
     reset = _stack("patch", 2)
     reset.run(1500)
-    reset.history.data[:, -1] = 0.0
-    reset.walls._state[:, -1] = 0.0
+    assert np.any(reset.history.data[:, -ROCKING_WIDTH:] != 0.0)  # (the pair's record is in use)
+    reset.history.data[:, -ROCKING_WIDTH:] = 0.0
+    reset.walls._state[:, -ROCKING_WIDTH:] = 0.0
     resumed = load_simulation(tmp_path / "old.npz")
     np.testing.assert_array_equal(resumed.history.data, reset.history.data)
     resumed.run(500)
     reset.run(500)
     np.testing.assert_array_equal(resumed.state()["angular_velocities"], reset.state()["angular_velocities"])
-    wide = dict(arrays, **{"sim/history.data": np.zeros((1, 12))})
+    width = 3 + STATE_WIDTH + 1  # (the warm start's three columns, the state's, one more)
+    wide = dict(arrays, **{"sim/history.data": np.zeros((1, width))})
     np.savez(tmp_path / "wide.npz", **wide)
-    with pytest.raises(ValueError, match=r"pair history has shape \(1, 12\)"):
+    with pytest.raises(ValueError, match=rf"pair history has shape \(1, {width}\)"):
         load_simulation(tmp_path / "wide.npz")
 
 

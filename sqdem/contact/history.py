@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .laws.records import STATE_RADIUS, STATE_TWIST, STATE_WIDTH
+from .laws.records import ROCKING_ACCELERATION, ROCKING_RATE, STATE_RADIUS, STATE_ROCKING, STATE_TWIST, STATE_WIDTH
 
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
@@ -89,9 +89,12 @@ class PairHistory:
     @classmethod
     def for_pairs(cls) -> PairHistory:
         """The history of the pair list: the warm-start direction and the contact law's
-        state; the held radius and the twist's moment (about the normal i -> j, of
-        omega_i - omega_j: both flip with the listing) are scalars, not flipped."""
-        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS, cls.STATE + STATE_TWIST))
+        state; the held radius, the twist's moment (about the normal i -> j, of
+        omega_i - omega_j: both flip with the listing) and the rocking record's mean
+        squares are scalars, not flipped."""
+        rocking = cls.STATE + STATE_ROCKING
+        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS, cls.STATE + STATE_TWIST,
+                                                            rocking + ROCKING_ACCELERATION, rocking + ROCKING_RATE))
 
     def __init__(self, width: int, scalar_columns: tuple[int, ...] = ()) -> None:
         self.width = width

@@ -28,6 +28,7 @@ from .._jit import Kernel, kernel, specialise
 from . import patch, radius
 from .laws import STATE_RADIUS, STATE_SPRING, STATE_TWIST, Geometry, Motion, hertz, pair_params
 from .laws.compose import source_digest
+from .laws.records import ROCKING_WIDTH, STATE_ROCKING
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
 from .patch import PATCH, equivalent_contact, patch_damping, patch_inertia
@@ -137,7 +138,7 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
         inertia = (_reduced(ti[0], tj[0]), _reduced(ti[1], tj[1]))
         mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, row, ctx.dt)
     else:
-        state[row, STATE_TWIST] = 0.0  # (the point model's contact has no twist spring)
+        _forget_patch(state, row)
     loads[k, LOAD_FORCE] = fx
     loads[k, LOAD_FORCE + 1] = fy
     loads[k, LOAD_FORCE + 2] = fz
@@ -153,18 +154,26 @@ def _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, para
     """The law's moment (N m, on j) plus a patch's, while the contact pushes: the elastic
     pressure's moment about the centre, the damping of its rocking and its twist's spring
     and damping (contact.patch.patch_damping; inertia: the pair's tilting and twisting
-    inertia about the patch, kg m^2; the twist spring's moment in the state's STATE_TWIST,
-    advanced by dt (s))."""
+    inertia about the patch, kg m^2; the twist spring's moment in the state's STATE_TWIST
+    and the rocking record in its STATE_ROCKING columns, advanced by dt (s))."""
     if not fn > 0.0:
-        state[row, STATE_TWIST] = 0.0
+        _forget_patch(state, row)
         return mx, my, mz
     a_eq = math.sqrt(geometry.r_eff * geometry.overlap)
     dx, dy, dz, twist = patch_damping(
         hertz.damping_factor(params.beta), a_eq, params.e_star, params.g_star, params.friction, fn, inertia[0],
-        inertia[1], state[row, STATE_TWIST], dt, geometry.nx, geometry.ny, geometry.nz, motion.wx, motion.wy,
-        motion.wz)  # fmt: skip
+        inertia[1], state[row, STATE_TWIST], state[row, STATE_ROCKING:STATE_ROCKING + ROCKING_WIDTH], dt,
+        geometry.nx, geometry.ny, geometry.nz, motion.wx, motion.wy, motion.wz)  # fmt: skip
     state[row, STATE_TWIST] = twist
     return mx + mex + dx, my + mey + dy, mz + mez + dz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _forget_patch(state, row):
+    """A contact that is not a patch (or no longer pushes) keeps no twist spring and no
+    rocking record: a patch it becomes again starts both afresh."""
+    state[row, STATE_TWIST] = 0.0
+    state[row, STATE_ROCKING:STATE_ROCKING + ROCKING_WIDTH] = 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -421,7 +430,7 @@ def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
         mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, k,
                                    ctx.dt)  # fmt: skip
     else:
-        state[k, STATE_TWIST] = 0.0
+        _forget_patch(state, k)
     force_out[k] = fn
     for d, value in enumerate((fx, fy, fz, mx, my, mz)):
         wrench[k, d] = value

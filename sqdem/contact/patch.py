@@ -61,6 +61,7 @@ from numba import njit
 
 from ..rotation import rotate_inverse_scalar, rotate_scalar
 from ..shape import _pow_or_identity, _root
+from .laws.records import ROCKING_ACCELERATION, ROCKING_LAST, ROCKING_RATE
 from .narrow import _power
 
 #: the model's names (Simulation(contact_model=...), case files)
@@ -370,33 +371,82 @@ TWIST_STIFFNESS = 16.0 / 3.0 * 1.7
 TWIST_FRICTION = 2.0 / 3.0
 
 
+#: the rocking rate a patch's record tracks (rocking_rate) lies between this fraction of the
+#: pair's own rocking rate omega_p = sqrt(k_tilt / I) and omega_p: a tower of ten e = 8
+#: cubes sways at omega_p / 80 (docs/validation.md), and a mode slower than omega_p / 100
+#: would take seconds per period
+ROCKING_RATE_FLOOR = 1e-2
+#: the most of the pair's relative rocking rate one step's rocking damping may take away
+#: (gamma_r dt / I): a body pressed by six faces, each damping at this limit, stays inside
+#: the explicit step's stability limit (2)
+ROCKING_STEP_DECAY = 0.25
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rocking_rate(record, tx, ty, tz, own, dt):
+    """The angular frequency (rad/s) at which a patch rocks: sqrt(<|dw/dt|^2> / <|w|^2>)
+    over its last period (exact for a rocking w = W sin(Omega t), about a fixed or a turning
+    axis), w = (tx, ty, tz) being omega_i - omega_j in the patch's plane (rad/s), held
+    within [ROCKING_RATE_FLOOR, 1] x the pair's own rocking rate own (rad/s). The record
+    (contact.laws.records' ROCKING_* columns) is advanced by dt (s; not at all for dt = 0, forces evaluated
+    again at the same instant); a new record (zeros: a fresh patch) starts at own."""
+    acceleration2, rate2 = record[ROCKING_ACCELERATION], record[ROCKING_RATE]
+    frequency = own
+    if rate2 > 0.0:
+        frequency = min(max(math.sqrt(acceleration2 / rate2), ROCKING_RATE_FLOOR * own), own)
+    if not dt > 0.0:
+        return frequency
+    w2 = tx * tx + ty * ty + tz * tz
+    if rate2 > 0.0:
+        ax = (tx - record[ROCKING_LAST]) / dt
+        ay = (ty - record[ROCKING_LAST + 1]) / dt
+        az = (tz - record[ROCKING_LAST + 2]) / dt
+        blend = min(1.0, dt * frequency / (2.0 * math.pi))  # the means' memory: one period
+        acceleration2 += blend * (ax * ax + ay * ay + az * az - acceleration2)
+        rate2 += blend * (w2 - rate2)
+    else:
+        rate2, acceleration2 = w2, own * own * w2
+    record[ROCKING_LAST], record[ROCKING_LAST + 1], record[ROCKING_LAST + 2] = tx, ty, tz
+    record[ROCKING_ACCELERATION], record[ROCKING_RATE] = acceleration2, rate2
+    return frequency
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, tilt_inertia, twist_inertia,
-                  twist_spring, dt, nx, ny, nz, wx, wy, wz):  # fmt: skip
+                  twist_spring, rocking, dt, nx, ny, nz, wx, wy, wz):  # fmt: skip
     """The moment on j (N m) resisting the patch's rocking and twisting, w = omega_i -
     omega_j (rad/s) being its part in the patch's plane (unit normal n) and along n, and the
     twist spring's new moment (N m, about n, on j; twist_spring: its moment before this
-    step of dt (s)).
+    step of dt (s)). rocking: the patch's rocking record (rocking_rate), advanced in place.
 
-    Rocking is damped by the normal law's rule, gamma = gamma_factor sqrt(k I) (Hertz's
-    gamma_factor: 2 sqrt(5/6) |beta|), so at the normal restitution's damping ratio, with the
-    flat punch's tilting stiffness 4/3 E* a^3 (Johnson 1985, 5.2) (its elastic moment is the
-    pressure's, from patch_wrench). Twisting has a spring, incremental as the tangential
-    one (its moment grows by k_t (w . n) dt, k_t = TWIST_STIFFNESS G* a^3, and is kept when a
-    changes), damped by the same rule, the sum capped at the torsional friction
-    TWIST_FRICTION mu F a (a spring past the cap slips: it is held at the cap). I: the pair's
-    moments of inertia about the patch (kg m^2). Without the damping a block rocking about
-    its patch's centre, where the rate of approach is zero, would see almost none; without
-    the spring one resting on its face would turn under the smallest twisting moment."""
-    gamma_r = gamma_factor * math.sqrt(4.0 / 3.0 * e_star * a_eq**3 * tilt_inertia)
+    Rocking is damped at the normal law's damping ratio whatever its rate: a dashpot
+    gamma_r = gamma_factor k / Omega (Hertz's gamma_factor: 2 sqrt(5/6) |beta|), with the flat
+    punch's tilting stiffness k = 4/3 E* a^3 (Johnson 1985, 5.2; its elastic moment is the
+    pressure's, from patch_wrench) and Omega the rate at which the patch rocks (rocking_rate),
+    gives a rocking at Omega the ratio gamma_factor / 2, a loss per cycle independent of
+    Omega (a hysteretic damping). For the pair's own rocking, Omega = sqrt(k / I) (I: the
+    pair's tilting inertia about the patch), it is gamma_factor sqrt(k I); a slow collective
+    mode (a tower's sway) has the same ratio, where a dashpot fixed at the pair's rate would
+    give it Omega / omega_p of it. gamma_r dt / I stays below ROCKING_STEP_DECAY. Twisting
+    has a spring, incremental as the tangential one (its moment grows by k_t (w . n) dt, k_t
+    = TWIST_STIFFNESS G* a^3, and is kept when a changes), damped by the pair's rule
+    gamma_factor sqrt(k_t I_t), the sum capped at the torsional friction TWIST_FRICTION mu F
+    a (a spring past the cap slips: it is held at the cap). Without the damping a block
+    rocking about its patch's centre, where the rate of approach is zero, would see almost
+    none; without the spring one resting on its face would turn under the smallest twisting
+    moment."""
+    k_tilt = 4.0 / 3.0 * e_star * a_eq**3
+    wn = wx * nx + wy * ny + wz * nz
+    tx, ty, tz = wx - wn * nx, wy - wn * ny, wz - wn * nz
+    frequency = rocking_rate(rocking, tx, ty, tz, math.sqrt(k_tilt / tilt_inertia), dt)
+    gamma_r = gamma_factor * k_tilt / frequency
+    if dt > 0.0:
+        gamma_r = min(gamma_r, ROCKING_STEP_DECAY * tilt_inertia / dt)
     k_twist = TWIST_STIFFNESS * g_star * a_eq**3
     gamma_t = gamma_factor * math.sqrt(k_twist * twist_inertia)
-    wn = wx * nx + wy * ny + wz * nz
     limit = TWIST_FRICTION * friction * normal_force * a_eq
     spring = max(min(twist_spring + k_twist * wn * dt, limit), -limit)
     twist = max(min(spring + gamma_t * wn, limit), -limit)
-    return (gamma_r * (wx - wn * nx) + twist * nx, gamma_r * (wy - wn * ny) + twist * ny,
-            gamma_r * (wz - wn * nz) + twist * nz, spring)  # fmt: skip
+    return gamma_r * tx + twist * nx, gamma_r * ty + twist * ny, gamma_r * tz + twist * nz, spring
 
 
 @njit(cache=True, error_model="numpy", inline="always")

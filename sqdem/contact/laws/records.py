@@ -9,7 +9,13 @@ STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement o
 STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
 STATE_TWIST = 4  # the patch model's torsional spring: its moment on j about the normal (N m; contact.patch)
 STATE_ROLLING = 5  # 3 columns: the epsd2 rolling spring's couple on j (N m; contact.laws.epsd2)
-STATE_WIDTH = 8
+STATE_ROCKING = 8  # ROCKING_WIDTH columns: the patch model's rocking record (contact.patch.rocking_rate)
+STATE_WIDTH = 13
+#: the rocking record's columns (from STATE_ROCKING): last step's rocking rate (3, rad/s:
+#: omega_i - omega_j in the patch's plane, a vector that flips with the pair's listing), and
+#: the running means of its squared time derivative (1/s^4) and of its square (1/s^2), scalars
+ROCKING_LAST, ROCKING_ACCELERATION, ROCKING_RATE = 0, 3, 4
+ROCKING_WIDTH = 5
 
 #: r_rolling: the radius of the rolling resistance's lever (m): R* for a point contact; for a
 #: patch (contact.patch), whose R_eq follows the patch, the volume-equivalent radii's R*
