@@ -136,6 +136,41 @@ def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
         assert np.abs(dl).max() < 1e-10 * l_scale
 
 
+@pytest.mark.parametrize("ratio", [0.8, 0.3, 0.0125])
+def test_the_rocking_rate_is_the_frequency_a_patch_rocks_at(ratio):
+    """contact.patch.rocking_rate, fed a rocking w(t) = W sin(Omega t) about a fixed axis
+    and one of constant size about a turning axis (a wobble), measures Omega, for Omega from
+    near the pair's own rate down to 1/80 of it (a tower's sway): over the last two of eight
+    periods (the estimate starts at the pair's rate and its means have a memory of one
+    period) the wobble's estimate lies within 1% of Omega, the fixed axis's within 10% (the
+    one-period means leave a ripple: measured 8.7%) and within 1% on average. A rocking
+    slower than ROCKING_RATE_FLOOR x the pair's rate is measured at that floor."""
+    from sqdem.contact.laws.records import ROCKING_WIDTH
+    from sqdem.contact.patch import ROCKING_RATE_FLOOR, rocking_rate
+
+    own, dt = 1500.0, 2e-5
+    omega = ratio * own
+    for wobble in (False, True):
+        record = np.zeros(ROCKING_WIDTH)
+        estimates = []
+        steps = int(8 * 2 * math.pi / omega / dt)
+        for n in range(steps):
+            phase = omega * n * dt
+            if wobble:
+                w = (1e-2 * math.cos(phase), 1e-2 * math.sin(phase), 0.0)
+            else:
+                w = (0.6e-2 * math.sin(phase), 0.8e-2 * math.sin(phase), 0.0)
+            estimates.append(rocking_rate(record, *w, own, dt))
+        late = np.array(estimates[3 * steps // 4 :]) / omega - 1.0
+        assert np.abs(late).max() < (0.01 if wobble else 0.1)
+        assert abs(late.mean()) < 0.01
+    record = np.zeros(ROCKING_WIDTH)
+    slow = ROCKING_RATE_FLOOR * own / 3.0
+    for n in range(int(8 * 2 * math.pi / slow / dt)):
+        estimate = rocking_rate(record, 1e-2 * math.sin(slow * n * dt), 0.0, 0.0, own, dt)
+    assert estimate == pytest.approx(ROCKING_RATE_FLOOR * own)
+
+
 def _cube_in_drum(model, radius, wall="drum", tilt=1e-3, restitution=0.3, mu=0.5, drop=1e-6, speed=0.0):
     """An e = 8 cube set face-down (tilted by ``tilt`` rad about x) at the bottom of a drum
     (a cylinder of ``radius`` about the y axis, the cube inside; its bottom at z = -0.9 m),
@@ -157,7 +192,7 @@ def test_a_cube_in_a_drum_rests_on_its_two_rims():
     chord's sagitta, 0.25 mm, is far more than the overlap). The point model keeps one
     contact per particle and wall, the deepest point, which jumps from rim to rim: the cube
     rocks (measured 0.25 rad/s at 0.2 s). The patch takes the face's whole depth field in the
-    cylinder: at rest, |w| < 1e-6 rad/s by 0.2 s (measured 2e-11), the drum carrying the
+    cylinder: at rest, |w| < 1e-6 rad/s by 0.2 s (measured 9e-15), the drum carrying the
     weight (1e-9) with the centre of pressure under the centre of mass (1e-9 m)."""
     sim, cube = _cube_in_drum("patch", 0.05)
     sim.run(40000)
@@ -445,7 +480,7 @@ def _tilts(sim):
 @pytest.mark.long
 def test_a_cube_on_a_cube_comes_to_rest():
     """Two e = 8 cubes stacked on a floor, each 1 mrad and 0.1 mm off: face on face and face
-    on floor, they come to rest, |w| < 1e-6 rad/s by 0.4 s (measured 1.4e-10; the twist
+    on floor, they come to rest, |w| < 1e-6 rad/s by 0.4 s (measured 2.2e-15; the twist
     about the vertical too, which the patch's torsional spring holds: without it the top
     cube crept at 2e-6 rad/s), and their orientations stay unchanged (1e-9 from 0.4 to 0.5 s)."""
     sim = _stack("patch", 2)
@@ -484,8 +519,8 @@ def test_a_tower_pushed_at_its_foot_slides_as_one():
     0.1 s, pushed at its bottom cube by a plane moving at 1 mm/s: the tower slides on the
     floor with the pusher, the bottom cube 0.4 mm in 0.5 s (to 5 um of the pusher's travel
     once in contact), and no cube slips off the one below: their positions relative to the
-    bottom cube's change by less than 0.3 mm (measured 38-200 um, all of it the tower's slow
-    sway, docs/validation.md; a slipping stack at mu = 0.1 spreads by millimetres) and their
+    bottom cube's change by less than 0.3 mm (measured 35-175 um: the tower leaning as it is
+    pushed, docs/validation.md; a slipping stack at mu = 0.1 spreads by millimetres) and their
     tilts stay below 3e-3 rad."""
     sim = _stack("patch", 10, friction=0.1)
     sim.run(20000)

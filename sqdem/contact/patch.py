@@ -44,9 +44,10 @@ equivalent overlap delta_eq = 1.5 (I2.5 / I2)^2 and radius a_eq = 3 |F| / (4 E* 
 so that Hertz's law with R = a_eq^2 / delta_eq returns |F|, and its damping and Mindlin's
 tangential stiffness 8 G* a_eq see the patch's size (a flat punch: a_eq = a). Two more
 terms make a block settle: the patch's rocking (tilting about c, where the rate of
-approach is zero) and its twisting are damped at the normal restitution's damping ratio
-(patch_damping; the twist also has a spring, both capped at torsional friction),
-and the tangential spring is incremental (its force kept when a_eq changes, so that a
+approach is zero) and its twisting are damped at the normal restitution's damping ratio,
+the rocking at the rate the patch is measured to rock (patch_damping, rocking_rate: a
+tower's slow sway as a single block's fast rocking; the twist also has a spring, both
+capped at torsional friction), and the tangential spring is incremental (its force kept when a_eq changes, so that a
 breathing patch does not pump energy through a loaded spring: contact.loops).
 
 Every other contact (curved surfaces, edges, corners, spheres and ellipsoids) is the point
