@@ -47,8 +47,9 @@ terms make a block settle: the patch's rocking (tilting about c, where the rate 
 approach is zero) and its twisting are damped at the normal restitution's damping ratio,
 the rocking at the rate the patch is measured to rock (patch_damping, rocking_rate: a
 tower's slow sway as a single block's fast rocking; the twist also has a spring, both
-capped at torsional friction), and the tangential spring is incremental (its force kept when a_eq changes, so that a
-breathing patch does not pump energy through a loaded spring: contact.loops).
+capped at torsional friction), and the tangential spring is incremental (its force kept
+when a_eq changes, so that a breathing patch does not pump energy through a loaded
+spring: contact.loops).
 
 Every other contact (curved surfaces, edges, corners, spheres and ellipsoids) is the point
 model's, so the curved limits are Hertz's unchanged.
@@ -382,14 +383,16 @@ ROCKING_RATE_FLOOR = 1e-2
 #: the explicit step's stability limit (2)
 ROCKING_STEP_DECAY = 0.25
 
+
 @njit(cache=True, error_model="numpy", inline="always")
 def rocking_rate(record, tx, ty, tz, own, dt):
     """The angular frequency (rad/s) at which a patch rocks: sqrt(<|dw/dt|^2> / <|w|^2>)
-    over its last period (exact for a rocking w = W sin(Omega t), about a fixed or a turning
-    axis), w = (tx, ty, tz) being omega_i - omega_j in the patch's plane (rad/s), held
-    within [ROCKING_RATE_FLOOR, 1] x the pair's own rocking rate own (rad/s). The record
-    (contact.laws.records' ROCKING_* columns) is advanced by dt (s; not at all for dt = 0, forces evaluated
-    again at the same instant); a new record (zeros: a fresh patch) starts at own."""
+    over its last period (exact for a rocking of constant size about a turning axis, and
+    on average for w = W sin(Omega t) about a fixed one), w = (tx, ty, tz) being omega_i -
+    omega_j in the patch's plane (rad/s), held within [ROCKING_RATE_FLOOR, 1] x the pair's
+    own rocking rate own (rad/s). The record (contact.laws.records' ROCKING_* columns) is
+    advanced by dt (s; not at all for dt = 0, forces evaluated again at the same instant);
+    a new record (zeros: a fresh patch) starts at own."""
     acceleration2, rate2 = record[ROCKING_ACCELERATION], record[ROCKING_RATE]
     frequency = own
     if rate2 > 0.0:
