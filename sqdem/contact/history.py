@@ -64,7 +64,7 @@ def match_wall_contacts(old_keys: np.ndarray, old_normals: np.ndarray, new_keys:
 
 def widened(rows: np.ndarray, width: int, what: str = "contact state") -> np.ndarray:
     """A copy of checkpointed per-contact rows, widened with zero columns to ``width``: the
-    rows of a checkpoint written before a state column was added (the patch model's twist)
+    rows of a checkpoint written before a state column was added (the patch model's twist, its rocking record)
     read as contacts without that state."""
     rows = np.asarray(rows, dtype=float)
     if rows.ndim != 2 or rows.shape[1] > width:

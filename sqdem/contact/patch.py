@@ -430,7 +430,8 @@ def patch_damping(gamma_factor, a_eq, e_star, g_star, friction, normal_force, ti
     Omega (a hysteretic damping). For the pair's own rocking, Omega = sqrt(k / I) (I: the
     pair's tilting inertia about the patch), it is gamma_factor sqrt(k I); a slow collective
     mode (a tower's sway) has the same ratio, where a dashpot fixed at the pair's rate would
-    give it Omega / omega_p of it. gamma_r dt / I stays below ROCKING_STEP_DECAY. Twisting
+    give it Omega / omega_p of it. gamma_r dt / I stays below ROCKING_STEP_DECAY (not applied
+    where dt = 0, the forces evaluated again at the same instant, which know no step). Twisting
     has a spring, incremental as the tangential one (its moment grows by k_t (w . n) dt, k_t
     = TWIST_STIFFNESS G* a^3, and is kept when a changes), damped by the pair's rule
     gamma_factor sqrt(k_t I_t), the sum capped at the torsional friction TWIST_FRICTION mu F

@@ -25,8 +25,9 @@ once). The records a law sees are named:
   table (sqdem.materials.MaterialTable), a column per field;
 * the per-contact state: a row of ``state`` with the columns STATE_SPRING (3, m),
   STATE_RADIUS (the held effective radius, m), STATE_TWIST (the patch model's twist
-  spring, N m: contact.loops writes it, no law reads it) and STATE_ROLLING (3, the epsd2
-  rolling spring, N m), zeroed when the contact ends.
+  spring, N m: contact.loops writes it, no law reads it), STATE_ROLLING (3, the epsd2
+  rolling spring, N m) and STATE_ROCKING (records.ROCKING_WIDTH: the patch model's rocking
+  record, contact.patch.rocking_rate; contact.loops keeps it), zeroed when the contact ends.
 
 Adding a law: write its module (its ``pair_parameters`` and its jitted function), add its
 parameters to PairParams and to sqdem.Material if they are material properties, and

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-#: per-contact state columns (one row per contact: contact.history's columns 3-6 for pairs)
+#: per-contact state columns (one row per contact: contact.history's columns from PairHistory.STATE on for pairs)
 STATE_SPRING = 0  # 3 columns: the tangential spring (m, relative displacement of j)
 STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
 STATE_TWIST = 4  # the patch model's torsional spring: its moment on j about the normal (N m; contact.patch)
