@@ -111,6 +111,7 @@ STAT_NAMES = (
     "kept_apart",  # pairs proved apart by last step's separating direction (PATH_KEPT_APART)
     "full_solves",  # pairs that took the full solve (PATH_SOLVED)
     "bounded_apart",  # pairs apart last step and proved still apart by their motion since (PATH_BOUNDED_APART)
+    "model_switches",  # contacts that switched between the point model and the patch (contact.patch: held model)
 )
 
 #: statistics that count events every rank sees (steps, re-neighbourings): global values are

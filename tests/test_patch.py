@@ -107,33 +107,82 @@ def _collision_energy(model, dt, kind):
 @pytest.mark.parametrize(
     "kind, tolerance",
     [
-        pytest.param("faces", 1e-5, marks=pytest.mark.long),  # (its pair loop's compile: 40 s, outside CI's budget)
+        pytest.param("faces", 1e-6, marks=pytest.mark.long),  # (its pair loop's compile: 40 s, outside CI's budget)
         pytest.param("edge", 1e-5, marks=pytest.mark.long),  # (edges and corners: the point model's, as before)
         pytest.param("corner", 1e-6, marks=pytest.mark.long),
-        ("plane", 1e-5),
+        ("plane", 1e-6),
         ("post", 1e-5),
-        ("drum", 1e-3),
+        ("drum", 1e-6),
     ],
 )
 def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
     """Elastic frictionless collisions of e = 8 cubes nearly face to face (2 degrees apart,
     spinning), edge to face and corner to face, and of one nearly face-down on a floor,
-    measured at 0.25 us: the kinetic energy after the collision is the one before to 1e-5
-    for faces (measured 4-6e-6: the patch's force is the exact gradient of its energy, but
-    while the first and the last face samples are not yet inside, a tilted face's first
-    micrometres of overlap are the point model's; random near-face trials reach 1e-4-3e-3,
-    docs/validation.md: this bound is not the issue's 1e-6), to 1e-6 for a corner
-    (6e-8: the point contact with its radius held per contact) and 1e-5 for an edge lying
-    along a face (5.5e-6: a line contact, whose deepest point slides along the edge, a limit
-    of the point model). On a cylinder (R = 50 mm): a post (convex: a line contact, the
-    point model's) to 1e-5 (2.3e-6), a drum (concave, the face touching near both rims) to
-    1e-3 (measured 4.5e-4; the point model 3.1e-3: not the issue's 1e-6 either). The
-    pair's linear and angular momentum to round-off."""
+    measured at 0.25 us: the kinetic energy after the collision is the one before to 1e-6
+    for faces (measured 9.4e-8: the patch's force is the exact gradient of its energy, and
+    the contact holds the patch from first touch to parting, its first and last micrometres
+    an empty patch without force), for a corner (6e-8: the point contact with its radius
+    held per contact), and to 1e-5 for an edge lying along a face (5.5e-6: a line contact,
+    whose deepest point slides along the edge, a limit of the point model). On a cylinder
+    (R = 50 mm): a drum (concave, the face touching near both rims) to 1e-6 (1.2e-8; the
+    point model 3.1e-3), a post (convex: a line contact, the point model's) to 1e-5
+    (2.3e-6). The pair's linear and angular momentum to round-off."""
     change, dp, dl, p, l_scale = _collision_energy("patch", 2.5e-7, kind)
     assert abs(change) < tolerance
     if kind not in ("plane", "post", "drum"):
         assert np.abs(dp).max() < 1e-12 * max(p, 1e-12) + 1e-16
         assert np.abs(dl).max() < 1e-10 * l_scale
+
+
+def _near_face_collision(model, dt, rng):
+    """A random near-face elastic, frictionless collision of two e = 8 cubes, no gravity:
+    both tilted 0-2.5 degrees about random axes, the upper one offset up to 0.4 a sideways,
+    both spinning (each component up to 1 rad/s), meeting at 0.4 m/s. Returns the relative
+    change of kinetic energy at the first parting (spun, they may meet again later),
+    whether they parted within 5 ms, and the contact's model switches (stats)."""
+    material = sqdem.Material(2500.0, E, NU, 1.0, 0.0)
+    cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
+
+    def tilted():
+        axis = rng.normal(size=3)
+        return axis_angle_to_quat(axis / np.linalg.norm(axis), math.radians(rng.uniform(0.0, 2.5)))
+
+    q1, q2 = tilted(), tilted()
+    offset = rng.uniform(-0.4 * A, 0.4 * A, size=2)
+    spins = rng.uniform(-1.0, 1.0, size=(2, 3))
+    top = cube.support(rotation_matrix(q1).T @ np.array([0.0, 0.0, 1.0]))[1]
+    bottom = cube.support(rotation_matrix(q2).T @ np.array([0.0, 0.0, -1.0]))[1]
+    sim = _sim(model, dt=dt, gravity=(0.0, 0.0, 0.0))
+    sim.add_particles(cube, material, [[0, 0, 0], [offset[0], offset[1], top + bottom + 0.02 * A]],
+                      orientations=[q1, q2], velocities=[[0, 0, 0.2], [0, 0, -0.2]],
+                      angular_velocities=spins)  # fmt: skip
+    e0 = sum(sim.kinetic_energy())
+    chunk = int(round(2.5e-5 / dt))
+    for _ in range(int(round(0.005 / dt)) // chunk):
+        sim.run(chunk)
+        if sim.stats["contacts_made"] and not np.any(sim.contacts["overlap"] > 0):
+            break
+    apart = not np.any(sim.contacts["overlap"] > 0)
+    return (sum(sim.kinetic_energy()) - e0) / e0, apart, sim.stats["model_switches"]
+
+
+@pytest.mark.long
+def test_random_near_face_collisions_conserve_energy():
+    """Eight random near-face collisions (seed 0, _near_face_collision; docs/validation.md
+    runs twelve): each contact that holds its model from first touch to parting keeps the
+    kinetic energy to 1e-6 at 0.25 us (measured 5e-9-1.2e-7; before the held model, with
+    the point model acting until a face sample was inside and the 3-degree boundary crossed
+    within a collision: up to 7e-3), and at most one switches: the sixth, a point contact at
+    first touch (3.4 degrees) that rolls onto its face, whose join is energy-continuous
+    (the patch's energy scaled to the point model's there): 1e-4 (measured 1.9e-5; joined
+    unscaled 6.9e-3)."""
+    rng = np.random.default_rng(0)
+    results = [_near_face_collision("patch", 2.5e-7, rng) for _ in range(8)]
+    assert all(apart for _, apart, _ in results)
+    held = [abs(change) for change, _, switches in results if switches == 0]
+    assert len(held) >= 7
+    assert max(held) < 1e-6
+    assert all(abs(change) < 1e-4 for change, _, _ in results)
 
 
 @pytest.mark.parametrize("ratio", [0.8, 0.3, 0.0125])
@@ -440,13 +489,16 @@ def test_a_tall_block_tips_at_the_statics_angle(offset_deg, tips):
     """A tall block (5 x 5 x 15 mm half-sizes, e = 8, mu = 0.8: it cannot slide below
     38.7 deg) standing on its end on an incline 1 deg below the statics tipping angle (8.12
     deg for this superquadric, whose end face curves into its edges: 18.4 deg for a sharp
-    block) settles on it; 2 deg above it tips over onto its side. (At 1 deg above it stands:
-    the face grid's outer rows carry the load like a polygon's corners; a 16 x 16 grid tips
-    there, docs/validation.md.)"""
+    block) settles on it; 2 deg above it tips over onto its side (measured: past 60 deg at
+    0.6 s, the patch rocking slowly onto its rim rows until FACE_ANGLE_HELD, 6 deg, then the
+    point model's edge). (At 1 deg above it stands: the face grid's rows carry the load like
+    a polygon's corners, and the rows at 5/12 and 7/12 of the half-width bracket the
+    continuous critical point at 1/2, a polygon whose own tipping angle is 9.4 deg by the
+    same statics; a 16 x 16 grid tips there, docs/validation.md.)"""
     critical = _tipping_angle_deg(A, 3 * A, 8.0)
     assert critical == pytest.approx(8.12, abs=0.01)
     sim, _ = _block_on_plane("patch", critical + offset_deg, e=8.0, mu=0.8, semi_axes=(A, A, 3 * A))
-    sim.run(100000 if tips else 60000)
+    sim.run(160000 if tips else 60000)
     tilt = math.degrees(_tilts(sim)[0])
     if tips:
         assert tilt > 60.0
@@ -561,26 +613,28 @@ def test_a_patch_run_resumes_bit_identically_from_a_checkpoint(tmp_path):
 
 def test_a_checkpoint_from_before_the_newest_contact_state_resumes(tmp_path):
     """A checkpoint written before the contact state had its last columns (the patch's
-    rocking record, added after the twist spring: eight columns per contact, the pair
-    history eleven) resumes: the contacts read as having no record stored, and the run goes
-    on as one whose records were reset at that step. A history wider than today's is
-    refused with a message naming it."""
-    from sqdem.contact.laws.records import ROCKING_WIDTH, STATE_WIDTH
+    rocking record, added after the twist spring, and the held model and its energy's
+    scale, added after that: eight columns per contact, the pair history eleven) resumes:
+    the contacts read as having no record and no model stored, and the run goes on as one
+    whose records and models were reset at that step (a face contact decides anew: a
+    patch). A history wider than today's is refused with a message naming it."""
+    from sqdem.contact.laws.records import STATE_ROCKING, STATE_WIDTH
     from sqdem.io.checkpoint import load_simulation, write_checkpoint
 
+    newest = STATE_WIDTH - STATE_ROCKING  # (the rocking record, the model and its scale: the last columns)
     first = _stack("patch", 2)
     first.run(1500)
     write_checkpoint(tmp_path / "now.npz", first)
     with np.load(tmp_path / "now.npz") as data:
         arrays = {k: data[k] for k in data.files if k != "checksum"}  # (files of then had none)
-    old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-ROCKING_WIDTH],
-                          "sim/walls.state": arrays["sim/walls.state"][:, :-ROCKING_WIDTH]})  # fmt: skip
+    old = dict(arrays, **{"sim/history.data": arrays["sim/history.data"][:, :-newest],
+                          "sim/walls.state": arrays["sim/walls.state"][:, :-newest]})  # fmt: skip
     np.savez(tmp_path / "old.npz", **old)
     reset = _stack("patch", 2)
     reset.run(1500)
-    assert np.any(reset.history.data[:, -ROCKING_WIDTH:] != 0.0)  # (the pair's record is in use)
-    reset.history.data[:, -ROCKING_WIDTH:] = 0.0
-    reset.walls._state[:, -ROCKING_WIDTH:] = 0.0
+    assert np.any(reset.history.data[:, -newest:] != 0.0)  # (the pair's record and model are in use)
+    reset.history.data[:, -newest:] = 0.0
+    reset.walls._state[:, -newest:] = 0.0
     resumed = load_simulation(tmp_path / "old.npz")
     np.testing.assert_array_equal(resumed.history.data, reset.history.data)
     resumed.run(500)

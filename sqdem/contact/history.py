@@ -6,7 +6,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .laws.records import ROCKING_ACCELERATION, ROCKING_RATE, STATE_RADIUS, STATE_ROCKING, STATE_TWIST, STATE_WIDTH
+from .laws.records import (
+    ROCKING_ACCELERATION,
+    ROCKING_RATE,
+    STATE_MODEL,
+    STATE_PATCH_SCALE,
+    STATE_RADIUS,
+    STATE_ROCKING,
+    STATE_TWIST,
+    STATE_WIDTH,
+)
 
 
 def pair_keys(ids_i: np.ndarray, ids_j: np.ndarray) -> np.ndarray:
@@ -64,8 +73,8 @@ def match_wall_contacts(old_keys: np.ndarray, old_normals: np.ndarray, new_keys:
 
 def widened(rows: np.ndarray, width: int, what: str = "contact state") -> np.ndarray:
     """A copy of checkpointed per-contact rows, widened with zero columns to ``width``: the
-    rows of a checkpoint written before a state column was added (the patch model's twist, its rocking record)
-    read as contacts without that state."""
+    rows of a checkpoint written before a state column was added (the patch model's twist,
+    its rocking record, the held model) read as contacts without that state."""
     rows = np.asarray(rows, dtype=float)
     if rows.ndim != 2 or rows.shape[1] > width:
         raise ValueError(f"checkpoint {what} has shape {rows.shape}; expected (n, {width}) or fewer columns")
@@ -90,11 +99,11 @@ class PairHistory:
     def for_pairs(cls) -> PairHistory:
         """The history of the pair list: the warm-start direction and the contact law's
         state; the held radius, the twist's moment (about the normal i -> j, of
-        omega_i - omega_j: both flip with the listing) and the rocking record's mean
-        squares are scalars, not flipped."""
-        rocking = cls.STATE + STATE_ROCKING
-        return cls(cls.STATE + STATE_WIDTH, scalar_columns=(cls.STATE + STATE_RADIUS, cls.STATE + STATE_TWIST,
-                                                            rocking + ROCKING_ACCELERATION, rocking + ROCKING_RATE))
+        omega_i - omega_j: both flip with the listing), the rocking record's mean
+        squares, the held model and its energy's scale are scalars, not flipped."""
+        scalars = (STATE_RADIUS, STATE_TWIST, STATE_ROCKING + ROCKING_ACCELERATION, STATE_ROCKING + ROCKING_RATE,
+                   STATE_MODEL, STATE_PATCH_SCALE)  # fmt: skip
+        return cls(cls.STATE + STATE_WIDTH, scalar_columns=tuple(cls.STATE + column for column in scalars))
 
     def __init__(self, width: int, scalar_columns: tuple[int, ...] = ()) -> None:
         self.width = width

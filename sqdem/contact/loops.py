@@ -26,12 +26,22 @@ from numba import njit, prange
 
 from .._jit import Kernel, kernel, specialise
 from . import patch, radius
-from .laws import STATE_RADIUS, STATE_SPRING, STATE_TWIST, Geometry, Motion, hertz, pair_params
+from .laws import STATE_RADIUS, STATE_SPRING, STATE_TWIST, Geometry, Motion, PairParams, hertz, pair_params
 from .laws.compose import source_digest
-from .laws.records import ROCKING_WIDTH, STATE_ROCKING
+from .laws.records import ROCKING_WIDTH, STATE_MODEL, STATE_PATCH_SCALE, STATE_ROCKING, STATE_WIDTH
 from .narrow import WARM_NONE, WARM_NORMAL, sphere_contact
 from .pairloop import COUNT_NAMES
-from .patch import PATCH, equivalent_contact, patch_damping, patch_inertia
+from .patch import (
+    EMPTY_PATCH,
+    MODEL_NONE,
+    MODEL_PATCH,
+    MODEL_POINT,
+    NO_PATCH,
+    PATCH,
+    equivalent_contact,
+    patch_damping,
+    patch_inertia,
+)
 from .radius import held_radius, radius_due, row_radius, wall_radius
 from .slots import (
     DETECT_CHUNKS,
@@ -97,11 +107,69 @@ def evaluate(geometry, motion, params, state, row, dt):  # placeholder, bound by
     raise NotImplementedError
 
 
+#: what a contact's evaluation reports (flags, summed into the statistics): its held radius was
+#: refreshed (radius_refreshes), it switched between the point model and the patch (model_switches)
+REPORT_RADIUS_REFRESHED = 1
+REPORT_MODEL_SWITCHED = 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _hold_model(state, row, patched):
+    """Record the model contact ``row`` is this step (from pair_patch / wall_patch's
+    finding): REPORT_MODEL_SWITCHED where it held the other one (a new contact holds none)."""
+    held = state[row, STATE_MODEL]
+    now = MODEL_POINT if patched == NO_PATCH else MODEL_PATCH
+    state[row, STATE_MODEL] = now
+    return REPORT_MODEL_SWITCHED if held != MODEL_NONE and held != now else 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _empty_patch(state, row):
+    """An empty patch (no sample of the grid inside: contact.patch.EMPTY_PATCH) has no
+    force, and keeps no state but its model and its energy's scale."""
+    for col in range(STATE_WIDTH):
+        if col != STATE_MODEL and col != STATE_PATCH_SCALE:
+            state[row, col] = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _patch_scale(state, row, held, energy, overlap, params, force, delta_eq, m_eff, dt):
+    """The factor s on a patch's elastic energy U (J), as on its materials' moduli (the
+    contact acts as a patch of moduli s E*, s G*). s = 1, but where a point contact (held:
+    its model before this step) becomes a patch (a block rolled back onto its face), s is
+    the point model's energy 8/15 E* sqrt(R) delta^(5/2) there (its held radius R (m),
+    overlap delta (m)) over U: the switch then neither creates nor destroys energy (the two
+    models' energies differ by up to 5 x at the same poses, docs/algorithms.md, "Held
+    model"). s then returns to 1 at the rate the contact's damping settles its vibration,
+    (damping ratio) x (its normal angular frequency sqrt(1.5 s |F| / (delta_eq m*)), F (N)
+    the unscaled force, delta_eq (m), m* (kg)), over the steps of dt (s): held for an
+    elastic contact, whose energy it keeps; gone in a few vibrations of a damped one, whose
+    stiffness is then the patch's (the energy it adds or takes is then the damping's to
+    take)."""
+    if held == MODEL_POINT and state[row, STATE_RADIUS] > 0.0 and energy > 0.0:
+        point = 8.0 / 15.0 * params.e_star * math.sqrt(state[row, STATE_RADIUS]) * overlap**2.5
+        state[row, STATE_PATCH_SCALE] = point / energy
+    elif not state[row, STATE_PATCH_SCALE] > 0.0:
+        state[row, STATE_PATCH_SCALE] = 1.0
+    scale = state[row, STATE_PATCH_SCALE]
+    decay = 0.5 * hertz.damping_factor(params.beta) * math.sqrt(1.5 * scale * force / (delta_eq * m_eff)) * dt
+    if scale != 1.0 and decay > 0.0:
+        state[row, STATE_PATCH_SCALE] = 1.0 + (scale - 1.0) * math.exp(-decay)
+    return scale
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scaled(params, scale):
+    """A pair's parameters with its moduli E*, G* times scale (_patch_scale)."""
+    return PairParams(scale * params.e_star, scale * params.g_star, params.beta, params.friction,
+                      params.rolling_friction, params.hooke_velocity, params.cohesion_energy_density)  # fmt: skip
+
+
 def _one_contact(k, c, rec, loads, b, table, ctx, state):
     """Pair contact k (record rec[k]): loads[k] = (force on j (N), the law's moment on j
     (N m)), rec[k, RECORD_FORCE] = the normal force (N); updates the contact's state row;
-    returns 1 if the held radius was refreshed. A patch (the patch model's face contact,
-    contact.patch) replaces the record's point and normal by the patch's centre and normal."""
+    returns its REPORT_* flags. A patch (the patch model's face contact, contact.patch)
+    replaces the record's point and normal by the patch's centre and normal."""
     row = c.pair[k]
     i = c.pairs_i[row]
     j = c.pairs_j[row]
@@ -109,12 +177,23 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
     px, py, pz = rec[k, RECORD_POINT], rec[k, RECORD_POINT + 1], rec[k, RECORD_POINT + 2]
     x, v, omega = b.x, b.v, b.omega
     params = pair_params(table, b.material[i], b.material[j])
-    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = pair_patch(
-        b.x, b.q, b.semi_axes, b.blockiness, i, j, nx, ny, nz, px, py, pz, params.e_star)  # fmt: skip
-    refresh = 0
-    # (EMPTY_PATCH, faces touching with no face sample inside yet, a patch smaller than a
-    # cell of the face grid: the point model's contact, as for NO_PATCH)
+    held = state[row, STATE_MODEL]
+    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap, energy = pair_patch(
+        b.x, b.q, b.semi_axes, b.blockiness, i, j, nx, ny, nz, px, py, pz, rec[k, RECORD_OVERLAP], params.e_star,
+        held)  # fmt: skip
+    refresh = _hold_model(state, row, patched)
+    if patched == EMPTY_PATCH:
+        _empty_patch(state, row)
+        _put_load(loads, k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        rec[k, RECORD_FORCE] = 0.0
+        return refresh
+    mi, mj = b.mass[i], b.mass[j]
+    m_eff = mi * mj / (mi + mj)
     if patched == PATCH:
+        scale = _patch_scale(state, row, held, energy, rec[k, RECORD_OVERLAP], params,
+                             math.sqrt(fex * fex + fey * fey + fez * fez), overlap, m_eff, ctx.dt)  # fmt: skip
+        params = _scaled(params, scale)
+        fex, fey, fez, mex, mey, mez = scale * fex, scale * fey, scale * fez, scale * mex, scale * mey, scale * mez
         nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
         r_rolling = b.r_volume[i] * b.r_volume[j] / (b.r_volume[i] + b.r_volume[j])
         _patch_spring(state, row, r_eff, overlap)
@@ -124,12 +203,12 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
         if radius_due(state, row, ctx.step, ctx.keys):
             ri = row_radius(b.q, i, _shape(b, i), nx, ny, nz, b.r_volume, ctx.radius_mode)
             rj = row_radius(b.q, j, _shape(b, j), -nx, -ny, -nz, b.r_volume, ctx.radius_mode)
-            r_eff, refresh = held_radius(state, row, ri * rj / (ri + rj))
+            r_eff, refreshed = held_radius(state, row, ri * rj / (ri + rj))
+            refresh += refreshed * REPORT_RADIUS_REFRESHED
         r_rolling = r_eff
     vix, viy, viz = _point_velocity(v, omega, i, px - x[i, 0], py - x[i, 1], pz - x[i, 2])
     vjx, vjy, vjz = _point_velocity(v, omega, j, px - x[j, 0], py - x[j, 1], pz - x[j, 2])
-    mi, mj = b.mass[i], b.mass[j]
-    geometry = Geometry(overlap, nx, ny, nz, r_eff, mi * mj / (mi + mj), r_rolling)
+    geometry = Geometry(overlap, nx, ny, nz, r_eff, m_eff, r_rolling)
     motion = Motion(vjx - vix, vjy - viy, vjz - viz, omega[i, 0] - omega[j, 0], omega[i, 1] - omega[j, 1],
                     omega[i, 2] - omega[j, 2])  # fmt: skip
     fx, fy, fz, mx, my, mz, fn = evaluate(geometry, motion, params, state, row, ctx.dt)
@@ -139,14 +218,19 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
         mx, my, mz = _patch_moment(mx, my, mz, fn, mex, mey, mez, inertia, geometry, motion, params, state, row, ctx.dt)
     else:
         _forget_patch(state, row)
+    _put_load(loads, k, fx, fy, fz, mx, my, mz)
+    rec[k, RECORD_FORCE] = fn
+    return refresh
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _put_load(loads, k, fx, fy, fz, mx, my, mz):
     loads[k, LOAD_FORCE] = fx
     loads[k, LOAD_FORCE + 1] = fy
     loads[k, LOAD_FORCE + 2] = fz
     loads[k, LOAD_MOMENT] = mx
     loads[k, LOAD_MOMENT + 1] = my
     loads[k, LOAD_MOMENT + 2] = mz
-    rec[k, RECORD_FORCE] = fn
-    return refresh
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -219,8 +303,8 @@ def _put_point(rec, k, nx, ny, nz, px, py, pz):
 def _pair_forces(contacts, records, loads, bodies, table, ctx, state, refreshed):
     """Contact force of each particle-particle contact k (in parallel: each writes only its
     own slot): loads[k] = (F on j (N), the law's moment M on j (N m)); records[k,
-    RECORD_FORCE] = the normal force (N); refreshed[k] = 1 where the held radius was
-    refreshed; state rows (laws.STATE_*) by pair. Then gather_forces adds them to the
+    RECORD_FORCE] = the normal force (N); refreshed[k] = its REPORT_* flags (held radius
+    refreshed, model switched); state rows (laws.STATE_*) by pair. Then gather_forces adds them to the
     particles (torques from the contact point: on j (p - x_j) x F + M, on i the opposite
     of (p - x_i) x F + M)."""
     for k in prange(contacts.pair.shape[0]):
@@ -231,11 +315,12 @@ def one_contact(k, c, rec, loads, b, table, ctx, state):  # placeholder, bound b
     raise NotImplementedError
 
 
-def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):  # placeholder, bound by the model
+def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
+    # placeholder, bound by the model
     raise NotImplementedError
 
 
-def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
+def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, held, surface, centre, axis,
                curvature):  # placeholder, as pair_patch  # fmt: skip
     raise NotImplementedError
 
@@ -294,7 +379,8 @@ def _sphere_pairs(pairs_i, pairs_j, bodies, table, ctx, state, valid, counts, re
             if hit:
                 slot = put(records, slot_pair, slot_of, base, filled, k, record)
                 filled += 1
-                refreshed += one_contact(slot, contacts, records, loads, bodies, table, ctx, state)
+                report = one_contact(slot, contacts, records, loads, bodies, table, ctx, state)
+                refreshed += report & REPORT_RADIUS_REFRESHED  # (spheres have no faces: no model switches)
                 valid[k] = WARM_NORMAL
                 counts[c, _COUNT_CONTACTS] += 1
                 counts[c, _COUNT_MADE] += not was_touching
@@ -386,8 +472,7 @@ def _sum_wall_wrenches(contacts, x, motion_rows, wrench, f, torque, loads):
 
 def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench):
     """Wall contact k's force and moment (wrench[k], on the wall) and normal force
-    (force_out[k]); returns whether its held radius was refreshed (see _wall_forces)."""
-    refreshed = 0
+    (force_out[k]); returns its REPORT_* flags (see _wall_forces)."""
     x, v, omega, motion_rows = bodies.x, bodies.v, bodies.omega, contacts.motion
     i = contacts.particle[k]
     w = contacts.wall[k]
@@ -396,11 +481,23 @@ def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
     params = pair_params(table, bodies.material[i], contacts.material[w])
     wm = motion_rows[w]
     c, axis = MOTION_CENTRE, MOTION_AXIS
-    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap = wall_patch(
+    held = state[k, STATE_MODEL]
+    patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap, energy = wall_patch(
         bodies.x, bodies.q, bodies.semi_axes, bodies.blockiness, i, nx, ny, nz, px, py, pz, contacts.overlap[k],
-        params.e_star, int(contacts.surface[k]), (wm[c], wm[c + 1], wm[c + 2]),
+        params.e_star, held, int(contacts.surface[k]), (wm[c], wm[c + 1], wm[c + 2]),
         (wm[axis], wm[axis + 1], wm[axis + 2]), wm[MOTION_CURVATURE])  # fmt: skip
-    if patched == PATCH:  # (EMPTY_PATCH: the point model's contact, as in _one_contact)
+    report = _hold_model(state, k, patched)
+    if patched == EMPTY_PATCH:  # (as in _one_contact)
+        _empty_patch(state, k)
+        force_out[k] = 0.0
+        for d in range(6):
+            wrench[k, d] = 0.0
+        return report
+    if patched == PATCH:
+        scale = _patch_scale(state, k, held, energy, contacts.overlap[k], params,
+                             math.sqrt(fex * fex + fey * fey + fez * fez), overlap, bodies.mass[i], ctx.dt)  # fmt: skip
+        params = _scaled(params, scale)
+        fex, fey, fez, mex, mey, mez = scale * fex, scale * fey, scale * fez, scale * mex, scale * mey, scale * mez
         nx, ny, nz, _, r_eff = equivalent_contact(fex, fey, fez, overlap, params.e_star)
         r_rolling = bodies.r_volume[i]
         _patch_spring(state, k, r_eff, overlap)
@@ -409,10 +506,11 @@ def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
         for d, value in enumerate((px, py, pz)):
             contacts.point[k, d] = value
     else:
-        overlap, r_eff, refreshed = contacts.overlap[k], state[k, STATE_RADIUS], 0
+        overlap, r_eff = contacts.overlap[k], state[k, STATE_RADIUS]
         if radius_due(state, k, ctx.step, ctx.keys):
             r_particle = row_radius(bodies.q, i, _shape(bodies, i), nx, ny, nz, bodies.r_volume, ctx.radius_mode)
             r_eff, refreshed = held_radius(state, k, wall_radius(r_particle, motion_rows[w, MOTION_CURVATURE]))
+            report += refreshed * REPORT_RADIUS_REFRESHED
         r_rolling = r_eff
     aix, aiy, aiz = px - x[i, 0], py - x[i, 1], pz - x[i, 2]
     vix, viy, viz = _point_velocity(v, omega, i, aix, aiy, aiz)
@@ -434,7 +532,7 @@ def _one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
     force_out[k] = fn
     for d, value in enumerate((fx, fy, fz, mx, my, mz)):
         wrench[k, d] = value
-    return refreshed
+    return report
 
 
 def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, loads, wrench):
@@ -443,17 +541,19 @@ def _wall_forces(contacts, bodies, table, ctx, state, f, torque, force_out, load
     effective radius combines the particle's with the wall's curvature (radius.wall_radius).
     state[k] is contact k's state (laws.STATE_*); force_out[k] the normal force (N);
     loads[w] += (force on the wall (N), torque on it about its reference point (N m)).
-    Returns the number of held radii refreshed. The contacts are worked out in parallel
+    Returns the numbers of held radii refreshed and of model switches. The contacts are worked out in parallel
     (wrench[k]: the force on the wall and the moment beyond the force's, N and N m), then
     summed into the particles and walls in contact order: the sums do not depend on the
     thread count. (The per-contact work is a function of its own, not written into the
     prange body: written there, Numba 0.68's parfor pass changed the patch branch's results,
     even on one thread; tests/test_run.py's serial-against-threaded test caught it.)"""
-    refreshes = 0
+    refreshes = switches = 0
     for k in prange(contacts.particle.shape[0]):
-        refreshes += one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
+        report = one_wall_contact(k, contacts, bodies, table, ctx, state, force_out, wrench)
+        refreshes += report & REPORT_RADIUS_REFRESHED
+        switches += (report & REPORT_MODEL_SWITCHED) // REPORT_MODEL_SWITCHED
     _sum_wall_wrenches(contacts, bodies.x, contacts.motion, wrench, f, torque, loads)
-    return refreshes
+    return refreshes, switches
 
 
 @cache

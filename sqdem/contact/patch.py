@@ -33,9 +33,15 @@ The depth of a sample in the other body is:
 The sampled body is the one whose facing face is the smaller (j on a tie; the particle for
 a wall): the patch cannot outgrow the sampled face. A particle's face faces a drum where
 the drum's normal at the particle's centre is within FACE_ANGLE of the face's (at the
-deepest point it is not: a face in a drum touches near its two rims). While no sample is inside yet (a
-patch smaller than a cell of the grid, on a face that is not quite flat), the contact is the
-point model's.
+deepest point it is not: a face in a drum touches near its two rims).
+
+A contact decides its model when it starts and holds it (the two models' energies differ by
+up to 2 x at the same poses, so a switch within a contact would create or destroy energy):
+a patch stays one while its faces are within FACE_ANGLE_HELD, with no force while no sample
+is inside (an empty patch: a tilted face's first and last micrometres, on its rounded rim
+between two rows of samples); a point contact becomes a patch within FACE_ANGLE_JOIN, its
+energy then scaled to the point model's there (contact.loops); other switches are counted
+(stats["model_switches"]).
 
 The result is a wrench, passed to the contact law as an equivalent point contact: the
 elastic force F (its magnitude and direction the patch's normal force and normal) at the
@@ -68,9 +74,8 @@ from .narrow import _power
 
 #: the model's names (Simulation(contact_model=...), case files)
 CONTACT_MODELS = ("point", "patch")
-#: what pair_patch and plane_patch find: no faces in contact, faces in contact but no sample of
-#: the grid inside yet (both: the point model's contact, which a patch smaller than a grid cell
-#: is), a patch
+#: what pair_patch and wall_patch find: no patch (the point model's contact), an empty patch
+#: (faces in contact, no sample of the grid inside: no force), a patch
 NO_PATCH = 0
 EMPTY_PATCH = 1
 PATCH = 2
@@ -87,9 +92,32 @@ CYLINDER_WALL = -2
 K_PATCH = 1.0 / (1.0544 * math.sqrt(math.pi))
 #: a body's face is in contact when the contact normal, in body coordinates, lies within this
 #: angle (rad) of a body axis: a block tilted by more rests on an edge, whose rounded
-#: surface the point model's curvature describes and the face grid would not resolve
+#: surface the point model's curvature describes and the face grid would not resolve. It
+#: decides a new contact's model; the model is then held for the contact's life (a switch
+#: between the two, whose energies differ by up to 2 x at the same poses, would create or
+#: destroy energy: docs/algorithms.md, "Held model") while the faces stay within
+#: FACE_ANGLE_HELD, and a point contact becomes a patch only within FACE_ANGLE_JOIN
 FACE_ANGLE = math.radians(3.0)
 FACE_COSINE = math.cos(FACE_ANGLE)
+#: a patch stays a patch while the faces are within this angle (rad): twice FACE_ANGLE, so
+#: that a collision that started as a patch (its relative tilt changed by up to 2.2 degrees
+#: in the random near-face trials of docs/validation.md) ends as one
+FACE_ANGLE_HELD = 2.0 * FACE_ANGLE
+#: a point contact becomes a patch (a block rolled back onto its face) within this angle
+#: (rad): a third of FACE_ANGLE, so that a collision that started as a point contact at most
+#: rarely ends as a patch
+FACE_ANGLE_JOIN = FACE_ANGLE / 3.0
+#: the model a contact holds (a contact-state column, STATE_MODEL): none yet (a new contact),
+#: the point model, the patch
+MODEL_NONE = 0.0
+MODEL_POINT = 1.0
+MODEL_PATCH = 2.0
+#: a patch with no sample of the grid inside (a tilted face's first or last micrometres, on
+#: its rounded rim between two rows of samples) has no force; it gives way to the point
+#: model if the overlap grows past this fraction of the sampled face's semi-axis along its
+#: normal: above the grid's deepest force-free overlap, measured within FACE_ANGLE_HELD for
+#: e = 6-20 (8e-3 for e = 20 at 5-6 degrees; 5e-3 for e = 8)
+EMPTY_PATCH_OVERLAP = 1e-2
 #: the least blockiness (e1 and e2) of a body with faces: below it a face is curved enough
 #: that the point model's Hertz contact is the right one
 PATCH_MIN_BLOCKINESS = 6.0
@@ -110,13 +138,31 @@ def facing_axis(q, s, nx, ny, nz):
     """The body axis k (0, 1, 2) and side sign (+-1) of the face of body (orientation q,
     shape s) whose outward normal is the world unit n, or (-1, 0.0) where the body has no
     face there (not blocky enough, or n off every axis by more than FACE_ANGLE)."""
+    return facing_axis_within(q, s, nx, ny, nz, FACE_COSINE)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def model_cosine(held):
+    """The cosine of the angle within which a contact holding model ``held`` (MODEL_*) is a
+    patch: FACE_ANGLE for a new contact, FACE_ANGLE_HELD for a patch, FACE_ANGLE_JOIN for
+    a point contact."""
+    if held == MODEL_PATCH:
+        return math.cos(FACE_ANGLE_HELD)
+    if held == MODEL_POINT:
+        return math.cos(FACE_ANGLE_JOIN)
+    return FACE_COSINE
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def facing_axis_within(q, s, nx, ny, nz, cosine):
+    """facing_axis with n within the angle of that cosine of the axis."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
     k, c = 0, bx
     if abs(by) > abs(c):
         k, c = 1, by
     if abs(bz) > abs(c):
         k, c = 2, bz
-    if abs(c) < FACE_COSINE:
+    if abs(c) < cosine:
         return -1, 0.0
     # the z face's profile goes as r^e1 (r the e2-norm of (x/a, y/b)), the x and y faces' as
     # e1 along z and e2 across: a tablet (e1 >= 6, e2 = 2) has faces at its ends only
@@ -215,7 +261,8 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
     round-off). E* (Pa).
 
     Returns (samples in contact, F on O (N, 3), centre c (m, 3: the centroid of d), moment
-    about c on O (N m, 3), delta_eq (m)); no sample in contact: (0, zeros, r, zeros, 0).
+    about c on O (N m, 3), delta_eq (m), the elastic energy U (J)); no sample in contact:
+    (0, zeros, r, zeros, 0, 0).
 
     The sums run in O's frame (the world's for a wall), the samples taken there from S's
     body frame by one affine map, and are turned back once: per sample, one 3 x 3 product,
@@ -322,7 +369,7 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
                 cy += wd * py
                 cz += wd * pz
     if count == 0:
-        return 0, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+        return 0, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
     # U = K E* I2.5^2 / I2^(3/2): p_s = dU/dd_s = w_s (alpha d_s^1.5 + beta d_s)
     ratio = i25 / i2
     scale = K_PATCH * e_star * ratio / math.sqrt(i2)  # K E* I2.5 / I2^(3/2)
@@ -338,7 +385,8 @@ def patch_wrench(xs, qs, ss, ks, side_s, xo, qo, so, ko, wall_point, wall_normal
         fx, fy, fz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], fx, fy, fz)
         cx, cy, cz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], cx, cy, cz)
         mx, my, mz = rotate_scalar(qo[0], qo[1], qo[2], qo[3], mx, my, mz)
-    return count, fx, fy, fz, cx + rx, cy + ry, cz + rz, mx, my, mz, DELTA_EQ_FACTOR * ratio * ratio
+    energy = scale * i25  # U = K E* I2.5^2 / I2^(3/2)
+    return count, fx, fy, fz, cx + rx, cy + ry, cz + rz, mx, my, mz, DELTA_EQ_FACTOR * ratio * ratio, energy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -460,43 +508,64 @@ def _shape(semi_axes, blockiness, i):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):
-    """The patch of pair (i, j) (rows of the per-row arrays) with contact normal n (i -> j)
-    and point r (m): (PATCH, force on j (N, 3), centre (m, 3), moment on j about it (N m, 3),
-    delta_eq (m)) where both bodies touch with a face, else (NO_PATCH or EMPTY_PATCH, ...)."""
-    # (tuples built here, not unpacked from a helper's: the threaded compiler rejects that)
-    xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
-    xj, qj, sj = (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), _shape(semi_axes, blockiness, j)
-    ki, side_i = facing_axis(qi, si, nx, ny, nz)
-    kj, side_j = facing_axis(qj, sj, -nx, -ny, -nz) if ki >= 0 else (-1, 0.0)
-    if kj < 0:
-        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
-    sample_i = face_area(si, ki) < face_area(sj, kj)  # the smaller face is sampled (j on a tie)
-    if sample_i:
-        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xj, qj, sj, kj, xi,
-                                                                             xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
-    else:  # the wrench on O = i: on j its opposite
-        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xj, qj, sj, kj, side_j, xi, qi, si, ki, xi,
-                                                                             xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
-        fx, fy, fz, mx, my, mz = -fx, -fy, -fz, -mx, -my, -mz
-    if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
-        return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
-    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq
+def _found(n_in, fx, fy, fz, nx, ny, nz, overlap, sampled_semi_axis, held):
+    """What a face contact is from its wrench (n_in samples inside, force F on the other
+    body, point-model normal n and overlap (m)): PATCH; EMPTY_PATCH where no sample is in
+    (a patch without force, unless the contact holds the point model or the overlap has
+    grown past EMPTY_PATCH_OVERLAP of the sampled face's semi-axis: then NO_PATCH, the
+    point model)."""
+    if n_in > 0 and (fx * nx + fy * ny + fz * nz) > 0.0:
+        return PATCH
+    if held == MODEL_POINT or overlap > EMPTY_PATCH_OVERLAP * sampled_semi_axis:
+        return NO_PATCH
+    return EMPTY_PATCH
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
+def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
+    """The patch of pair (i, j) (rows of the per-row arrays) with contact normal n (i -> j),
+    point r (m) and overlap (m) (the point model's), holding model ``held`` (MODEL_*): (PATCH,
+    force on j (N, 3), centre (m, 3), moment on j about it (N m, 3), delta_eq (m), elastic
+    energy (J)) where both
+    bodies touch with a face (within the held model's angle, model_cosine), EMPTY_PATCH (no
+    force) or NO_PATCH (the point model's contact; see _found)."""
+    # (tuples built here, not unpacked from a helper's: the threaded compiler rejects that)
+    xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
+    xj, qj, sj = (x[j, 0], x[j, 1], x[j, 2]), (q[j, 0], q[j, 1], q[j, 2], q[j, 3]), _shape(semi_axes, blockiness, j)
+    cosine = model_cosine(held)
+    ki, side_i = facing_axis_within(qi, si, nx, ny, nz, cosine)
+    kj, side_j = facing_axis_within(qj, sj, -nx, -ny, -nz, cosine) if ki >= 0 else (-1, 0.0)
+    if kj < 0:
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
+    sample_i = face_area(si, ki) < face_area(sj, kj)  # the smaller face is sampled (j on a tie)
+    if sample_i:
+        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy = patch_wrench(
+            xi, qi, si, ki, side_i, xj, qj, sj, kj, xi, xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
+        sampled_semi_axis = _semi_axis(si, ki)
+    else:  # the wrench on O = i: on j its opposite
+        n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy = patch_wrench(
+            xj, qj, sj, kj, side_j, xi, qi, si, ki, xi, xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
+        fx, fy, fz, mx, my, mz = -fx, -fy, -fz, -mx, -my, -mz
+        sampled_semi_axis = _semi_axis(sj, kj)
+    found = _found(n_in, fx, fy, fz, nx, ny, nz, overlap, sampled_semi_axis, held)
+    if found != PATCH:
+        return found, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
+    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, held, surface, centre, axis,
                curvature):  # fmt: skip
     """The patch of row i on a wall, from the point model's contact (normal n particle ->
-    wall, point r (m) midway between the deepest point and the wall, overlap (m)): as
-    pair_patch, the force and moment those on the wall. surface: PLANE_WALL, or
-    CYLINDER_WALL (the cylinder about the axis through centre (m) along the unit axis, of
-    curvature (1/m) -1/R with the particle inside, a drum: a patch; +1/R outside, a post: no
-    patch), or NO_SURFACE (no patch)."""
+    wall, point r (m) midway between the deepest point and the wall, overlap (m)), holding
+    model ``held``: as pair_patch, the force and moment those on the wall. surface:
+    PLANE_WALL, or CYLINDER_WALL (the cylinder about the axis through centre (m) along the
+    unit axis, of curvature (1/m) -1/R with the particle inside, a drum: a patch; +1/R
+    outside, a post: no patch), or NO_SURFACE (no patch)."""
     if not (surface == PLANE_WALL or (surface == CYLINDER_WALL and curvature < 0.0)):
         # (a face on a post, a convex cylinder, is a line contact, narrower than a cell of the
         # face grid: the point model's curvature describes it)
-        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
     xi, qi, si = (x[i, 0], x[i, 1], x[i, 2]), (q[i, 0], q[i, 1], q[i, 2], q[i, 3]), _shape(semi_axes, blockiness, i)
     fx, fy, fz = nx, ny, nz  # the direction the face must face: the wall's normal
     if surface == CYLINDER_WALL:
@@ -507,12 +576,12 @@ def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, 
         ox, oy, oz = ox - along * axis[0], oy - along * axis[1], oz - along * axis[2]
         rho = math.sqrt(ox * ox + oy * oy + oz * oz)
         if not rho > 0.0:
-            return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+            return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
         outward = 1.0 / rho if curvature < 0.0 else -1.0 / rho  # particle -> wall
         fx, fy, fz = outward * ox, outward * oy, outward * oz
-    ki, side_i = facing_axis(qi, si, fx, fy, fz)
+    ki, side_i = facing_axis_within(qi, si, fx, fy, fz, model_cosine(held))
     if ki < 0:
-        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+        return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
     if surface == PLANE_WALL:
         # the plane: through r - overlap/2 n (r is midway from the deepest point to it), its
         # normal -n (to the particle's side)
@@ -520,22 +589,22 @@ def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, 
         normal = (-nx, -ny, -nz)
     else:
         point, normal = centre, axis
-    n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq = patch_wrench(xi, qi, si, ki, side_i, xi, qi, si, surface,
-                                                                         point, normal, curvature, rx, ry, rz,
-                                                                         e_star)  # fmt: skip
-    if n_in == 0 or not (fx * nx + fy * ny + fz * nz) > 0.0:
-        return EMPTY_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
-    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq
+    n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy = patch_wrench(
+        xi, qi, si, ki, side_i, xi, qi, si, surface, point, normal, curvature, rx, ry, rz, e_star)  # fmt: skip
+    found = _found(n_in, fx, fy, fz, nx, ny, nz, overlap, _semi_axis(si, ki), held)
+    if found != PATCH:
+        return found, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
+    return PATCH, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def no_pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, e_star):
+def no_pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
     """The point model's stand-in for pair_patch: never a patch (compiled away)."""
-    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def no_wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, surface, centre, axis,
-                  curvature):  # fmt: skip
+def no_wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, e_star, held, surface, centre,
+                  axis, curvature):  # fmt: skip
     """The point model's stand-in for wall_patch."""
-    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0
+    return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0

@@ -14,7 +14,16 @@ from collections import namedtuple
 import numpy as np
 
 from .history import PairHistory
-from .loops import Bodies, PairContacts, StepContext, gather_forces, pair_forces, sphere_pairs
+from .loops import (
+    REPORT_MODEL_SWITCHED,
+    REPORT_RADIUS_REFRESHED,
+    Bodies,
+    PairContacts,
+    StepContext,
+    gather_forces,
+    pair_forces,
+    sphere_pairs,
+)
 from .narrow import WARM_SEPARATING
 from .pairloop import BUDGET, COUNT_NAMES, N_COUNTS, detect
 from .slots import (
@@ -213,11 +222,14 @@ class ContactPipeline:
             # (a one-pass serial loop measured slower under Numba than this two-pass one)
             pair_forces(law)(m, contacts, slots.records[:m], slots.loads[:m], bodies, table, ctx,
                              self.history.data[:, PairHistory.STATE:], refreshed)  # fmt: skip
-            stats["radius_refreshes"] += int(np.count_nonzero(refreshed))
+            stats["radius_refreshes"] += int(np.count_nonzero(refreshed & REPORT_RADIUS_REFRESHED))
+            stats["model_switches"] += int(np.count_nonzero(refreshed & REPORT_MODEL_SWITCHED))
         if m:
             gather_forces(s.n_total, s.n_total, neighbor.offsets, neighbor.entries, slots.slot_of, slots.records,
                           slots.loads, s.full("x"), s.full("f"), s.full("torque"))  # fmt: skip
         if walls:
-            contacts, refreshes = walls.apply(s, time, bodies, law, table, spring_dt, step, radius_mode, reach)
+            contacts, refreshes, switches = walls.apply(s, time, bodies, law, table, spring_dt, step, radius_mode,
+                                                        reach)  # fmt: skip
             stats["wall_contacts"] += contacts
             stats["radius_refreshes"] += refreshes
+            stats["model_switches"] += switches

@@ -153,14 +153,15 @@ class WallSet:
         self._plane_cache = None
 
     def apply(self, store, time: float, bodies, law, table, spring_dt: float, step: int, radius_mode: int,
-              reach: float) -> tuple[int, int]:  # fmt: skip
+              reach: float) -> tuple[int, int, int]:  # fmt: skip
         """Detect the wall contacts of the local particles at ``time`` (s) and add their
         forces and torques to the store; sum each wall's loads. ``bodies`` are the
         per-particle arrays (contact.loops.Bodies), ``law`` and ``table`` the contact law
         and its material table, ``spring_dt`` (s) the springs' time step, ``step`` staggers
         the radius checks (contact.radius.radius_due), ``radius_mode`` the contact radius's
         (contact.radius); ``reach`` (m) is the largest particle kind's bounding-box corner
-        radius (the meshes' bins). Returns (contacts, held radii refreshed)."""
+        radius (the meshes' bins). Returns (contacts, held radii refreshed, model switches:
+        contact.loops.REPORT_*)."""
         n, m = store.n_local, len(self.walls)
         plane_ids = [k for k, w in enumerate(self.walls) if isinstance(w, PlaneWall)]
         cylinder_ids = [k for k, w in enumerate(self.walls) if isinstance(w, CylinderWall)]
@@ -219,14 +220,14 @@ class WallSet:
         contacts = WallContacts(particle, wall, overlap, normal, point, surface, self._motion(time, placed),
                                 wall_material)  # fmt: skip
         loads = np.zeros((m, 6))
-        refreshes = wall_forces(law)(len(particle), contacts, bodies, table,
+        refreshes, switches = wall_forces(law)(len(particle), contacts, bodies, table,
                                      StepContext(spring_dt, step, keys, radius_mode), state, store.full("f"),
                                      store.full("torque"), force, loads, np.empty((len(particle), 6)))  # fmt: skip
         self._keys, self._state, self._normals = keys, state, normal
         self.contacts = {"ids": ids, "rows": particle, "walls": wall, "overlap": overlap, "normal": normal,
                          "point": point, "force": force}  # fmt: skip
         self.loads = loads
-        return len(particle), refreshes
+        return len(particle), refreshes, switches
 
     def _last_normals(self, ids: np.ndarray, walls: list[int]) -> np.ndarray:
         """(n, len(walls), 3): last step's contact normal of each particle (``ids``) with each

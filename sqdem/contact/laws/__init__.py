@@ -27,7 +27,8 @@ once). The records a law sees are named:
   STATE_RADIUS (the held effective radius, m), STATE_TWIST (the patch model's twist
   spring, N m: contact.loops writes it, no law reads it), STATE_ROLLING (3, the epsd2
   rolling spring, N m) and STATE_ROCKING (records.ROCKING_WIDTH: the patch model's rocking
-  record, contact.patch.rocking_rate; contact.loops keeps it), zeroed when the contact ends.
+  record, contact.patch.rocking_rate; contact.loops keeps it) and STATE_MODEL (the model
+  the contact holds, point or patch: contact.patch.MODEL_*), zeroed when the contact ends.
 
 Adding a law: write its module (its ``pair_parameters`` and its jitted function), add its
 parameters to PairParams and to sqdem.Material if they are material properties, and

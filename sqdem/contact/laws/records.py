@@ -10,7 +10,9 @@ STATE_RADIUS = 3  # the held effective radius (m; 0: none yet)
 STATE_TWIST = 4  # the patch model's torsional spring: its moment on j about the normal (N m; contact.patch)
 STATE_ROLLING = 5  # 3 columns: the epsd2 rolling spring's couple on j (N m; contact.laws.epsd2)
 STATE_ROCKING = 8  # ROCKING_WIDTH columns: the patch model's rocking record (contact.patch.rocking_rate)
-STATE_WIDTH = 13
+STATE_MODEL = 13  # the model the contact holds (contact.patch.MODEL_*: 0 none yet, point, patch)
+STATE_PATCH_SCALE = 14  # the factor on a patch's elastic energy (1, or held from a switch from the point model)
+STATE_WIDTH = 15
 #: the rocking record's columns (from STATE_ROCKING): last step's rocking rate (3, rad/s:
 #: omega_i - omega_j in the patch's plane, a vector that flips with the pair's listing), and
 #: the running means of its squared time derivative (1/s^4) and of its square (1/s^2), scalars
