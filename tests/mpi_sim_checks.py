@@ -30,6 +30,11 @@ Cases:
   within 1e-10 to step 3500, then a contact decision flipped by round-off puts it at
   2e-4 to 4e-3. Hence a floor of 1e-8 (not 3e-5), three times the envelope, and the
   contact counts compared while the runs agree to 1e-6;
+* ``blocks``: four stacks of two e = 8 cubes slide across the subdomain boundary on a
+  frictional floor, their faces (on each other, on the floor) patches (contact_model =
+  "patch"): the patch's state (held model, twist spring, rocking record) migrates with
+  the pairs and wall contacts, and ghosts carry the shapes and orientations the face grids
+  need;
 * ``slide``: a flat slab slides across the subdomain boundary on a frictional floor,
   carrying a cube held on it by static friction: the stretched tangential spring of the
   pair (and the slab's wall contact) must migrate with their particles. Run again with
@@ -122,6 +127,19 @@ def build(comm, **extra):
             chosen = np.arange(len(x)) % len(shapes) == k
             sim.add_particles(shape, damped, x[chosen], q[chosen])
         return sim
+    if case == "blocks":  # stacks of e = 8 cubes sliding across the cut, their faces patches
+        sim = Simulation(((0.0, 0.0, 0.0), (0.2, 0.05, 0.05)), dt=1e-5, comm=comm, contact_model="patch",
+                         processor_grid=(size, 1, 1) if comm.size > 1 else None, debug_checks=True,
+                         **extra)  # fmt: skip
+        sim.add_wall((0, 0, 0), (0, 0, 1), Material(2500.0, 5e7, 0.3, 0.6, 0.2))
+        a = 0.004
+        x = [[0.06 + 0.01 * k, 0.025, a + (2 * a + 1e-6) * level - 1e-6] for k in range(4) for level in range(2)]
+        axes = rng.standard_normal((len(x), 3))
+        angles = rng.uniform(0.0, 2e-3, len(x))  # (nearly face to face: patches from the first touch)
+        q = np.column_stack([np.cos(angles / 2), axes / np.linalg.norm(axes, axis=1, keepdims=True)
+                             * np.sin(angles / 2)[:, None]])  # fmt: skip
+        sim.add_particles(Superquadric((a, a, a), (8.0, 8.0)), grain, x, q, [[1.5, 0.0, 0.0]] * len(x))
+        return sim
     if case == "lost":  # particles thrown out of an open box from every subdomain
         sim = Simulation(((0.0, 0.0, 0.0), (0.1, 0.1, 0.05)), dt=2e-5, comm=comm, debug_checks=True, **extra)
         sim.add_wall((0, 0, 0), (0, 0, 1), grain)
@@ -149,6 +167,7 @@ def build(comm, **extra):
 
 
 steps, every, tolerance = {"settle": (3000, 500, 3e-5), "periodic": (600, 50, 1e-4), "slide": (4000, 500, 1e-9),
+                           "blocks": (4000, 500, 1e-9),
                            "lost": (1000, 100, 1e-5), "mesh": (4000, 250, 1e-8), "grow": (0, 1, 1e-9),
                            "compress": (0, 1, 3e-5)}[case]  # fmt: skip
 parallel, serial, perturbed = build(world), build(MPI.COMM_SELF), build(MPI.COMM_SELF)
@@ -271,6 +290,18 @@ if case == "settle" and size > 1:  # the bed sank into the lower subdomains: the
 if case == "mesh":  # the particles rest in the moving trough, on every rank, and cross the cut with it
     assert most_wall_contacts > 20 and least_trough_fz < 0, (most_wall_contacts, least_trough_fz)
     extra = f" up to {most_wall_contacts} wall contacts, trough load fz down to {least_trough_fz:.3g} N"
+if case == "blocks":  # the stacks crossed the cut as patches (the held model, its scale and the rocking
+    # record migrating with the pair histories: a lost history would start a new patch, its twist and
+    # rocking damping afresh)
+    from sqdem.contact.history import PairHistory
+    from sqdem.contact.laws.records import STATE_MODEL
+    from sqdem.contact.patch import MODEL_PATCH
+
+    st = parallel.state()
+    assert st.positions[:, 0].min() > 0.1 + 0.004, f"the blocks did not all cross the cut (x {st.positions[:, 0]})"
+    patches = int(np.count_nonzero(serial.history.data[:, PairHistory.STATE + STATE_MODEL] == MODEL_PATCH))
+    assert patches == 4 and parallel.totals()["contacts"] == 4, (patches, parallel.totals())
+    extra = f" {patches} face-to-face patches, the stacks at x = {np.round(st.positions[::2, 0], 4).tolist()}"
 if case == "slide":
     st = parallel.state()
     x_slab = st.positions[0, 0]

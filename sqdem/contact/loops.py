@@ -70,9 +70,11 @@ MOTION_WIDTH = 16
 
 #: per-row particle arrays (locals then ghosts): centres (m), velocities (m/s), angular
 #: velocities (rad/s, world), orientations, semi-axes (m), blockiness, masses (kg),
-#: volume-equivalent radii (m), material indices, principal moments of inertia (kg m^2, body)
+#: volume-equivalent radii (m), material indices, principal moments of inertia (kg m^2, body),
+#: ids (the same on every rank: what a pair decides between its two bodies must not depend
+#: on which is listed first, nor on which rank lists it)
 Bodies = namedtuple("Bodies", ["x", "v", "omega", "q", "semi_axes", "blockiness", "mass", "r_volume", "material",
-                               "inertia"])  # fmt: skip
+                               "inertia", "ids"])  # fmt: skip
 #: this step's touching pairs: the pair list's rows (pairs_i, pairs_j) and, for the contact
 #: table's first m slots (contact.slots), each contact's pair index (its state row). (The
 #: table's records and loads, which the loop writes, are arguments of their own: written
@@ -179,8 +181,8 @@ def _one_contact(k, c, rec, loads, b, table, ctx, state):
     params = pair_params(table, b.material[i], b.material[j])
     held = state[row, STATE_MODEL]
     patched, fex, fey, fez, px, py, pz, mex, mey, mez, overlap, energy = pair_patch(
-        b.x, b.q, b.semi_axes, b.blockiness, i, j, nx, ny, nz, px, py, pz, rec[k, RECORD_OVERLAP], params.e_star,
-        held)  # fmt: skip
+        b.x, b.q, b.semi_axes, b.blockiness, b.ids, i, j, nx, ny, nz, px, py, pz, rec[k, RECORD_OVERLAP],
+        params.e_star, held)  # fmt: skip
     refresh = _hold_model(state, row, patched)
     if patched == EMPTY_PATCH:
         _empty_patch(state, row)
@@ -315,7 +317,7 @@ def one_contact(k, c, rec, loads, b, table, ctx, state):  # placeholder, bound b
     raise NotImplementedError
 
 
-def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
+def pair_patch(x, q, semi_axes, blockiness, ids, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
     # placeholder, bound by the model
     raise NotImplementedError
 

@@ -30,8 +30,9 @@ The depth of a sample in the other body is:
   of eq. 1, G_O homogeneous of degree 1) and L the semi-axis of O's facing face: exact
   distance below a flat face, and a smooth, exactly differentiable depth everywhere.
 
-The sampled body is the one whose facing face is the smaller (j on a tie; the particle for
-a wall): the patch cannot outgrow the sampled face. A particle's face faces a drum where
+The sampled body is the one whose facing face is the smaller (on a tie the one with the
+larger id, whatever the pair's listing; the particle for a wall): the patch cannot outgrow
+the sampled face. A particle's face faces a drum where
 the drum's normal at the particle's centre is within FACE_ANGLE of the face's (at the
 deepest point it is not: a face in a drum touches near its two rims).
 
@@ -522,9 +523,10 @@ def _found(n_in, fx, fy, fz, nx, ny, nz, overlap, sampled_semi_axis, held):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
-    """The patch of pair (i, j) (rows of the per-row arrays) with contact normal n (i -> j),
-    point r (m) and overlap (m) (the point model's), holding model ``held`` (MODEL_*): (PATCH,
+def pair_patch(x, q, semi_axes, blockiness, ids, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
+    """The patch of pair (i, j) (rows of the per-row arrays; ids: the rows' particle ids)
+    with contact normal n (i -> j), point r (m) and overlap (m) (the point model's), holding
+    model ``held`` (MODEL_*): (PATCH,
     force on j (N, 3), centre (m, 3), moment on j about it (N m, 3), delta_eq (m), elastic
     energy (J)) where both
     bodies touch with a face (within the held model's angle, model_cosine), EMPTY_PATCH (no
@@ -537,7 +539,11 @@ def pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overla
     kj, side_j = facing_axis_within(qj, sj, -nx, -ny, -nz, cosine) if ki >= 0 else (-1, 0.0)
     if kj < 0:
         return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
-    sample_i = face_area(si, ki) < face_area(sj, kj)  # the smaller face is sampled (j on a tie)
+    # the smaller face is sampled; on a tie (equal bodies) the one with the larger id, so that the
+    # choice does not depend on the listing (i, j), which differs between ranks and rebuilds: the
+    # two choices are two quadratures, whose forces differ at the grid's error
+    area_i, area_j = face_area(si, ki), face_area(sj, kj)
+    sample_i = area_i < area_j or (area_i == area_j and ids[i] > ids[j])
     if sample_i:
         n_in, fx, fy, fz, cx, cy, cz, mx, my, mz, delta_eq, energy = patch_wrench(
             xi, qi, si, ki, side_i, xj, qj, sj, kj, xi, xi, 0.0, rx, ry, rz, e_star)  # fmt: skip
@@ -598,7 +604,7 @@ def wall_patch(x, q, semi_axes, blockiness, i, nx, ny, nz, rx, ry, rz, overlap, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def no_pair_patch(x, q, semi_axes, blockiness, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
+def no_pair_patch(x, q, semi_axes, blockiness, ids, i, j, nx, ny, nz, rx, ry, rz, overlap, e_star, held):
     """The point model's stand-in for pair_patch: never a patch (compiled away)."""
     return NO_PATCH, 0.0, 0.0, 0.0, rx, ry, rz, 0.0, 0.0, 0.0, 0.0, 0.0
 

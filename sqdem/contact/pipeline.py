@@ -59,7 +59,7 @@ SphereForces = namedtuple("SphereForces", ["law", "table", "r_volume", "radius_m
 
 def _bodies(s, r_volume) -> Bodies:
     return Bodies(s.full("x"), s.full("v"), s.full("omega"), s.full("q"), s.full("semi_axes"), s.full("blockiness"),
-                  s.full("mass"), r_volume, s.full("material"), s.full("inertia"))  # fmt: skip
+                  s.full("mass"), r_volume, s.full("material"), s.full("inertia"), s.full("id"))  # fmt: skip
 
 
 class ContactPipeline:
