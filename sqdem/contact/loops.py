@@ -141,7 +141,7 @@ def _patch_scale(state, row, held, energy, overlap, params, force, delta_eq, m_e
     its model before this step) becomes a patch (a block rolled back onto its face), s is
     the point model's energy 8/15 E* sqrt(R) delta^(5/2) there (its held radius R (m),
     overlap delta (m)) over U: the switch then neither creates nor destroys energy (the two
-    models' energies differ by up to 5 x at the same poses, docs/algorithms.md, "Held
+    models' energies differ by factors of 0.5-5 at the same poses, docs/algorithms.md, "Held
     model"). s then returns to 1 at the rate the contact's damping settles its vibration,
     (damping ratio) x (its normal angular frequency sqrt(1.5 s |F| / (delta_eq m*)), F (N)
     the unscaled force, delta_eq (m), m* (kg)), over the steps of dt (s): held for an

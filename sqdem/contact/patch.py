@@ -37,7 +37,7 @@ the drum's normal at the particle's centre is within FACE_ANGLE of the face's (a
 deepest point it is not: a face in a drum touches near its two rims).
 
 A contact decides its model when it starts and holds it (the two models' energies differ by
-up to 2 x at the same poses, so a switch within a contact would create or destroy energy):
+factors of 0.5-5 at the same poses, so a switch within a contact would create or destroy energy):
 a patch stays one while its faces are within FACE_ANGLE_HELD, with no force while no sample
 is inside (an empty patch: a tilted face's first and last micrometres, on its rounded rim
 between two rows of samples); a point contact becomes a patch within FACE_ANGLE_JOIN, its
@@ -95,8 +95,8 @@ K_PATCH = 1.0 / (1.0544 * math.sqrt(math.pi))
 #: angle (rad) of a body axis: a block tilted by more rests on an edge, whose rounded
 #: surface the point model's curvature describes and the face grid would not resolve. It
 #: decides a new contact's model; the model is then held for the contact's life (a switch
-#: between the two, whose energies differ by up to 2 x at the same poses, would create or
-#: destroy energy: docs/algorithms.md, "Held model") while the faces stay within
+#: between the two, whose energies differ by factors of 0.5-5 at the same poses, would create
+#: or destroy energy: docs/algorithms.md, "Held model") while the faces stay within
 #: FACE_ANGLE_HELD, and a point contact becomes a patch only within FACE_ANGLE_JOIN
 FACE_ANGLE = math.radians(3.0)
 FACE_COSINE = math.cos(FACE_ANGLE)
@@ -104,10 +104,11 @@ FACE_COSINE = math.cos(FACE_ANGLE)
 #: that a collision that started as a patch (its relative tilt changed by up to 2.2 degrees
 #: in the random near-face trials of docs/validation.md) ends as one
 FACE_ANGLE_HELD = 2.0 * FACE_ANGLE
-#: a point contact becomes a patch (a block rolled back onto its face) within this angle
-#: (rad): a third of FACE_ANGLE, so that a collision that started as a point contact at most
-#: rarely ends as a patch
-FACE_ANGLE_JOIN = FACE_ANGLE / 3.0
+#: a point contact becomes a patch (a block rolled onto its face) within this angle (rad):
+#: FACE_ANGLE, as a new contact (the join is energy-continuous, contact.loops._patch_scale; a
+#: join at a third of it, tried, left settled beds' contacts that had formed tilted as point
+#: contacts rocking on faces 1-3 degrees apart: 8 x the fastest particle of the bed)
+FACE_ANGLE_JOIN = FACE_ANGLE
 #: the model a contact holds (a contact-state column, STATE_MODEL): none yet (a new contact),
 #: the point model, the patch
 MODEL_NONE = 0.0
