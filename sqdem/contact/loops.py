@@ -154,9 +154,10 @@ def _patch_scale(state, row, held, energy, overlap, params, force, delta_eq, m_e
     elif not state[row, STATE_PATCH_SCALE] > 0.0:
         state[row, STATE_PATCH_SCALE] = 1.0
     scale = state[row, STATE_PATCH_SCALE]
-    decay = 0.5 * hertz.damping_factor(params.beta) * math.sqrt(1.5 * scale * force / (delta_eq * m_eff)) * dt
-    if scale != 1.0 and decay > 0.0:
-        state[row, STATE_PATCH_SCALE] = 1.0 + (scale - 1.0) * math.exp(-decay)
+    if scale != 1.0:  # (the frequency's square root only where there is a scale to relax)
+        decay = 0.5 * hertz.damping_factor(params.beta) * math.sqrt(1.5 * scale * force / (delta_eq * m_eff)) * dt
+        if decay > 0.0:
+            state[row, STATE_PATCH_SCALE] = 1.0 + (scale - 1.0) * math.exp(-decay)
     return scale
 
 
