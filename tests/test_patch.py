@@ -291,15 +291,17 @@ def _floor_mesh(x_range, y_range, cells, z):
     return vertices, np.array(faces)
 
 
-def _cube_dropped_on(model, floor, x0=0.0):
-    """An e = 8 cube dropped 1 degree off face-down (about x) at 0.05 m/s, 0.2 um above
-    ``floor`` at z = -0.9 m: "plane" (a plane wall), or a mesh (vertices, faces); its
-    (heights (m), spins (rad/s)) every 1000 steps over 0.04 s."""
+def _cube_dropped_on(model, floor, x0=0.0, tilt_deg=1.0, spin=0.0, stats=None):
+    """An e = 8 cube dropped ``tilt_deg`` off face-down (about x, turning about x at
+    ``spin`` rad/s) at 0.05 m/s, 0.2 um above ``floor`` at z = -0.9 m: "plane" (a plane
+    wall), or a mesh (vertices, faces); its (heights (m), spins (rad/s)) every 1000 steps
+    over 0.04 s (and the run's stats into the dict ``stats``)."""
     material = sqdem.Material(2500.0, E, NU, 0.3, 0.5)
     sim = _sim(model)
-    sim.add_particles(sqdem.Superquadric((A, A, A), (8.0, 8.0)), material, [[x0, 0.0, -0.9 + A + 2e-7]],
-                      orientations=[axis_angle_to_quat([1, 0, 0], math.radians(1.0))],
-                      velocities=[[0.0, 0.0, -0.05]])  # fmt: skip
+    cube, q = sqdem.Superquadric((A, A, A), (8.0, 8.0)), axis_angle_to_quat([1, 0, 0], math.radians(tilt_deg))
+    reach_down = cube.support(rotation_matrix(q).T @ np.array([0.0, 0.0, -1.0]))[1]
+    sim.add_particles(cube, material, [[x0, 0.0, -0.9 + reach_down + 2e-7]], orientations=[q],
+                      velocities=[[0.0, 0.0, -0.05]], angular_velocities=[[spin, 0.0, 0.0]])  # fmt: skip
     if isinstance(floor, str):
         sim.add_wall([0, 0, -0.9], [0, 0, 1], material)
     else:
@@ -309,6 +311,8 @@ def _cube_dropped_on(model, floor, x0=0.0):
         sim.run(1000)
         heights.append(sim.state()["positions"][0, 2])
         spins.append(_spin(sim))
+    if stats is not None:
+        stats.update(sim.stats)
     return np.array(heights), np.array(spins)
 
 
@@ -326,6 +330,46 @@ def test_a_face_on_a_flat_mesh_is_a_face_on_a_plane():
     np.testing.assert_allclose(w_mesh, w_plane, rtol=1e-9)
     _, w_point = _cube_dropped_on("point", mesh)
     assert np.abs(w_point - w_plane).max() > 0.1 * np.abs(w_plane).max()
+
+
+def _cube_tipped_on(floor, steps=12000):
+    """An e = 8 cube resting face-down on ``floor`` (as _cube_dropped_on) under a torque
+    about x growing at 0.01 N m/s from 10 ms (its tipping torque m g a is 1.2e-4 N m): it
+    rolls over its rounded face onto its edge, about 11 degrees by 60 ms. Returns its tilts
+    (rad) every 200 steps and the model switches counted by then."""
+    material = sqdem.Material(2500.0, E, NU, 0.3, 0.5)
+    sim = _sim("patch")
+    sim.add_particles(sqdem.Superquadric((A, A, A), (8.0, 8.0)), material, [[0.0, 0.0, -0.9 + A - 1e-6]])
+    if isinstance(floor, str):
+        sim.add_wall([0, 0, -0.9], [0, 0, 1], material)
+    else:
+        sim.add_mesh(floor, material)
+    sim.add_force(lambda t, ids, *_: (np.zeros((len(ids), 3)), np.tile([0.01 * max(t - 0.01, 0.0), 0.0, 0.0],
+                                                                       (len(ids), 1))))  # fmt: skip
+    tilts, switches = [], []
+    for _ in range(steps // 200):
+        sim.run(200)
+        tilts.append(_tilts(sim)[0])
+        switches.append(sim.stats["model_switches"])
+    return np.array(tilts), np.array(switches)
+
+
+def test_a_face_rolling_onto_its_edge_on_a_mesh_holds_its_patch_as_on_a_plane():
+    """A cube tipped slowly over its face onto its edge on a flat mesh floor moves as on a
+    plane wall (tilts to 1e-10 rad over 60 ms, to 11 degrees): its patch is held to
+    FACE_ANGLE_HELD on the mesh too, and the one switch to the point model comes past 6
+    degrees on both. (When the mesh decided its face contacts with FACE_ANGLE, the patch
+    became the point model's at 3.06 degrees there, and the cube was at 45 degrees by 60 ms
+    against the plane's 11.)"""
+    mesh = _floor_mesh((-0.012, 0.012), (-0.012, 0.012), 3, -0.9)
+    tilt_plane, switches_plane = _cube_tipped_on("plane")
+    tilt_mesh, switches_mesh = _cube_tipped_on(mesh)
+    np.testing.assert_allclose(tilt_mesh, tilt_plane, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(switches_mesh, switches_plane)
+    assert switches_plane[-1] == 1 and math.degrees(tilt_plane[-1]) > 10.0
+    first = np.argmax(switches_plane > 0)
+    assert math.degrees(tilt_plane[first - 1]) < 6.0 < math.degrees(tilt_plane[first])
+    assert math.degrees(tilt_plane[first - 1]) > 5.0
 
 
 def test_a_face_over_a_mesh_rim_keeps_the_point_contact():

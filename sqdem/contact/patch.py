@@ -109,6 +109,11 @@ FACE_ANGLE_HELD = 2.0 * FACE_ANGLE
 #: join at a third of it, tried, left settled beds' contacts that had formed tilted as point
 #: contacts rocking on faces 1-3 degrees apart: 8 x the fastest particle of the bed)
 FACE_ANGLE_JOIN = FACE_ANGLE
+#: the cosine of the widest of the three: a wall's detection, which decides whether a face
+#: lies on a flat surface before the contact's held model is known (a mesh's flat faces:
+#: walls.triangle.flat_under_face), looks for faces within it, and wall_patch then applies
+#: the contact's own angle (model_cosine)
+FACE_COSINE_WIDEST = math.cos(max(FACE_ANGLE, FACE_ANGLE_HELD, FACE_ANGLE_JOIN))
 #: the model a contact holds (a contact-state column, STATE_MODEL): none yet (a new contact),
 #: the point model, the patch
 MODEL_NONE = 0.0

@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from ..contact.narrow import TOUCHING, WARM_NONE, fill_record, superquadric_pair
-from ..contact.patch import NO_SURFACE, PLANE_WALL, face_outline, facing_axis
+from ..contact.patch import FACE_COSINE_WIDEST, NO_SURFACE, PLANE_WALL, face_outline, facing_axis_within
 from ..contact.support import support_world
 from ..rotation import rotate_inverse_scalar, rotate_scalar
 from ..shape import inside_outside_scalar
@@ -88,13 +88,15 @@ KIND_FACE, KIND_EDGE, KIND_VERTEX = 0, 1, 2
 def flat_under_face(c, q, s, reach, nx, ny, nz, f, vertices, normals, faces, n_faces, cell_items, first, last):
     """Whether face f's contact with a particle (centre c, orientation q, shape s, reach (m);
     the contact normal n, particle -> wall) is a face on a plane for the patch model: the
-    particle touches with a face (contact.patch.facing_axis), and its footprint's points
+    particle touches with a face (contact.patch.facing_axis_within FACE_COSINE_WIDEST: a
+    held patch stays one to FACE_ANGLE_HELD, a new contact is one within FACE_ANGLE, which
+    wall_patch decides), and its footprint's points
     (FOOTPRINT_POINTS^2 of the rectangle bounding it, contact.patch.face_outline), taken
     along f's normal onto f's plane, each lie on a face coplanar with f (among the faces of
     cell_items[first:last], the particle's cell). Then the plane's patch is the mesh's: the
     samples lie on the flat surface. A face over the mesh's rim or an edge is not (the
     point model's contact)."""
-    k, side = facing_axis(q, s, nx, ny, nz)
+    k, side = facing_axis_within(q, s, nx, ny, nz, FACE_COSINE_WIDEST)
     if k < 0:
         return False
     m0, m1, m2 = normals[f, 0], normals[f, 1], normals[f, 2]
