@@ -123,10 +123,11 @@ def test_elastic_face_collisions_conserve_energy_and_momentum(kind, tolerance):
     the contact holds the patch from first touch to parting, its first and last micrometres
     an empty patch without force), for a corner (6e-8: the point contact with its radius
     held per contact), and to 1e-5 for an edge lying along a face (5.5e-6: a line contact,
-    whose deepest point slides along the edge, a limit of the point model). On a cylinder
-    (R = 50 mm): a drum (concave, the face touching near both rims) to 1e-6 (1.2e-8; the
-    point model 3.1e-3), a post (convex: a line contact, the point model's) to 1e-5
-    (2.3e-6). The pair's linear and angular momentum to round-off."""
+    whose deepest point runs along the edge: a torque not smooth in the pose,
+    docs/validation.md). On a cylinder (R = 50 mm): a drum (concave, the face touching
+    near both rims) to 1e-6 (1.2e-8; the point model 3.1e-3), a post (convex: a line
+    contact, the point model's) to 1e-5 (2.3e-6). The pair's linear and angular momentum
+    to round-off."""
     change, dp, dl, p, l_scale = _collision_energy("patch", 2.5e-7, kind)
     assert abs(change) < tolerance
     if kind not in ("plane", "post", "drum"):
