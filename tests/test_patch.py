@@ -616,7 +616,7 @@ def test_a_tower_pushed_at_its_foot_slides_as_one():
     0.1 s, pushed at its bottom cube by a plane moving at 1 mm/s: the tower slides on the
     floor with the pusher, the bottom cube 0.4 mm in 0.5 s (to 5 um of the pusher's travel
     once in contact), and no cube slips off the one below: their positions relative to the
-    bottom cube's change by less than 0.3 mm (measured 35-175 um: the tower leaning as it is
+    bottom cube's change by less than 0.3 mm (measured 12-184 um: the tower leaning as it is
     pushed, docs/validation.md; a slipping stack at mu = 0.1 spreads by millimetres) and their
     tilts stay below 3e-3 rad."""
     sim = _stack("patch", 10, friction=0.1)
