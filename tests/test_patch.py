@@ -536,10 +536,11 @@ def test_a_tall_block_tips_at_the_statics_angle(offset_deg, tips):
     deg for this superquadric, whose end face curves into its edges: 18.4 deg for a sharp
     block) settles on it; 2 deg above it tips over onto its side (measured: past 60 deg at
     0.6 s, the patch rocking slowly onto its rim rows until FACE_ANGLE_HELD, 6 deg, then the
-    point model's edge). (At 1 deg above it stands: the face grid's rows carry the load like
-    a polygon's corners, and the rows at 5/12 and 7/12 of the half-width bracket the
+    point model's edge). (At 1 deg above it comes to rest, tilted 1.9 deg, at 1.08 above it
+    creeps over its rows, at 1.25 above it tips: the face grid's rows carry the load like a
+    polygon's corners, and the rows at 5/12 and 7/12 of the half-width bracket the
     continuous critical point at 1/2, a polygon whose own tipping angle is 9.4 deg by the
-    same statics; a 16 x 16 grid tips there, docs/validation.md.)"""
+    same statics; a 16 x 16 grid tips at 1 deg above, docs/validation.md.)"""
     critical = _tipping_angle_deg(A, 3 * A, 8.0)
     assert critical == pytest.approx(8.12, abs=0.01)
     sim, _ = _block_on_plane("patch", critical + offset_deg, e=8.0, mu=0.8, semi_axes=(A, A, 3 * A))
