@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 
 import sqdem
+from sqdem.contact.history import PairHistory
+from sqdem.contact.laws.records import STATE_MODEL
+from sqdem.contact.patch import MODEL_PATCH
 from sqdem.rotation import axis_angle_to_quat, rotation_matrix
 
 A = 5e-3  # the blocks' half-size (m): a 10 mm cube
@@ -140,7 +143,8 @@ def _near_face_collision(model, dt, rng):
     both tilted 0-2.5 degrees about random axes, the upper one offset up to 0.4 a sideways,
     both spinning (each component up to 1 rad/s), meeting at 0.4 m/s. Returns the relative
     change of kinetic energy at the first parting (spun, they may meet again later),
-    whether they parted within 5 ms, and the contact's model switches (stats)."""
+    whether they parted within 5 ms, the contact's model switches (stats) and the models
+    it was seen to hold (contact.patch.MODEL_*, every 25 us while in contact)."""
     material = sqdem.Material(2500.0, E, NU, 1.0, 0.0)
     cube = sqdem.Superquadric((A, A, A), (8.0, 8.0))
 
@@ -159,19 +163,22 @@ def _near_face_collision(model, dt, rng):
                       angular_velocities=spins)  # fmt: skip
     e0 = sum(sim.kinetic_energy())
     chunk = int(round(2.5e-5 / dt))
+    models = set()
     for _ in range(int(round(0.005 / dt)) // chunk):
         sim.run(chunk)
+        if np.any(sim.contacts["overlap"] > 0):
+            models.add(float(sim.history.data[:, PairHistory.STATE + STATE_MODEL].max()))  # (one pair)
         if sim.stats["contacts_made"] and not np.any(sim.contacts["overlap"] > 0):
             break
     apart = not np.any(sim.contacts["overlap"] > 0)
-    return (sum(sim.kinetic_energy()) - e0) / e0, apart, sim.stats["model_switches"]
+    return (sum(sim.kinetic_energy()) - e0) / e0, apart, sim.stats["model_switches"], models
 
 
 @pytest.mark.long
 def test_random_near_face_collisions_conserve_energy():
     """Eight random near-face collisions (seed 0, _near_face_collision; docs/validation.md
-    runs twelve, and 24 more): each contact that holds its model from first touch to
-    parting keeps the kinetic energy to 1e-6 at 0.25 us (measured 5e-9-1.2e-7; before the
+    runs twelve, and 24 more): each contact that is a patch from first touch to parting
+    (seen to hold no other model) keeps the kinetic energy to 1e-6 at 0.25 us (measured 5e-9-1.2e-7; before the
     held model, with the point model acting until a face sample was inside and the
     3-degree boundary crossed within a collision: up to 7e-2), and at most two switch: the
     sixth and seventh, point contacts at first touch (3.4 and 3.5 degrees) that roll onto
@@ -179,11 +186,11 @@ def test_random_near_face_collisions_conserve_energy():
     model's there): 3e-4 (measured 9.9e-5 and 4.5e-5: the force's jump at the join)."""
     rng = np.random.default_rng(0)
     results = [_near_face_collision("patch", 2.5e-7, rng) for _ in range(8)]
-    assert all(apart for _, apart, _ in results)
-    held = [abs(change) for change, _, switches in results if switches == 0]
-    assert len(held) >= 6
-    assert max(held) < 1e-6
-    assert all(abs(change) < 3e-4 for change, _, _ in results)
+    assert all(apart for _, apart, _, _ in results)
+    patches = [abs(change) for change, _, switches, models in results if models == {MODEL_PATCH}]
+    assert len(patches) >= 6 and all(switches == 0 for _, _, switches, models in results if models == {MODEL_PATCH})
+    assert max(patches) < 1e-6
+    assert all(abs(change) < 3e-4 for change, _, _, _ in results)
 
 
 @pytest.mark.parametrize("ratio", [0.8, 0.3, 0.0125])

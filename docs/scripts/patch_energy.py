@@ -32,8 +32,10 @@ def main() -> None:
         rng = np.random.default_rng(args.seed)  # the same trials for every model
         changes = []
         for k in range(args.trials):
-            change, apart, switches = _near_face_collision(model, args.dt, rng)
+            change, apart, switches, models = _near_face_collision(model, args.dt, rng)
+            held = "/".join({1.0: "point", 2.0: "patch"}.get(m, str(m)) for m in sorted(models))
             note = ("" if apart else " (still in contact)") + (f" ({switches} model switches)" if switches else "")
+            note += f" [{held}]" if model == "patch" else ""
             print(f"{model} trial {k}: {change:+.2e}{note}", flush=True)
             if apart:
                 changes.append(abs(change))
