@@ -141,14 +141,6 @@ DELTA_EQ_FACTOR = 1.5
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def facing_axis(q, s, nx, ny, nz):
-    """The body axis k (0, 1, 2) and side sign (+-1) of the face of body (orientation q,
-    shape s) whose outward normal is the world unit n, or (-1, 0.0) where the body has no
-    face there (not blocky enough, or n off every axis by more than FACE_ANGLE)."""
-    return facing_axis_within(q, s, nx, ny, nz, FACE_COSINE)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def model_cosine(held):
     """The cosine of the angle within which a contact holding model ``held`` (MODEL_*) is a
     patch: FACE_ANGLE for a new contact, FACE_ANGLE_HELD for a patch, FACE_ANGLE_JOIN for
@@ -162,7 +154,10 @@ def model_cosine(held):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def facing_axis_within(q, s, nx, ny, nz, cosine):
-    """facing_axis with n within the angle of that cosine of the axis."""
+    """The body axis k (0, 1, 2) and side sign (+-1) of the face of body (orientation q,
+    shape s) whose outward normal is the world unit n, within the angle of that cosine of
+    the axis (model_cosine: FACE_ANGLE for a new contact), or (-1, 0.0) where the body has
+    no face there (not blocky enough, or n off every axis by more)."""
     bx, by, bz = rotate_inverse_scalar(q[0], q[1], q[2], q[3], nx, ny, nz)
     k, c = 0, bx
     if abs(by) > abs(c):
