@@ -195,6 +195,7 @@ def test_orientation_histograms_of_random_and_tilted_particles():
         orientation_histogram(tilted, direction=(0.0, 0.0, 0.0))
 
 
+@pytest.mark.long  # (89 s of the default suite on 2026-12-25's slower machine, which kept CI above 20 minutes)
 def test_a_packing_of_a_state_taken_earlier_measures_that_state():
     """States taken during a run (sim.state()) measured afterwards with the simulation's
     shapes and masses: the state at the start and at the end give the solid fraction, the

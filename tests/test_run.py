@@ -202,7 +202,11 @@ def test_results_do_not_depend_on_the_thread_count():
     _same_state(*states)
 
 
-@pytest.mark.parametrize("shape, model", [("e4", "point"), ("e8", "patch")])
+@pytest.mark.parametrize("shape, model", [
+    ("e4", "point"),
+    # (the threaded patch kernels' compile: 106 s of the default suite on 2026-12-25's slower machine)
+    pytest.param("e8", "patch", marks=pytest.mark.long),
+])  # fmt: skip
 def test_the_threaded_and_serial_kernels_agree(monkeypatch, shape, model):
     """Every kernel compiled twice (serial, threaded) gives the same run: all threaded
     (threshold 0) and all serial end bit-identical, with either contact model (the patch's
