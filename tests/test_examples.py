@@ -18,7 +18,9 @@ def test_example_runs(path, tmp_path):
     assert proc.returncode == 0, proc.stderr
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+# (the STL drum: 42 s of the default suite on 2026-12-25's slower machine, with the longest validations)
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.long) if p.name == "drum_mesh.toml" else p
+                                  for p in CASES], ids=[p.name for p in CASES])  # fmt: skip
 def test_example_case_runs(path, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "sqdem.cli", "run", str(path), "--out", str(tmp_path), "--steps", "20",
                            "--quiet"], capture_output=True, text=True, timeout=300)  # fmt: skip

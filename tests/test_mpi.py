@@ -97,7 +97,9 @@ SIM_CHECKS = pathlib.Path(__file__).parent / "mpi_sim_checks.py"
 @pytest.mark.skipif(_mpiexec() is None, reason="no mpiexec (install the mpi extra)")
 @pytest.mark.parametrize(
     ("case", "ranks"),
-    [(c, 2) for c in ("settle", "periodic", "slide", "blocks", "lost", "mesh", "grow", "compress")]
+    [(c, 2) for c in ("settle", "periodic", "slide", "lost", "mesh", "grow", "compress")]
+    # the patch model's sliding stacks: 58 s of the default suite on 2026-12-25's slower machine
+    + [pytest.param("blocks", 2, marks=pytest.mark.long)]
     # 4 and 8 ranks oversubscribe a 2-core machine (15-65 s each, 2-4 minutes in all): with the longest
     # validations, run by hand outside CI's 20 minutes
     + [pytest.param(c, 4, marks=pytest.mark.long) for c in ("settle", "periodic", "slide", "lost", "mesh")]

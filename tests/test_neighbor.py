@@ -95,6 +95,7 @@ def test_periodic_ghost_forward_and_reverse(rng):
         comm.borders(store, 0.011)
 
 
+@pytest.mark.long  # (26 s of the default suite on 2026-12-25's slower machine)
 def test_simulation_contacts_equal_all_pairs_reference(rng):
     """The whole contact loop (ghosts, list, mid and narrow phase) finds exactly the
     contacts an O(N^2) loop of detect_contact over minimum images finds."""
