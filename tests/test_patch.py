@@ -299,28 +299,29 @@ def _floor_mesh(x_range, y_range, cells, z):
     return vertices, np.array(faces)
 
 
-def _cube_dropped_on(model, floor, x0=0.0, tilt_deg=1.0, spin=0.0, stats=None):
-    """An e = 8 cube dropped ``tilt_deg`` off face-down (about x, turning about x at
-    ``spin`` rad/s) at 0.05 m/s, 0.2 um above ``floor`` at z = -0.9 m: "plane" (a plane
-    wall), or a mesh (vertices, faces); its (heights (m), spins (rad/s)) every 1000 steps
-    over 0.04 s (and the run's stats into the dict ``stats``)."""
-    material = sqdem.Material(2500.0, E, NU, 0.3, 0.5)
-    sim = _sim(model)
-    cube, q = sqdem.Superquadric((A, A, A), (8.0, 8.0)), axis_angle_to_quat([1, 0, 0], math.radians(tilt_deg))
-    reach_down = cube.support(rotation_matrix(q).T @ np.array([0.0, 0.0, -1.0]))[1]
-    sim.add_particles(cube, material, [[x0, 0.0, -0.9 + reach_down + 2e-7]], orientations=[q],
-                      velocities=[[0.0, 0.0, -0.05]], angular_velocities=[[spin, 0.0, 0.0]])  # fmt: skip
+def _add_floor(sim, floor, material):
+    """The floor at z = -0.9 m: "plane" (a plane wall), or a mesh (vertices, faces)."""
     if isinstance(floor, str):
         sim.add_wall([0, 0, -0.9], [0, 0, 1], material)
     else:
         sim.add_mesh(floor, material)
+
+
+def _cube_dropped_on(model, floor, x0=0.0):
+    """An e = 8 cube dropped 1 degree off face-down (about x) at 0.05 m/s, 0.2 um above
+    ``floor`` (_add_floor); its (heights (m), spins (rad/s)) every 1000 steps over 0.04 s."""
+    material = sqdem.Material(2500.0, E, NU, 0.3, 0.5)
+    sim = _sim(model)
+    cube, q = sqdem.Superquadric((A, A, A), (8.0, 8.0)), axis_angle_to_quat([1, 0, 0], math.radians(1.0))
+    reach_down = cube.support(rotation_matrix(q).T @ np.array([0.0, 0.0, -1.0]))[1]
+    sim.add_particles(cube, material, [[x0, 0.0, -0.9 + reach_down + 2e-7]], orientations=[q],
+                      velocities=[[0.0, 0.0, -0.05]])  # fmt: skip
+    _add_floor(sim, floor, material)
     heights, spins = [], []
     for _ in range(8):
         sim.run(1000)
         heights.append(sim.state()["positions"][0, 2])
         spins.append(_spin(sim))
-    if stats is not None:
-        stats.update(sim.stats)
     return np.array(heights), np.array(spins)
 
 
@@ -340,7 +341,7 @@ def test_a_face_on_a_flat_mesh_is_a_face_on_a_plane():
     assert np.abs(w_point - w_plane).max() > 0.1 * np.abs(w_plane).max()
 
 
-def _cube_tipped_on(floor, steps=12000):
+def _cube_tipped_on(floor):
     """An e = 8 cube resting face-down on ``floor`` (as _cube_dropped_on) under a torque
     about x growing at 0.01 N m/s from 10 ms (its tipping torque m g a is 1.2e-4 N m): it
     rolls over its rounded face onto its edge, about 11 degrees by 60 ms. Returns its tilts
@@ -348,14 +349,11 @@ def _cube_tipped_on(floor, steps=12000):
     material = sqdem.Material(2500.0, E, NU, 0.3, 0.5)
     sim = _sim("patch")
     sim.add_particles(sqdem.Superquadric((A, A, A), (8.0, 8.0)), material, [[0.0, 0.0, -0.9 + A - 1e-6]])
-    if isinstance(floor, str):
-        sim.add_wall([0, 0, -0.9], [0, 0, 1], material)
-    else:
-        sim.add_mesh(floor, material)
+    _add_floor(sim, floor, material)
     sim.add_force(lambda t, ids, *_: (np.zeros((len(ids), 3)), np.tile([0.01 * max(t - 0.01, 0.0), 0.0, 0.0],
                                                                        (len(ids), 1))))  # fmt: skip
     tilts, switches = [], []
-    for _ in range(steps // 200):
+    for _ in range(60):  # 60 ms
         sim.run(200)
         tilts.append(_tilts(sim)[0])
         switches.append(sim.stats["model_switches"])

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from sqdem.contact.patch import MODEL_PATCH, MODEL_POINT  # noqa: E402
 from tests.test_patch import _near_face_collision  # noqa: E402  (the collision the tests run)
 
 
@@ -33,7 +34,7 @@ def main() -> None:
         changes = []
         for k in range(args.trials):
             change, apart, switches, models = _near_face_collision(model, args.dt, rng)
-            held = "/".join({1.0: "point", 2.0: "patch"}.get(m, str(m)) for m in sorted(models))
+            held = "/".join({MODEL_POINT: "point", MODEL_PATCH: "patch"}.get(m, str(m)) for m in sorted(models))
             note = ("" if apart else " (still in contact)") + (f" ({switches} model switches)" if switches else "")
             note += f" [{held}]" if model == "patch" else ""
             print(f"{model} trial {k}: {change:+.2e}{note}", flush=True)
